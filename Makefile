@@ -1,0 +1,34 @@
+# The two set-up commands of the README are `make run` and `make test`; both create the
+# virtual environment and install the project into it on first use.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: run test bench lint generate clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/aecom-protocol-demo
+
+test: $(STAMP)
+	$(PY) -m protocol.generate --check
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+generate: $(STAMP)
+	$(PY) -m protocol.generate
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis out

@@ -1,0 +1,260 @@
+"""The message catalogue: loads `catalogue.toml`, the single source of truth of the wire format.
+
+Nothing here encodes bytes: the codecs in `messages.py` are generated from these specs by
+`protocol.generate`, and a test checks that they, the spec tables and the golden vectors match.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+CATALOGUE_PATH = Path(__file__).with_name("catalogue.toml")
+
+#: struct codes and integer ranges of the catalogue's field types (little-endian on the wire).
+FIELD_TYPES: dict[str, tuple[str, int, int, int]] = {
+    # name: (struct code, size in bytes, min, max)
+    "u8": ("B", 1, 0, 0xFF),
+    "i8": ("b", 1, -0x80, 0x7F),
+    "u16": ("H", 2, 0, 0xFFFF),
+    "i16": ("h", 2, -0x8000, 0x7FFF),
+    "u32": ("I", 4, 0, 0xFFFF_FFFF),
+    "i32": ("i", 4, -0x8000_0000, 0x7FFF_FFFF),
+}
+
+
+class CatalogueError(ValueError):
+    """The catalogue file is inconsistent (duplicate id, unknown type, bad range...)."""
+
+
+class Direction(Enum):
+    """Who sends a message."""
+
+    BOARD_TO_HOST = "board_to_host"
+    HOST_TO_BOARD = "host_to_board"
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One payload field: `count` values of `type`; physical = raw * scale, in `unit`."""
+
+    name: str
+    type: str
+    count: int
+    unit: str
+    scale: float
+    min: int
+    max: int
+    doc: str
+    enum: str | None = None
+    flags: str | None = None
+
+    @property
+    def struct_code(self) -> str:
+        return FIELD_TYPES[self.type][0]
+
+    @property
+    def size(self) -> int:
+        return FIELD_TYPES[self.type][1] * self.count
+
+
+@dataclass(frozen=True)
+class MessageSpec:
+    """One message of the catalogue."""
+
+    name: str
+    id: int
+    direction: Direction
+    doc: str
+    fields: tuple[FieldSpec, ...]
+
+    @property
+    def struct_format(self) -> str:
+        return "<" + "".join(
+            (f"{f.count}{f.struct_code}" if f.count > 1 else f.struct_code) for f in self.fields
+        )
+
+    @property
+    def payload_size(self) -> int:
+        return sum(f.size for f in self.fields)
+
+    @property
+    def value_count(self) -> int:
+        """Number of scalar values in the payload (arrays flattened)."""
+        return sum(f.count for f in self.fields)
+
+
+@dataclass(frozen=True)
+class EnumMember:
+    name: str
+    value: int
+    doc: str
+
+
+@dataclass(frozen=True)
+class EnumSpec:
+    """A named table of values (`kind` = "enum") or of bit positions (`kind` = "flags")."""
+
+    name: str
+    kind: str
+    doc: str
+    members: tuple[EnumMember, ...]
+
+
+@dataclass(frozen=True)
+class Catalogue:
+    """The whole catalogue, validated."""
+
+    name: str
+    version_major: int
+    version_minor: int
+    magic: int
+    max_payload_size: int
+    crc_name: str
+    crc_check: int
+    messages: tuple[MessageSpec, ...]
+    enums: tuple[EnumSpec, ...]
+    schema_hash: int
+
+    def message(self, name: str) -> MessageSpec:
+        for m in self.messages:
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    def enum(self, name: str) -> EnumSpec:
+        for e in self.enums:
+            if e.name == name:
+                return e
+        raise KeyError(name)
+
+
+def _field(msg: str, raw: dict[str, Any],
+           enum_values: dict[str, list[int]] | None = None) -> FieldSpec:
+    where = f"message {msg} field {raw.get('name', '?')}"
+    unknown = set(raw) - {"name", "type", "count", "unit", "scale", "min", "max", "doc", "enum",
+                          "flags"}
+    if unknown:
+        raise CatalogueError(f"{where}: unknown keys {sorted(unknown)}")
+    ftype = raw.get("type")
+    if ftype not in FIELD_TYPES:
+        raise CatalogueError(f"{where}: unknown type {ftype!r} (one of {sorted(FIELD_TYPES)})")
+    _, _, tmin, tmax = FIELD_TYPES[ftype]
+    lo = int(raw.get("min", tmin))
+    hi = int(raw.get("max", tmax))
+    if enum_values is not None and raw.get("enum") is not None:
+        values = enum_values.get(str(raw["enum"]))
+        if values is None:
+            raise CatalogueError(f"{where}: no enum {raw['enum']!r}")
+        # an enum field's default range is its table's values
+        lo = int(raw.get("min", min(values)))
+        hi = int(raw.get("max", max(values)))
+    if not tmin <= lo <= hi <= tmax:
+        raise CatalogueError(f"{where}: range [{lo}, {hi}] is not inside {ftype} [{tmin}, {tmax}]")
+    count = int(raw.get("count", 1))
+    if count < 1:
+        raise CatalogueError(f"{where}: count must be >= 1")
+    if "doc" not in raw:
+        raise CatalogueError(f"{where}: every field needs a doc")
+    return FieldSpec(
+        name=str(raw["name"]), type=ftype, count=count, unit=str(raw.get("unit", "")),
+        scale=float(raw.get("scale", 1.0)), min=lo, max=hi, doc=str(raw["doc"]),
+        enum=raw.get("enum"), flags=raw.get("flags"),
+    )
+
+
+def _enum_table(kind: str, name: str, raw: dict[str, Any]) -> EnumSpec:
+    key = "value" if kind == "enum" else "bit"
+    members = []
+    for mname, mraw in raw.items():
+        if mname == "doc":
+            continue
+        members.append(EnumMember(mname, int(mraw[key]), str(mraw.get("doc", ""))))
+    values = [m.value for m in members]
+    if len(set(values)) != len(values):
+        raise CatalogueError(f"{kind} {name}: duplicate {key}s")
+    if kind == "flags" and any(not 0 <= v < 32 for v in values):
+        raise CatalogueError(f"flags {name}: bits must be 0..31")
+    return EnumSpec(name, kind, str(raw.get("doc", "")), tuple(members))
+
+
+def schema_hash_of(canonical: dict[str, Any]) -> int:
+    """First 4 bytes (little-endian) of SHA-256 over the canonical JSON of the wire data."""
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"))
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def canonical_form(messages: tuple[MessageSpec, ...], enums: tuple[EnumSpec, ...],
+                   version_major: int, magic: int, crc_name: str) -> dict[str, Any]:
+    """What the schema hash covers: everything that changes bytes or their meaning, not the docs."""
+    return {
+        "version_major": version_major,
+        "magic": magic,
+        "crc": crc_name,
+        "messages": [
+            {
+                "name": m.name, "id": m.id, "direction": m.direction.value,
+                "fields": [[f.name, f.type, f.count, f.unit, repr(f.scale), f.min, f.max]
+                           for f in m.fields],
+            }
+            for m in sorted(messages, key=lambda m: m.id)
+        ],
+        "enums": [
+            {"name": e.name, "kind": e.kind,
+             "members": [[x.name, x.value] for x in sorted(e.members, key=lambda x: x.value)]}
+            for e in sorted(enums, key=lambda e: e.name)
+        ],
+    }
+
+
+def load_catalogue(path: Path = CATALOGUE_PATH) -> Catalogue:
+    """Read and validate a catalogue file."""
+    with path.open("rb") as fh:
+        raw = tomllib.load(fh)
+    proto = raw["protocol"]
+    enums: list[EnumSpec] = []
+    for kind, tables in (("enum", raw.get("enums", {})), ("flags", raw.get("flags", {}))):
+        for name, table in tables.items():
+            enums.append(_enum_table(kind, name, table))
+    enum_names = {e.name: e.kind for e in enums}
+    messages: list[MessageSpec] = []
+    max_payload = int(proto["max_payload_size"])
+    for mraw in raw["message"]:
+        name = str(mraw["name"])
+        enum_values = {e.name: [x.value for x in e.members] for e in enums if e.kind == "enum"}
+        fields = tuple(_field(name, f, enum_values) for f in mraw["fields"])
+        for f in fields:
+            if f.enum is not None and enum_names.get(f.enum) != "enum":
+                raise CatalogueError(f"message {name} field {f.name}: no enum {f.enum!r}")
+            if f.flags is not None and enum_names.get(f.flags) != "flags":
+                raise CatalogueError(f"message {name} field {f.name}: no flags {f.flags!r}")
+        if len({f.name for f in fields}) != len(fields):
+            raise CatalogueError(f"message {name}: duplicate field names")
+        spec = MessageSpec(name, int(mraw["id"]), Direction(mraw["direction"]),
+                           str(mraw.get("doc", "")), fields)
+        if not 0 <= spec.id <= 0xFF:
+            raise CatalogueError(f"message {name}: id must fit a byte")
+        if spec.payload_size > max_payload:
+            raise CatalogueError(f"message {name}: payload {spec.payload_size} > {max_payload}")
+        messages.append(spec)
+    ids = [m.id for m in messages]
+    if len(set(ids)) != len(ids):
+        raise CatalogueError("duplicate message ids")
+    if len({m.name for m in messages}) != len(messages):
+        raise CatalogueError("duplicate message names")
+    msgs = tuple(messages)
+    ens = tuple(enums)
+    major = int(proto["version_major"])
+    magic = int(proto["magic"])
+    crc_name = str(proto["crc"])
+    return Catalogue(
+        name=str(proto["name"]), version_major=major, version_minor=int(proto["version_minor"]),
+        magic=magic, max_payload_size=max_payload, crc_name=crc_name,
+        crc_check=int(proto["crc_check"]), messages=msgs, enums=ens,
+        schema_hash=schema_hash_of(canonical_form(msgs, ens, major, magic, crc_name)),
+    )

@@ -1,0 +1,205 @@
+"""Framing: frame encoder, CRC, and the streaming decoder with resynchronisation.
+
+Frame layout (little-endian), see PROTOCOL.md:
+
+    magic 0xA5 | length N | seq | id | payload (N bytes) | CRC-16/MCRF4XX (2 bytes, LE)
+
+The CRC covers magic, length, seq, id and payload. The decoder takes bytes in any chunking and
+never raises on input; after a false frame start it rescans from the byte after that start.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+
+import crcmod.predefined
+
+from protocol.base import Message
+from protocol.messages import (
+    CRC_NAME,
+    CRC_SIZE,
+    FRAME_OVERHEAD,
+    HEADER_SIZE,
+    MAGIC,
+    MAX_PAYLOAD_SIZE,
+    MESSAGES_BY_ID,
+)
+
+#: CRC-16/MCRF4XX from crcmod's catalogue (poly 0x1021 reflected, init 0xFFFF, no final xor).
+crc16: Callable[[bytes | bytearray | memoryview], int] = crcmod.predefined.mkPredefinedCrcFun(
+    CRC_NAME
+)
+
+MAX_FRAME_SIZE = MAX_PAYLOAD_SIZE + FRAME_OVERHEAD
+_MAGIC_BYTE = bytes((MAGIC,))
+
+_Entry = tuple[int, type[Message], Callable[[bytearray, int], tuple[int, ...]], int]
+#: per message id (0..255): (payload size, class, unpack_from, frame size), None if unknown
+_BY_ID_TABLE: list[_Entry | None] = [None] * 256
+for _cls in MESSAGES_BY_ID.values():
+    _BY_ID_TABLE[_cls.MSG_ID] = (_cls.PAYLOAD_SIZE, _cls, _cls.STRUCT.unpack_from,
+                                 _cls.PAYLOAD_SIZE + FRAME_OVERHEAD)
+assert HEADER_SIZE == 4 and CRC_SIZE == 2  # the decoder's loop has these inlined
+
+
+def encode_frame(msg: Message, seq: int, *, check: bool = True) -> bytes:
+    """One whole frame for `msg` with sequence number `seq` (mod 256).
+
+    With `check` (the default) a field outside its catalogue range raises FieldRangeError naming
+    the field; `check=False` is for conformance tests that must send out-of-range values.
+    """
+    cls = type(msg)
+    if check:
+        for index, lo, hi in cls.NARROW_RANGES:
+            value = msg[index]
+            if value < lo or value > hi:
+                msg.validate()
+    try:
+        body = cls.FRAME_STRUCT.pack(MAGIC, cls.PAYLOAD_SIZE, seq & 0xFF, cls.MSG_ID, *msg)
+    except struct.error:
+        msg.validate()  # names the field outside its wire type's range
+        raise
+    return body + crc16(body).to_bytes(2, "little")
+
+
+class FrameEncoder:
+    """Encodes frames with this sender's own sequence counter (one per direction of a link)."""
+
+    __slots__ = ("seq",)
+
+    def __init__(self, first_seq: int = 0) -> None:
+        self.seq = first_seq & 0xFF
+
+    def encode(self, msg: Message, *, check: bool = True) -> bytes:
+        """The frame for `msg`; the counter advances only when encoding succeeds."""
+        frame = encode_frame(msg, self.seq, check=check)
+        self.seq = (self.seq + 1) & 0xFF
+        return frame
+
+    def next_seq(self) -> int:
+        """The sequence number the next frame will carry."""
+        return self.seq
+
+
+@dataclass
+class DecoderStats:
+    """What the decoder saw. Every rejected frame start is counted under exactly one reason."""
+
+    bytes_in: int = 0
+    frames_ok: int = 0
+    #: bytes skipped while hunting for a frame start (garbage, or bytes of rejected frames)
+    garbage_bytes: int = 0
+    bad_crc: int = 0
+    #: a known id with a length that is not its catalogue length (and not oversize)
+    bad_length: int = 0
+    unknown_id: int = 0
+    #: a length byte above MAX_PAYLOAD_SIZE
+    oversize: int = 0
+    #: number of times the sequence number jumped, and the frames those jumps imply were lost
+    sequence_gaps: int = 0
+    frames_lost: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return self.bad_crc + self.bad_length + self.unknown_id + self.oversize
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class StreamDecoder:
+    """Bytes in, `(seq, message)` pairs out, in any chunking; never raises on input.
+
+    Checks, in order, at every magic byte: length <= MAX_PAYLOAD_SIZE (else `oversize`), id in
+    the catalogue (else `unknown_id`), length equal to that id's payload size (else
+    `bad_length`), then, once the whole frame is in, the CRC (else `bad_crc`). Any rejection
+    resumes the scan at the byte after the rejected magic byte, so a real frame hidden inside a
+    false one is still found. Buffered bytes never exceed one maximum frame.
+    """
+
+    __slots__ = ("_buf", "_expected_seq", "stats")
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._expected_seq: int | None = None
+        self.stats = DecoderStats()
+
+    def reset(self) -> None:
+        """Forgets buffered bytes and the sequence history (e.g. after a reconnect)."""
+        self._buf.clear()
+        self._expected_seq = None
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[tuple[int, Message]]:
+        """Consumes `data`; returns the complete valid frames found, oldest first."""
+        stats = self.stats
+        stats.bytes_in += len(data)
+        buf = self._buf
+        buf += data
+        n = len(buf)
+        out: list[tuple[int, Message]] = []
+        append = out.append
+        table = _BY_ID_TABLE
+        find = buf.find
+        crc = crc16
+        tnew = tuple.__new__
+        expected = self._expected_seq
+        magic = MAGIC
+        max_payload = MAX_PAYLOAD_SIZE
+        ok = garbage = bad_crc = bad_length = unknown_id = oversize = gaps = lost = 0
+        i = 0
+        while True:
+            if i < n and buf[i] == magic:
+                j = i
+            else:
+                j = find(_MAGIC_BYTE, i)
+                if j < 0:
+                    garbage += n - i
+                    i = n
+                    break
+                garbage += j - i
+            if n - j < 4:  # HEADER_SIZE
+                i = j
+                break
+            length = buf[j + 1]
+            entry = table[buf[j + 3]]
+            if entry is not None and length == entry[0]:
+                end = j + entry[3]
+                if end > n:
+                    i = j
+                    break
+                # a reflected CRC with no final xor leaves a zero residue over data + its CRC
+                if crc(buf[j:end]):
+                    bad_crc += 1
+                else:
+                    seq = buf[j + 2]
+                    if seq != expected and expected is not None:
+                        gaps += 1
+                        lost += (seq - expected) & 0xFF
+                    expected = (seq + 1) & 0xFF
+                    ok += 1
+                    append((seq, tnew(entry[1], entry[2](buf, j + 4))))
+                    i = end
+                    continue
+            elif length > max_payload:
+                oversize += 1
+            elif entry is None:
+                unknown_id += 1
+            else:
+                bad_length += 1
+            garbage += 1
+            i = j + 1
+        if i:
+            del buf[:i]
+        self._expected_seq = expected
+        stats.frames_ok += ok
+        stats.garbage_bytes += garbage
+        if bad_crc or bad_length or unknown_id or oversize or gaps:
+            stats.bad_crc += bad_crc
+            stats.bad_length += bad_length
+            stats.unknown_id += unknown_id
+            stats.oversize += oversize
+            stats.sequence_gaps += gaps
+            stats.frames_lost += lost
+        return out
