@@ -1,17 +1,17 @@
 """Fixed-point arithmetic of the firmware, bit-exact with CMSIS-DSP.
 
-Integers only. Every Q15/Q31 function here is the scalar kernel of the
+Integers only. Every Q15 and Q31 function here is the scalar kernel of the
 CMSIS-DSP function of the same name (``add_q15`` is one element of
 ``arm_add_q15``), written from the portable C path of CMSIS-DSP 1.x, which is
-also what the Cortex-M4/M7 DSP-extension path computes. The reference the
-tests hold it to is the ``cmsisdsp`` package (1.10.x).
+also what the Cortex-M4 and M7 DSP-extension path computes. The reference the
+tests hold it to is the ``cmsisdsp`` package (release 1 point 10).
 
 Conventions:
 
 * Arguments are assumed to be in range for their C type (a Q15 argument is an
   int in [-32768, 32767]); nothing is checked, as in C.
 * ``>>`` on a Python int is an arithmetic shift (floor), which is what
-  ``>>`` on a negative ``int32_t`` does with GCC/Clang/armcc on ARM.
+  ``>>`` on a negative ``int32_t`` does with GCC, Clang and armcc on ARM.
 * Where CMSIS would invoke undefined behaviour (shift counts >= the type
   width), the valid range of each argument is written in its docstring.
 """
@@ -134,7 +134,7 @@ def rem_trunc(a: int, b: int) -> int:
 def shift_right_round(x: int, n: int) -> int:
     """``(x + (1 << (n-1))) >> n``: arithmetic shift rounding half up; n == 0 returns x.
 
-    Ties go toward +inf (-3 >> 1 rounds -1.5 to -1). Exact, no intermediate overflow.
+    Ties go toward +inf (rounding -3 >> 1 gives -1, not -2). Exact, no intermediate overflow.
     """
     if n == 0:
         return x
@@ -172,7 +172,7 @@ def sub_q15(a: int, b: int) -> int:
 def mult_q15(a: int, b: int) -> int:
     """``arm_mult_q15``: ``__SSAT((a*b) >> 15, 16)``.
 
-    No rounding: the shift floors (toward -inf). Only -1.0 * -1.0 saturates.
+    No rounding: the shift floors (toward -inf). Only (-1) * (-1) in Q15 saturates.
     """
     p = (a * b) >> 15
     if p > Q15_MAX:
@@ -286,8 +286,8 @@ def sub_q31(a: int, b: int) -> int:
 def mult_q31(a: int, b: int) -> int:
     """``arm_mult_q31``: ``__SSAT(((q63_t)a*b) >> 32, 31) << 1``.
 
-    The LSB is always 0 (the result is floor(a*b / 2**32) * 2), and
-    -1.0 * -1.0 gives 0x7FFFFFFE, not 0x7FFFFFFF.
+    The LSB is always 0 (the result is floor(a*b * 2**-32) * 2), and
+    (-1) * (-1) in Q31 gives 0x7FFFFFFE, not 0x7FFFFFFF.
     """
     p = (a * b) >> 32
     if p > _Q30_MAX:  # only a == b == -2**31 reaches 2**30
@@ -367,7 +367,7 @@ def clip_q31(x: int, low: int, high: int) -> int:
 def dot_prod_q31(a: list[int], b: list[int]) -> int:
     """``arm_dot_prod_q31``: sum of (a[i]*b[i]) >> 14 in a q63 (16.48) accumulator.
 
-    Each product is floored to 2.48 before it is added; the sum wraps in int64.
+    Each product is floored to Q2.48 before it is added; the sum wraps in int64.
     """
     acc = 0
     for x, y in zip(a, b, strict=True):

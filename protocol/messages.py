@@ -646,7 +646,7 @@ class TorqueSetpoint(Message):
 
 
 class VelocityCommand(Message):
-    """Direct motor velocities (the paper's baselines, eq. 20 and 21). Allowed in VELOCITY mode; feeds the watchdog. The board applies velocity and slew limits and the slack floor. (id 0x42)."""
+    """Direct motor velocities (the paper's baselines, eq. 20 and 21). Allowed in VELOCITY mode; feeds the watchdog. The board applies the velocity and slew limits and never winds in above the tension ceiling; no slack floor (the baselines are torque-blind). (id 0x42)."""
 
     __slots__ = ()
     MSG_ID: ClassVar[int] = 0x42

@@ -1,0 +1,512 @@
+"""The tendon board's firmware: protocol dispatch, mode machine, watchdog, the inner torque loop.
+
+Integer-only, as it would be flashed: every quantity is a raw catalogue unit (torque in
+a tenth of a mN*m, motor angle in mrad, velocity in mrad per s, time in us). `tick()` runs
+once per control period (1 kHz by default) from the board's timer interrupt, in this order:
+
+1. read the host's bytes and dispatch complete frames;
+2. read the sensors; calibrate the torques (offset and Q16 gain per channel);
+3. detect faults (stuck or railed sensors, stalled motors, over-tension, the fault line);
+4. the host watchdog;
+5. the mode's control law: the inner torque P loop of eq. 25 on the host's T_d, the INIT
+   regulation to the pretension floor, the HOLD floor keeping, or the host's direct motor
+   velocities (baselines, eq. 20 and 21);
+6. the limits: tension floor and ceiling on setpoints, velocity limit, slew limit, and no
+   winding in above the ceiling;
+7. motor commands; telemetry every ceil(tick_rate over telemetry_rate)-th tick;
+8. the tick's own duration and the missed-tick flag.
+"""
+
+from __future__ import annotations
+
+from firmware_py import config as c
+from firmware_py.config import FirmwareConfig
+from firmware_py.fixedpoint import div_trunc, mul_shift_round_sat16, sat_q15, wrap_i32
+from firmware_py.hal import Hal
+from firmware_py.modes import (
+    BOOT,
+    ESTOP,
+    FAULT,
+    HOLD,
+    IDLE,
+    INIT,
+    PARAMETER_MODES,
+    TORQUE,
+    TORQUE_SETPOINT_MODES,
+    VELOCITY,
+    VELOCITY_COMMAND_MODES,
+    WATCHDOG_MODES,
+    transition_allowed,
+)
+from protocol import messages as m
+from protocol.base import Message
+from protocol.catalogue import Direction
+from protocol.framing import FrameEncoder, StreamDecoder
+
+U32 = 0xFFFF_FFFF
+RESET_MAGIC = 0x52535421
+S = m.StatusFlag
+F = m.FaultFlag
+E = m.Error
+
+_TORQUE_SENSOR_FLAGS = (F.TORQUE_SENSOR_T1, F.TORQUE_SENSOR_T2, F.TORQUE_SENSOR_T3,
+                        F.TORQUE_SENSOR_T4)
+_SLACK_FLAGS = (int(S.SLACK_T1), int(S.SLACK_T2), int(S.SLACK_T3), int(S.SLACK_T4))
+
+
+def _sat_u16(x: int) -> int:
+    return 0xFFFF if x > 0xFFFF else (0 if x < 0 else x)
+
+
+class Firmware:
+    """One boot of the board's firmware. A reset makes a new instance (as a reboot would)."""
+
+    def __init__(self, hal: Hal, config: FirmwareConfig | None = None) -> None:
+        self.hal = hal
+        self.config = cfg = config or FirmwareConfig()
+        self.period_us = div_trunc(1_000_000, cfg.tick_rate_hz)
+        self.decoder = StreamDecoder()
+        self.encoder = FrameEncoder()
+        self.mode = BOOT
+        self.reset_cause = hal.reset_cause()
+        self.session_open = False
+        # parameters in force (raw catalogue units)
+        d = cfg.defaults
+        self.inner_gain = d["inner_gain"]
+        self.torque_ceiling = d["torque_ceiling"]
+        self.pretension_floor = d["pretension_floor"]
+        self.velocity_limit = d["velocity_limit"]
+        self.slew_limit = d["slew_limit"]
+        self.telemetry_rate_hz = d["telemetry_rate_hz"]
+        self.watchdog_timeout_ms = d["watchdog_timeout_ms"]
+        self.telemetry_divider = 1
+        self.slew_per_tick = 1
+        self._derive_parameters()
+        # setpoints and outputs
+        self.torque_setpoint = [self.pretension_floor] * 4
+        self.velocity_command = [0] * 4
+        self.motor_command = [0] * 4
+        # sensors (calibrated)
+        self.torque = [0] * 4
+        self.position_mrad = [0] * 4
+        self.velocity_mrad_s = [0] * 4
+        self.imu_ee = [0] * 6
+        self.imu_base = [0] * 6
+        self._encoder_zero = list(hal.read_encoders())
+        self._position_at_telemetry = [0] * 4
+        # status bits that are events since the last telemetry
+        self._events = 0
+        self.fault_flags = 0
+        # watchdog and host command bookkeeping
+        self._last_feed_us = hal.now_us()
+        self.watchdog_expired = False
+        self.last_command_seq = 0
+        self._last_command_us = self._last_feed_us
+        self._telemetry_sent_us = [0] * 256
+        self._telemetry_pending = [False] * 256
+        self.round_trip_us = 0
+        self.last_telemetry_seq: int | None = None
+        #: True from sending a TELEMETRY frame until a command names it (lockstep waits on it)
+        self.reply_pending = False
+        # tick bookkeeping
+        self.tick_count = 0
+        self.missed_ticks = 0
+        self._max_tick_us = 0
+        self.last_tick_duration_us = 0
+        self._last_start_us: int | None = None
+        # fault detection state
+        self._adc_last = [-1] * 4
+        self._adc_same = [0] * 4
+        self._adc_rail = [0] * 4
+        self._imu_last: list[list[int]] = [[], []]
+        self._imu_same = [0, 0]
+        self._enc_last = list(self._encoder_zero)
+        self._enc_still = [0] * 4
+
+    # ------------------------------------------------------------------------------------------
+    # parameters
+    # ------------------------------------------------------------------------------------------
+
+    def _derive_parameters(self) -> None:
+        rate = self.config.tick_rate_hz
+        self.telemetry_divider = max(1, div_trunc(rate + self.telemetry_rate_hz - 1,
+                                                  self.telemetry_rate_hz))
+        # 0.1 rad/s^2 -> mrad/s per tick
+        self.slew_per_tick = max(1, div_trunc(self.slew_limit * 100, rate))
+
+    def parameters_message(self) -> m.Parameters:
+        return m.Parameters(
+            inner_gain=self.inner_gain, torque_ceiling=self.torque_ceiling,
+            pretension_floor=self.pretension_floor, velocity_limit=self.velocity_limit,
+            slew_limit=self.slew_limit, telemetry_rate_hz=self.telemetry_rate_hz,
+            watchdog_timeout_ms=self.watchdog_timeout_ms)
+
+    def board_info_message(self) -> m.BoardInfo:
+        cfg = self.config
+        return m.BoardInfo(
+            protocol_major=m.PROTOCOL_VERSION_MAJOR, protocol_minor=m.PROTOCOL_VERSION_MINOR,
+            schema_hash=m.SCHEMA_HASH, firmware_version=cfg.firmware_version,
+            board_id=self.hal.board_uid() & U32,
+            capabilities=cfg.capabilities | cfg.extra_capabilities,
+            tick_rate_hz=cfg.tick_rate_hz, telemetry_rate_hz=self.telemetry_rate_hz,
+            watchdog_timeout_ms=self.watchdog_timeout_ms, reset_cause=self.reset_cause)
+
+    # ------------------------------------------------------------------------------------------
+    # output
+    # ------------------------------------------------------------------------------------------
+
+    def _send(self, msg: Message) -> int:
+        """Queues one frame; returns its sequence number. A full TX queue drops it (counted)."""
+        seq = self.encoder.seq
+        if not self.hal.uart_write(self.encoder.encode(msg)):
+            self._events |= S.TX_OVERFLOW
+        return seq
+
+    def _nack(self, msg_id: int, seq: int, error: int, detail: int = 0) -> None:
+        self._send(m.Nack(command_id=msg_id, command_seq=seq, error=error, detail=detail & 0xFFFF))
+
+    def _raise_fault(self, flag: int, code: int, detail: int, now: int) -> None:
+        """Latches a fault bit; on its rising edge sends FAULT_EVENT and enters FAULT."""
+        if self.fault_flags & flag:
+            return
+        self.fault_flags |= flag
+        before = self.mode
+        if code == m.FaultCode.ESTOP_LINE:
+            self.mode = ESTOP
+            self.hal.set_motors_enabled(False)
+        elif self.mode != ESTOP:
+            self.mode = FAULT
+        self._send(m.FaultEvent(board_time_us=now, fault_code=code, mode_before=before,
+                                mode_after=self.mode, detail=detail))
+
+    # ------------------------------------------------------------------------------------------
+    # input
+    # ------------------------------------------------------------------------------------------
+
+    def _note_reply(self, telemetry_seq: int, now: int) -> None:
+        if self._telemetry_pending[telemetry_seq]:
+            self._telemetry_pending[telemetry_seq] = False
+            self.round_trip_us = (now - self._telemetry_sent_us[telemetry_seq]) & U32
+            if telemetry_seq == self.last_telemetry_seq:
+                self.reply_pending = False
+
+    def _feed_watchdog(self, seq: int, now: int) -> None:
+        self._last_feed_us = now
+        self.last_command_seq = seq
+        self._last_command_us = now
+
+    def _dispatch(self, seq: int, msg: Message, now: int) -> None:
+        mid = msg.MSG_ID
+        if msg.DIRECTION is Direction.BOARD_TO_HOST:
+            self._nack(mid, seq, E.WRONG_DIRECTION)
+            return
+        if isinstance(msg, m.Ping):
+            self._send(m.Pong(token=msg.token, board_time_us=now))
+            return
+        err = msg.out_of_range()
+        if err is not None:
+            self._nack(mid, seq, E.OUT_OF_RANGE, err.field_index)
+            return
+        if isinstance(msg, m.Hello):
+            self._handle_hello(seq, msg, now)
+            return
+        if not self.session_open:
+            self._nack(mid, seq, E.NO_SESSION)
+            return
+        if isinstance(msg, m.TorqueSetpoint):
+            if self.mode not in TORQUE_SETPOINT_MODES:
+                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+                return
+            self.torque_setpoint = list(msg.tendon_torque)
+            self._feed_watchdog(seq, now)
+            self._note_reply(msg.telemetry_seq, now)
+        elif isinstance(msg, m.VelocityCommand):
+            if self.mode not in VELOCITY_COMMAND_MODES:
+                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+                return
+            self.velocity_command = list(msg.motor_velocity)
+            self._feed_watchdog(seq, now)
+            self._note_reply(msg.telemetry_seq, now)
+        elif isinstance(msg, m.Heartbeat):
+            self._feed_watchdog(seq, now)
+            self._note_reply(msg.telemetry_seq, now)
+        elif isinstance(msg, m.SetMode):
+            self._handle_set_mode(seq, msg.mode, now)
+        elif isinstance(msg, m.SetParameters):
+            self._handle_set_parameters(seq, msg, now)
+        elif isinstance(msg, m.Reset):
+            if msg.magic != RESET_MAGIC:
+                self._nack(mid, seq, E.BAD_MAGIC)
+                return
+            self._send(m.Ack(command_id=mid, command_seq=seq))
+            self.hal.request_reset()
+
+    def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
+        mine = (m.PROTOCOL_VERSION_MAJOR << 8) | m.PROTOCOL_VERSION_MINOR
+        if msg.protocol_major != m.PROTOCOL_VERSION_MAJOR:
+            self._nack(msg.MSG_ID, seq, E.VERSION_MISMATCH, mine)
+            self._send(self.board_info_message())
+            return
+        if msg.schema_hash != m.SCHEMA_HASH:
+            self._nack(msg.MSG_ID, seq, E.SCHEMA_MISMATCH, mine)
+            self._send(self.board_info_message())
+            return
+        self.session_open = True
+        self._feed_watchdog(seq, now)
+        self._send(self.board_info_message())
+        self._send(self.parameters_message())
+        self._send(m.Ack(command_id=msg.MSG_ID, command_seq=seq))
+
+    def _handle_set_mode(self, seq: int, requested: int, now: int) -> None:
+        mid = m.SetMode.MSG_ID
+        if not transition_allowed(self.mode, requested):
+            self._nack(mid, seq, E.INVALID_TRANSITION, self.mode)
+            return
+        self._feed_watchdog(seq, now)
+        if requested != self.mode:
+            if self.mode in (FAULT, ESTOP) and requested == IDLE:
+                self.fault_flags = 0
+                self._reset_fault_detection()
+                self.hal.set_motors_enabled(True)
+            if requested == TORQUE:
+                # bumpless: hold the tensions there are until the host's first setpoint
+                lo, hi = self.pretension_floor, self.torque_ceiling
+                self.torque_setpoint = [lo if t < lo else (hi if t > hi else t)
+                                        for t in self.torque]
+            elif requested == VELOCITY:
+                self.velocity_command = [0] * 4
+            elif requested == ESTOP:
+                self.hal.set_motors_enabled(False)
+            self.mode = requested
+        if requested != HOLD:
+            self.watchdog_expired = False
+        self._send(m.Ack(command_id=mid, command_seq=seq))
+
+    def _handle_set_parameters(self, seq: int, msg: m.SetParameters, now: int) -> None:
+        mid = msg.MSG_ID
+        if self.mode not in PARAMETER_MODES:
+            self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+            return
+        if msg.pretension_floor > msg.torque_ceiling:
+            self._nack(mid, seq, E.OUT_OF_RANGE, m.SetParameters.FIELD_NAMES.index(
+                "pretension_floor"))
+            return
+        if msg.telemetry_rate_hz > self.config.tick_rate_hz:
+            self._nack(mid, seq, E.OUT_OF_RANGE, m.SetParameters.FIELD_NAMES.index(
+                "telemetry_rate_hz"))
+            return
+        self.inner_gain = msg.inner_gain
+        self.torque_ceiling = msg.torque_ceiling
+        self.pretension_floor = msg.pretension_floor
+        self.velocity_limit = msg.velocity_limit
+        self.slew_limit = msg.slew_limit
+        self.telemetry_rate_hz = msg.telemetry_rate_hz
+        self.watchdog_timeout_ms = msg.watchdog_timeout_ms
+        self._derive_parameters()
+        self._feed_watchdog(seq, now)
+        self._send(m.Ack(command_id=mid, command_seq=seq))
+        self._send(self.parameters_message())
+
+    # ------------------------------------------------------------------------------------------
+    # fault detection
+    # ------------------------------------------------------------------------------------------
+
+    def _reset_fault_detection(self) -> None:
+        self._adc_same = [0] * 4
+        self._adc_rail = [0] * 4
+        self._imu_same = [0, 0]
+        self._enc_still = [0] * 4
+
+    def _detect_faults(self, adc: list[int], enc: list[int], now: int) -> None:
+        same = self._adc_same
+        rail = self._adc_rail
+        last = self._adc_last
+        for i in range(4):
+            a = adc[i]
+            same[i] = same[i] + 1 if a == last[i] else 0
+            rail[i] = rail[i] + 1 if (a <= 0 or a >= 4095) else 0
+            last[i] = a
+            if same[i] >= c.SENSOR_STUCK_TICKS or rail[i] >= 10:
+                self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
+            if self.torque[i] > self.torque_ceiling + c.OVER_TENSION_MARGIN:
+                self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
+        for k, (sample, flag, code) in enumerate(
+                ((self.imu_ee, F.IMU_EE, m.FaultCode.IMU_EE),
+                 (self.imu_base, F.IMU_BASE, m.FaultCode.IMU_BASE))):
+            if sample == self._imu_last[k]:
+                self._imu_same[k] += 1
+                if self._imu_same[k] >= c.SENSOR_STUCK_TICKS:
+                    self._raise_fault(flag, code, 0, now)
+            else:
+                self._imu_same[k] = 0
+                self._imu_last[k] = sample
+        still = self._enc_still
+        enc_last = self._enc_last
+        cmd = self.motor_command
+        for i in range(4):
+            if enc[i] == enc_last[i] and (cmd[i] >= c.STALL_MIN_COMMAND
+                                          or cmd[i] <= -c.STALL_MIN_COMMAND):
+                still[i] += 1
+                if still[i] >= c.STALL_TICKS:
+                    self._raise_fault(F.MOTOR_STALL, m.FaultCode.MOTOR_STALL, i, now)
+            else:
+                still[i] = 0
+            enc_last[i] = enc[i]
+        if self.hal.fault_line():
+            self._raise_fault(F.ESTOP_LINE, m.FaultCode.ESTOP_LINE, 0, now)
+
+    # ------------------------------------------------------------------------------------------
+    # the tick
+    # ------------------------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """One control period (see the module docstring for the order)."""
+        hal = self.hal
+        t0 = hal.tick_timer_us()
+        now = hal.now_us()
+        period = self.period_us
+        if self._last_start_us is not None:
+            gap = (now - self._last_start_us) & U32
+            if gap >= 2 * period:  # started late: the ticks in between never ran
+                self.missed_ticks += div_trunc(gap, period) - 1
+                self._events |= S.MISSED_TICK
+        self._last_start_us = now
+        self.tick_count += 1
+
+        # 1. host input
+        data = hal.uart_read()
+        if data:
+            for seq, msg in self.decoder.feed(data):
+                self._dispatch(seq, msg, now)
+
+        # 2. sensors and calibration: torque = (adc - offset) * gain_q16, rounded, saturated
+        adc = hal.read_torque_adc()
+        enc = hal.read_encoders()
+        self.imu_ee = hal.read_imu_ee()
+        self.imu_base = hal.read_imu_base()
+        cfg = self.config
+        off = cfg.torque_offset_counts
+        gain = cfg.torque_gain_q16
+        torque = self.torque = [
+            sat_q15(((adc[i] - off[i]) * gain[i] + 0x8000) >> 16) for i in range(4)]
+        zero = self._encoder_zero
+        mrad_q16 = cfg.encoder_mrad_per_count_q16
+        self.position_mrad = [
+            (wrap_i32(enc[i] - zero[i]) * mrad_q16 + 0x8000) >> 16 for i in range(4)]
+
+        # 3. faults; 4. boot and watchdog
+        self._detect_faults(adc, enc, now)
+        mode = self.mode
+        if mode == BOOT and self.tick_count >= c.BOOT_TICKS:
+            self.mode = mode = IDLE
+            self._send(self.board_info_message())
+        if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 > \
+                self.watchdog_timeout_ms * 1000:
+            self.watchdog_expired = True
+            self.mode = HOLD
+            self._send(m.FaultEvent(board_time_us=now, fault_code=m.FaultCode.WATCHDOG,
+                                    mode_before=mode, mode_after=HOLD,
+                                    detail=(now - self._last_feed_us) & 0x7FFF_FFFF))
+            mode = HOLD
+
+        # 5. the mode's control law -> desired motor velocities (mrad/s)
+        floor = self.pretension_floor
+        ceiling = self.torque_ceiling
+        k = self.inner_gain
+        if mode == TORQUE:
+            desired = []
+            for i in range(4):
+                target = self.torque_setpoint[i]
+                if target < floor:
+                    target = floor
+                    self._events |= S.TORQUE_CLAMPED
+                elif target > ceiling:
+                    target = ceiling
+                    self._events |= S.TORQUE_CLAMPED
+                # eq. 24-25: v = k_t,p * (T_d - T), Q4.12 gain on raw counts
+                desired.append(mul_shift_round_sat16(k, sat_q15(target - torque[i]), 12))
+        elif mode == INIT:
+            desired = [mul_shift_round_sat16(k, sat_q15(floor - t), 12) for t in torque]
+        elif mode == HOLD:
+            # keep the floor; never wind out
+            desired = [max(0, mul_shift_round_sat16(k, sat_q15(floor - t), 12)) for t in torque]
+        elif mode == VELOCITY:
+            desired = list(self.velocity_command)
+        else:  # BOOT, IDLE, FAULT, ESTOP: stopped
+            desired = [0, 0, 0, 0]
+
+        # 6. limits
+        out = self.motor_command
+        if mode in (TORQUE, INIT, HOLD, VELOCITY):
+            vlim = self.velocity_limit
+            slew = self.slew_per_tick
+            for i in range(4):
+                v = desired[i]
+                if v > vlim:
+                    v = vlim
+                    self._events |= S.VELOCITY_SATURATED
+                elif v < -vlim:
+                    v = -vlim
+                    self._events |= S.VELOCITY_SATURATED
+                if v > 0 and torque[i] >= ceiling:
+                    v = 0  # never wind in above the tension ceiling
+                    self._events |= S.TORQUE_CLAMPED
+                prev = out[i]
+                if v > prev + slew:
+                    v = prev + slew
+                    self._events |= S.VELOCITY_SATURATED
+                elif v < prev - slew:
+                    v = prev - slew
+                    self._events |= S.VELOCITY_SATURATED
+                out[i] = v
+        else:
+            out[0] = out[1] = out[2] = out[3] = 0
+
+        # 7. motor commands and telemetry
+        hal.set_motor_velocity(out)
+        if self.tick_count % self.telemetry_divider == 0 and mode != BOOT:
+            self._send_telemetry(now)
+
+        # 8. the tick's own duration
+        duration = (hal.tick_timer_us() - t0) & U32
+        self.last_tick_duration_us = duration
+        if duration > self._max_tick_us:
+            self._max_tick_us = duration
+        if duration > period:
+            self.missed_ticks += 1
+            self._events |= S.MISSED_TICK
+
+    def _send_telemetry(self, now: int) -> None:
+        pos = self.position_mrad
+        prev = self._position_at_telemetry
+        scale = self.config.tick_rate_hz
+        div = self.telemetry_divider
+        self.velocity_mrad_s = [sat_q15(div_trunc((pos[i] - prev[i]) * scale, div))
+                                for i in range(4)]
+        self._position_at_telemetry = pos
+        torque = self.torque
+        status = self._events
+        for i in range(4):
+            if torque[i] < c.SLACK_THRESHOLD:
+                status |= _SLACK_FLAGS[i]
+        if self.watchdog_expired:
+            status |= S.WATCHDOG_EXPIRED
+        if self.session_open:
+            status |= S.SESSION_OPEN
+        if self.config.extra_capabilities & m.CapabilitiesFlag.LOCKSTEP:
+            status |= S.LOCKSTEP
+        self._events = 0
+        ee = self.imu_ee
+        base = self.imu_base
+        msg = m.Telemetry.from_values((
+            now & U32, *torque, *[sat_q15(p) for p in pos], *self.velocity_mrad_s,
+            *ee, *base, self.mode, status & 0xFFFF, self.fault_flags & 0xFFFF,
+            self.last_command_seq, _sat_u16((now - self._last_command_us) & U32),
+            _sat_u16(self.round_trip_us), _sat_u16(self._max_tick_us),
+            self.missed_ticks & 0xFFFF))
+        self._max_tick_us = 0
+        seq = self._send(msg)
+        self._telemetry_sent_us[seq] = now
+        self._telemetry_pending[seq] = True
+        self.last_telemetry_seq = seq
+        self.reply_pending = True
