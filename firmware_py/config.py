@@ -30,9 +30,9 @@ class FirmwareConfig:
 
     tick_rate_hz: int = 1000
     #: ADC counts at zero torque, per channel
-    torque_offset_counts: tuple[int, int, int, int] = (205, 205, 205, 205)
-    #: torque in 0.1 mN*m per ADC count, Q16 (default: 0.5 N*m over counts 205..4095)
-    torque_gain_q16: tuple[int, int, int, int] = (84237, 84237, 84237, 84237)
+    torque_offset_counts: tuple[int, int, int, int] = (200, 200, 200, 200)
+    #: torque in 0.1 mN*m per ADC count, Q16 (default: 8000 counts per N*m, 1.25 units a count)
+    torque_gain_q16: tuple[int, int, int, int] = (81920, 81920, 81920, 81920)
     #: motor angle in mrad per encoder count, Q16 (default 4096 counts/rev: 2*pi*1000/4096)
     encoder_mrad_per_count_q16: int = 100531
     capabilities: int = 0b1111       # TORQUE_SENSING | VELOCITY_MODE | EE_IMU | BASE_IMU

@@ -359,6 +359,15 @@ class Firmware:
     # the tick
     # ------------------------------------------------------------------------------------------
 
+    def service_uart(self, now: int | None = None) -> None:
+        """Dispatches the complete frames received so far (also callable between ticks, as
+        the UART's idle-line interrupt would)."""
+        data = self.hal.uart_read()
+        if data:
+            t = self.hal.now_us() if now is None else now
+            for seq, msg in self.decoder.feed(data):
+                self._dispatch(seq, msg, t)
+
     def tick(self) -> None:
         """One control period (see the module docstring for the order)."""
         hal = self.hal
@@ -374,10 +383,7 @@ class Firmware:
         self.tick_count += 1
 
         # 1. host input
-        data = hal.uart_read()
-        if data:
-            for seq, msg in self.decoder.feed(data):
-                self._dispatch(seq, msg, now)
+        self.service_uart(now)
 
         # 2. sensors and calibration: torque = (adc - offset) * gain_q16, rounded, saturated
         adc = hal.read_torque_adc()

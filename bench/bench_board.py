@@ -1,0 +1,79 @@
+"""Emulated-board benchmark: firmware tick cost and the simulator's real-time factor.
+
+    make bench            (or: .venv/bin/python bench/bench_board.py)
+
+Measured in this run: the firmware tick alone (against the plant's sensors), the plant step
+alone, and a lockstep run of the whole board (firmware + plant + protocol) at the default
+rates (1 kHz tick, 250 Hz telemetry) with a host answering every telemetry frame in-process,
+as the lockstep clock lets it. Target: real-time factor >= 20.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+from protocol import messages as m
+from protocol.framing import FrameEncoder, StreamDecoder
+from sim_board.board import EmulatedBoard
+
+SIM_SECONDS = 5.0
+
+
+def session(board: EmulatedBoard, enc: FrameEncoder) -> None:
+    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
+                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
+                                     schema_hash=m.SCHEMA_HASH)))
+    board.step(3)
+    board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.TORQUE)))
+    board.step(1)
+    board.take_tx()
+
+
+def main() -> None:
+    board = EmulatedBoard(seed=1, lockstep=True)
+    enc, dec = FrameEncoder(), StreamDecoder()
+    session(board, enc)
+    fw, plant = board.firmware, board.plant
+
+    n = 3000
+    samples = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        fw.tick()
+        samples.append(time.perf_counter_ns() - t0)
+        board.take_tx()
+    tick_us = statistics.median(samples) / 1000
+    tick_p99 = sorted(samples)[int(n * 0.99)] / 1000
+
+    samples = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        plant.step(board.dt_s, [0.2, 0.0, -0.2, 0.0])
+        samples.append(time.perf_counter_ns() - t0)
+    plant_us = statistics.median(samples) / 1000
+
+    board = EmulatedBoard(seed=1, lockstep=True)
+    enc, dec = FrameEncoder(), StreamDecoder()
+    session(board, enc)
+    ticks = round(SIM_SECONDS * board.tick_rate_hz)
+    t0 = time.perf_counter()
+    for _ in range(ticks):
+        board.step()
+        for seq, msg in dec.feed(board.take_tx()):
+            if isinstance(msg, m.Telemetry):
+                board.feed_rx(enc.encode(m.TorqueSetpoint(
+                    telemetry_seq=seq, tendon_torque=[900, 300, 300, 300])))
+    wall = time.perf_counter() - t0
+    rtf = SIM_SECONDS / wall
+
+    print("== emulated board (python bench/bench_board.py) ==")
+    print(f"firmware tick (median, p99):           {tick_us:7.1f} us, {tick_p99:7.1f} us "
+          f"(budget at 1 kHz: 1000 us)")
+    print(f"plant step at dt = 1 ms (median):      {plant_us:7.1f} us")
+    print(f"lockstep board, {SIM_SECONDS:.0f} s simulated:       {wall * 1e3:7.0f} ms wall, "
+          f"real-time factor {rtf:.1f} (target >= 20), {wall / ticks * 1e6:.1f} us per tick")
+
+
+if __name__ == "__main__":
+    main()

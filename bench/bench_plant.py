@@ -1,0 +1,128 @@
+"""Benchmark of the plant physics: cost per 1 ms tick and integrator accuracy.
+
+Run:  .venv/bin/python bench/bench_plant.py            (cost + 2 s accuracy check, ~40 s)
+      .venv/bin/python bench/bench_plant.py --quick    (cost + 1 s check at a coarser reference)
+
+Cost: mean wall time of ``step(0.001)`` plus one read of every sensor (torque ADC,
+encoders, both IMUs) per tick, in three scenarios. The emulated board must run at
+a real-time factor >= 20 at 1 kHz, i.e. <= 50 us per tick for firmware + protocol
++ plant; the script prints what the plant leaves for the rest.
+
+Accuracy: the plant at 1 ms against ``sim_board.reference.ReferenceArm`` (same model,
+no linearisation, exact geometry every evaluation, RK4 at a fine step) on a scripted
+motion with a 0.26 kg payload and the base pitched 0.5 rad.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sim_board.base_motion import BaseMotion  # noqa: E402
+from sim_board.plant import ArmPlant  # noqa: E402
+from sim_board.plant_params import load_plant_params  # noqa: E402
+from sim_board.reference import accuracy_check, scripted_command  # noqa: E402
+
+TICK_S = 0.001
+BUDGET_US = 1e6 * TICK_S / 20.0  # real-time factor 20
+
+
+def _cost(name: str, plant: ArmPlant, cmd_fn, base_fn, n: int, reads: bool) -> float:  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k * TICK_S
+        plant.step(TICK_S, cmd_fn(t), base_fn(k))
+        if reads:
+            plant.read_torque_adc()
+            plant.read_encoders()
+            plant.read_imu_ee()
+            plant.read_imu_base()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def bench_cost(n: int) -> None:
+    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    hover = BaseMotion.hover(seed=1)
+    hover_states = [hover.state(k * 0.01) for k in range(n // 10 + 2)]
+
+    def rest_cmd(t: float) -> list[float]:
+        return [0.0, 0.0, 0.0, 0.0]
+
+    def swing_cmd(t: float) -> list[float]:  # ~0.5 rad/s EE swing, the paper's Sec. V-C speed
+        s = 1.2 * math.sin(2 * math.pi * 0.25 * t)
+        return [s, 0.0, -s, 0.0]
+
+    def violent_cmd(t: float) -> list[float]:
+        return scripted_command(t % 2.0).tolist()
+
+    scenarios = [
+        ("rest, level, no base update", rest_cmd, lambda k: None),
+        ("swing 0.5 rad/s + hover sway (base every 10 ms)", swing_cmd,
+         lambda k: hover_states[k // 10] if k % 10 == 0 else None),
+        ("accuracy script (fast, payload swinging)", violent_cmd, lambda k: None),
+    ]
+    print(f"cost per 1 ms tick (mean over {n} ticks; budget for RTF 20: {BUDGET_US:.0f} us/tick)")
+    for name, cmd_fn, base_fn in scenarios:
+        plant = ArmPlant(params, seed=0)
+        _cost(name, plant, cmd_fn, base_fn, 200, True)  # warm-up
+        plant = ArmPlant(params, seed=0)
+        step_us = _cost(name, plant, cmd_fn, base_fn, n, False)
+        relin = plant.n_relinearizations
+        plant = ArmPlant(params, seed=0)
+        total_us = _cost(name, plant, cmd_fn, base_fn, n, True)
+        print(f"  {name}:")
+        print(f"    step only        {step_us:6.1f} us   ({relin / (n * TICK_S):5.1f} re-linearisations/s)")
+        print(f"    step + 4 reads   {total_us:6.1f} us   -> plant-only RTF {1e6 * TICK_S / total_us:5.0f},"
+              f" leaves {BUDGET_US - total_us:5.1f} us/tick for firmware + protocol")
+    plant = ArmPlant(params, seed=0)
+    t0 = time.perf_counter()
+    for _ in range(200):
+        plant._relinearize()
+    print(f"  one re-linearisation: {(time.perf_counter() - t0) / 200 * 1e6:.0f} us;"
+          f" truth(): ", end="")
+    t0 = time.perf_counter()
+    for _ in range(200):
+        plant.truth()
+    print(f"{(time.perf_counter() - t0) / 200 * 1e6:.0f} us (not meant for every tick)")
+
+
+def bench_accuracy(duration_s: float, ref_step_s: float) -> None:
+    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    print(f"\naccuracy: plant @ 1 ms vs RK4 reference @ {ref_step_s * 1e6:.0f} us,"
+          f" {duration_s:.1f} s scripted motion, 0.26 kg, base pitched 0.5 rad")
+    for label, over in [("defaults (theta 0.5, re-linearise at 0.02 rad)", {}),
+                        ("re-linearise at 0.005 rad", {"relinearize_threshold_rad": 0.005}),
+                        ("backward Euler (theta 1)", {"integrator_theta": 1.0})]:
+        t0 = time.perf_counter()
+        res = accuracy_check(params.replace(**over), duration_s=duration_s, ref_step_s=ref_step_s)
+        print(f"  {label}:")
+        print(f"    max joint-angle error {res['max_joint_angle_error_rad']:.2e} rad"
+              f" (max |q| {res['max_joint_angle_rad']:.2f} rad),"
+              f" max tension error {res['max_tension_error_n']:.3f} N"
+              f" (rms {res['rms_tension_error_n']:.3f} N, max T {res['max_tension_n']:.1f} N),"
+              f" {res['n_relinearizations']:.0f} re-linearisations  [{time.perf_counter() - t0:.0f} s]")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs, coarser reference")
+    ap.add_argument("--no-accuracy", action="store_true")
+    args = ap.parse_args()
+    np.seterr(all="raise")
+    bench_cost(5000 if args.quick else 20000)
+    if not args.no_accuracy:
+        if args.quick:
+            bench_accuracy(1.0, 2e-4)
+        else:
+            bench_accuracy(2.0, 1e-4)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,351 @@
+"""The emulated board: `firmware_py` running on simulated hardware (the HAL over `ArmPlant`).
+
+`EmulatedBoard.step()` is one firmware tick followed by one plant step of the tick period. The
+board's UART is two byte queues (`feed_rx`, `take_tx`) that `sim_board.uart` bridges to a pty
+or a TCP socket and `sim_board.runner` paces in real time, free-running or in lockstep.
+Ground truth (`truth()`) is reachable here and through the runner's truth file, never through
+the serial protocol.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from firmware_py.config import FirmwareConfig
+from firmware_py.firmware import Firmware
+from protocol import messages as m
+from sim_board.base_motion import BaseMotion, PushDisturbance
+from sim_board.plant import ArmPlant, GroundTruth
+from sim_board.plant_params import PlantParams, load_plant_params
+
+U32 = 0xFFFF_FFFF
+#: the STM32's UART TX DMA buffer: frames that do not fit are dropped by the firmware
+TX_QUEUE_BYTES = 1024
+
+
+@dataclass
+class LinkFaults:
+    """Byte-level damage on the serial link, both directions (probabilities per byte)."""
+
+    drop: float = 0.0
+    corrupt: float = 0.0
+    #: extra latency of every byte, seconds (applied by the runner in real time)
+    delay_s: float = 0.0
+    #: a stall: no byte crosses until this board time (s)
+    stall_until_s: float = -1.0
+
+    def validate(self) -> None:
+        for name in ("drop", "corrupt"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"link fault {name} must be within 0..1, got {v}")
+        if self.delay_s < 0:
+            raise ValueError("link delay must be >= 0")
+
+
+@dataclass
+class SensorFaults:
+    """Sensor-level faults the HAL applies to what the firmware reads."""
+
+    stuck_torque: dict[int, int] = field(default_factory=dict)   # channel -> frozen count
+    noisy_torque: dict[int, int] = field(default_factory=dict)   # channel -> noise amplitude
+    stuck_imu_ee: list[int] | None = None
+    stuck_imu_base: list[int] | None = None
+    fault_line: bool = False
+
+
+class SimHal:
+    """The HAL of `firmware_py.hal.Hal` on an `ArmPlant`."""
+
+    def __init__(self, board: EmulatedBoard) -> None:
+        self._board = board
+        self.motor_velocity_mrad_s = [0, 0, 0, 0]
+        self.motors_enabled = True
+        self.rx = bytearray()
+        self.tx: deque[bytes] = deque()
+        self.tx_bytes = 0
+        self.reset_requested = False
+
+    # Hal ---------------------------------------------------------------------------------------
+    def now_us(self) -> int:
+        return self._board.time_us & U32
+
+    def tick_timer_us(self) -> int:
+        if self._board.wall_clock_tick_timer:
+            return (time.perf_counter_ns() // 1000) & U32
+        return self._board.time_us & U32
+
+    def read_torque_adc(self) -> list[int]:
+        counts: list[int] = self._board.plant.read_torque_adc().tolist()
+        faults = self._board.sensor_faults
+        if faults.stuck_torque or faults.noisy_torque:
+            rng = self._board.fault_rng
+            for ch, value in faults.stuck_torque.items():
+                counts[ch] = value
+            for ch, amp in faults.noisy_torque.items():
+                counts[ch] = min(4095, max(0, counts[ch] + rng.randint(-amp, amp)))
+        return counts
+
+    def read_encoders(self) -> list[int]:
+        return [int(x) for x in self._board.plant.read_encoders().tolist()]
+
+    def read_imu_ee(self) -> list[int]:
+        stuck = self._board.sensor_faults.stuck_imu_ee
+        if stuck is not None:
+            return list(stuck)
+        acc, gyr = self._board.plant.read_imu_ee()
+        return [*acc.tolist(), *gyr.tolist()]
+
+    def read_imu_base(self) -> list[int]:
+        stuck = self._board.sensor_faults.stuck_imu_base
+        if stuck is not None:
+            return list(stuck)
+        acc, gyr = self._board.plant.read_imu_base()
+        return [*acc.tolist(), *gyr.tolist()]
+
+    def set_motor_velocity(self, velocity_mrad_s: list[int]) -> None:
+        self.motor_velocity_mrad_s = list(velocity_mrad_s)
+
+    def set_motors_enabled(self, enabled: bool) -> None:
+        self.motors_enabled = enabled
+
+    def uart_read(self) -> bytes:
+        if not self.rx:
+            return b""
+        data = bytes(self.rx)
+        self.rx.clear()
+        return data
+
+    def uart_write(self, data: bytes) -> bool:
+        if self.tx_bytes + len(data) > TX_QUEUE_BYTES:
+            return False
+        self.tx.append(data)
+        self.tx_bytes += len(data)
+        return True
+
+    def fault_line(self) -> bool:
+        return self._board.sensor_faults.fault_line
+
+    def reset_cause(self) -> int:
+        return self._board.reset_cause
+
+    def request_reset(self) -> None:
+        self.reset_requested = True
+
+    def board_uid(self) -> int:
+        return self._board.board_uid
+
+
+class EmulatedBoard:
+    """The firmware, its HAL and the plant, stepped one tick at a time."""
+
+    def __init__(
+        self,
+        plant_params: PlantParams | None = None,
+        *,
+        seed: int = 0,
+        tick_rate_hz: int = 1000,
+        lockstep: bool = False,
+        wall_clock_tick_timer: bool = False,
+        base_motion: BaseMotion | None = None,
+        board_uid: int = 0xAEC0_0001,
+    ) -> None:
+        if tick_rate_hz < 1 or 1_000_000 % tick_rate_hz:
+            raise ValueError("tick_rate_hz must divide 1 000 000 (e.g. 500, 1000, 2000)")
+        self.params = plant_params or load_plant_params()
+        self.seed = seed
+        self.tick_rate_hz = tick_rate_hz
+        self.period_us = 1_000_000 // tick_rate_hz
+        self.dt_s = self.period_us * 1e-6
+        self.lockstep = lockstep
+        self.wall_clock_tick_timer = wall_clock_tick_timer
+        #: the UAV's attitude profile; None keeps the base level and still (the fast path)
+        self.base_motion = base_motion
+        self.board_uid = board_uid
+        self.plant = ArmPlant(self.params, seed=seed)
+        self.time_us = 0
+        self.ticks = 0
+        self.resets = 0
+        self.reset_cause = int(m.ResetCause.POWER_ON)
+        self.link_faults = LinkFaults()
+        self.sensor_faults = SensorFaults()
+        self.fault_rng = random.Random(seed ^ 0x5EED)
+        self.disturbance: PushDisturbance | None = None
+        self.link_stats = {"rx_dropped": 0, "rx_corrupted": 0, "tx_dropped": 0,
+                           "tx_corrupted": 0}
+        self.hal = SimHal(self)
+        self.firmware = self._boot()
+
+    # firmware ------------------------------------------------------------------------------
+    def firmware_config(self) -> FirmwareConfig:
+        """The calibration page: nominal sensor constants (the true errors stay in the plant)."""
+        p = self.params
+        gain_q16 = round(1e4 / p.torque_adc_counts_per_nm * 65536)
+        offset = round(p.torque_adc_zero_counts)
+        extra = int(m.CapabilitiesFlag.LOCKSTEP) if self.lockstep else 0
+        return FirmwareConfig(
+            tick_rate_hz=self.tick_rate_hz,
+            torque_offset_counts=(offset, offset, offset, offset),
+            torque_gain_q16=(gain_q16, gain_q16, gain_q16, gain_q16),
+            encoder_mrad_per_count_q16=round(2 * math.pi * 1000 / p.encoder_counts_per_rev
+                                             * 65536),
+            extra_capabilities=extra,
+        )
+
+    def _boot(self) -> Firmware:
+        self.hal.reset_requested = False
+        self.hal.rx.clear()
+        self.hal.motors_enabled = True
+        return Firmware(self.hal, self.firmware_config())
+
+    def reset(self, cause: int = m.ResetCause.POWER_ON) -> None:
+        """Reboots the MCU (the plant keeps its state: the arm does not teleport)."""
+        self.reset_cause = int(cause)
+        self.resets += 1
+        self.hal.motor_velocity_mrad_s = [0, 0, 0, 0]
+        self.firmware = self._boot()
+
+    # the UART ----------------------------------------------------------------------------
+    def feed_rx(self, data: bytes) -> None:
+        """Bytes from the host, through the link faults."""
+        lf = self.link_faults
+        if lf.stall_until_s > self.time_s:
+            self.link_stats["rx_dropped"] += len(data)
+            return
+        if lf.drop or lf.corrupt:
+            data = self._damage(data, "rx")
+        self.hal.rx += data
+
+    def take_tx(self, max_bytes: int | None = None) -> bytes:
+        """Bytes to the host (at most max_bytes; the rest stays queued), through the faults."""
+        hal = self.hal
+        out = bytearray()
+        while hal.tx and (max_bytes is None or len(out) + len(hal.tx[0]) <= max_bytes):
+            frame = hal.tx.popleft()
+            hal.tx_bytes -= len(frame)
+            out += frame
+        if max_bytes is not None and hal.tx and len(out) < max_bytes:
+            # part of the next frame fits: send it, keep the rest at the head of the queue
+            frame = hal.tx.popleft()
+            cut = max_bytes - len(out)
+            out += frame[:cut]
+            hal.tx.appendleft(frame[cut:])
+            hal.tx_bytes -= cut
+        lf = self.link_faults
+        if not out:
+            return b""
+        if lf.stall_until_s > self.time_s:
+            self.link_stats["tx_dropped"] += len(out)
+            return b""
+        if lf.drop or lf.corrupt:
+            return self._damage(bytes(out), "tx")
+        return bytes(out)
+
+    def _damage(self, data: bytes, side: str) -> bytes:
+        lf = self.link_faults
+        rng = self.fault_rng
+        out = bytearray()
+        for b in data:
+            if lf.drop and rng.random() < lf.drop:
+                self.link_stats[f"{side}_dropped"] += 1
+                continue
+            if lf.corrupt and rng.random() < lf.corrupt:
+                b ^= 1 << rng.randrange(8)
+                self.link_stats[f"{side}_corrupted"] += 1
+            out.append(b)
+        return bytes(out)
+
+    # time ----------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.time_us * 1e-6
+
+    def service_uart(self) -> None:
+        """Handles received frames between ticks (the UART's idle-line interrupt)."""
+        self.firmware.service_uart()
+
+    def step(self, n: int = 1) -> None:
+        """n firmware ticks, each followed by one plant step of the tick period."""
+        plant = self.plant
+        hal = self.hal
+        dt = self.dt_s
+        for _ in range(n):
+            self.firmware.tick()
+            if hal.reset_requested:
+                self.reset(m.ResetCause.COMMAND)
+            v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
+            base = None if self.base_motion is None else self.base_motion.state(self.time_s)
+            if self.disturbance is not None:
+                self._apply_disturbance()
+            plant.step(dt, [x * 1e-3 for x in v], base)
+            self.time_us += self.period_us
+            self.ticks += 1
+
+    def skip(self, n_ticks: int) -> None:
+        """Time passes for n ticks without the firmware running (a late timer interrupt in real
+        time): the plant moves on under the last motor command; the firmware sees the gap."""
+        if n_ticks <= 0:
+            return
+        hal = self.hal
+        v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
+        self.plant.step(self.dt_s * n_ticks, [x * 1e-3 for x in v])
+        self.time_us += self.period_us * n_ticks
+
+    def _apply_disturbance(self) -> None:
+        d = self.disturbance
+        assert d is not None
+        force = d.force_at(self.time_s)
+        if any(force):
+            self.plant.set_disturbance(force_n=force, frame="W")
+        else:
+            self.plant.clear_disturbance()
+
+    def truth(self) -> GroundTruth:
+        """The simulator's ground truth (the paper's VICON)."""
+        return self.plant.truth()
+
+    # fault injection -----------------------------------------------------------------------
+    def inject(self, kind: str, **args: float) -> None:
+        """Applies one fault now. Kinds: drop, corrupt, delay, stall_link, reset, stuck_torque,
+        noisy_torque, stuck_imu, snap, motor_stall, fault_line, disturbance, payload."""
+        channel = int(args.get("channel", 0))
+        if kind in ("drop", "corrupt"):
+            setattr(self.link_faults, kind, float(args.get("p", 0.01)))
+        elif kind == "delay":
+            self.link_faults.delay_s = float(args.get("s", 0.01))
+        elif kind == "stall_link":
+            self.link_faults.stall_until_s = self.time_s + float(args.get("s", 0.2))
+        elif kind == "reset":
+            self.reset(int(args.get("cause", m.ResetCause.BROWNOUT)))
+        elif kind == "stuck_torque":
+            self.sensor_faults.stuck_torque[channel] = int(
+                args.get("count", self.plant.read_torque_adc()[channel]))
+        elif kind == "noisy_torque":
+            self.sensor_faults.noisy_torque[channel] = int(args.get("amplitude", 200))
+        elif kind == "stuck_imu":
+            which = "ee" if int(args.get("base", 0)) == 0 else "base"
+            sample = self.hal.read_imu_ee() if which == "ee" else self.hal.read_imu_base()
+            setattr(self.sensor_faults, f"stuck_imu_{which}", sample)
+        elif kind == "snap":
+            self.plant.snap_tendon(channel)
+        elif kind == "motor_stall":
+            self.plant.stall_motor(channel, bool(args.get("on", 1)))
+        elif kind == "fault_line":
+            self.sensor_faults.fault_line = bool(args.get("on", 1))
+        elif kind == "disturbance":
+            self.disturbance = PushDisturbance(
+                seed=self.seed, start_s=self.time_s, duration_s=float(args.get("s", 30.0)),
+                amplitude_n=float(args.get("n", 1.5)))
+        elif kind == "payload":
+            self.plant.set_payload(float(args.get("kg", 0.26)))
+        else:
+            raise ValueError(f"unknown fault {kind!r} (see sim_board.board.FAULT_KINDS)")
+        self.link_faults.validate()
+
+
+FAULT_KINDS = ("drop", "corrupt", "delay", "stall_link", "reset", "stuck_torque", "noisy_torque",
+               "stuck_imu", "snap", "motor_stall", "fault_line", "disturbance", "payload")

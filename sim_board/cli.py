@@ -1,0 +1,127 @@
+"""`aecom-board`: the emulated AeCoM tendon board behind a virtual serial port or TCP.
+
+    aecom-board                       # pty, real time; prints the port's path first
+    aecom-board --tcp 127.0.0.1:5760  # pyserial: socket://127.0.0.1:5760
+    aecom-board --clock lockstep --seed 3 --payload-kg 0.26 --truth truth.jsonl
+    aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
+
+The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
+socket://HOST:PORT); --port-file writes it to a file as well. Faults are KIND[:k=v,...][@T]:
+KIND one of drop, corrupt (p), delay (s), stall_link (s), reset (cause), stuck_torque
+(channel, count), noisy_torque (channel, amplitude), stuck_imu (base=0|1), snap (channel),
+motor_stall (channel, on), fault_line (on), disturbance (s, n), payload (kg); T in board
+seconds (default 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from sim_board.board import FAULT_KINDS, EmulatedBoard
+from sim_board.plant_params import load_plant_params
+from sim_board.runner import CLOCKS, BoardRunner
+from sim_board.uart import PtyUart, TcpUart, UartPort
+
+
+def parse_fault(spec: str) -> tuple[float, str, dict[str, float]]:
+    """KIND[:k=v,...][@T] -> (T, KIND, {k: v})."""
+    at = 0.0
+    if "@" in spec:
+        spec, t = spec.rsplit("@", 1)
+        try:
+            at = float(t)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"fault time {t!r} is not a number") from None
+    kind, _, rest = spec.partition(":")
+    if kind not in FAULT_KINDS:
+        raise argparse.ArgumentTypeError(f"unknown fault {kind!r}; one of {', '.join(FAULT_KINDS)}")
+    args: dict[str, float] = {}
+    for item in filter(None, rest.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise argparse.ArgumentTypeError(f"fault argument {item!r} is not k=v")
+        try:
+            args[key] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"fault argument {item!r}: not a number") from None
+    return at, kind, args
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="aecom-board", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="a pseudo-terminal (the default)")
+    where.add_argument("--tcp", metavar="[HOST:]PORT", help="a TCP server instead of a pty")
+    ap.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty")
+    ap.add_argument("--port-file", type=Path, help="write the port's URL to this file")
+    ap.add_argument("--clock", choices=CLOCKS, default="realtime", help="default: realtime")
+    ap.add_argument("--baud", type=int, default=921600, help="line rate in real time "
+                    "(default 921600)")
+    ap.add_argument("--tick-rate", type=int, default=1000, help="firmware tick, Hz (default 1000)")
+    ap.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    ap.add_argument("--params", type=Path, help="plant parameter TOML (default: the shipped one)")
+    ap.add_argument("--payload-kg", type=float, help="payload at the EE, kg (0 to 0.5)")
+    ap.add_argument("--duration", type=float, help="stop after this many board seconds")
+    ap.add_argument("--lockstep-timeout", type=float, default=1.0,
+                    help="lockstep: advance anyway after this many wall seconds (default 1)")
+    ap.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
+    ap.add_argument("--truth-rate", type=float, default=50.0, help="truth lines per board "
+                    "second (default 50)")
+    ap.add_argument("--fault", action="append", type=parse_fault, default=[],
+                    metavar="KIND[:k=v,...][@T]", help="inject a fault (repeatable)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.baud <= 0:
+        ap.error("--baud must be > 0")
+    if args.payload_kg is not None and not 0.0 <= args.payload_kg <= 0.5:
+        ap.error("--payload-kg must be within 0 and 0.5")
+    try:
+        params = load_plant_params(args.params) if args.params else None
+        board = EmulatedBoard(params, seed=args.seed, tick_rate_hz=args.tick_rate,
+                              lockstep=args.clock == "lockstep",
+                              wall_clock_tick_timer=args.clock == "realtime")
+    except (ValueError, OSError) as e:
+        ap.error(str(e))
+    if args.payload_kg is not None:
+        board.plant.set_payload(args.payload_kg)
+    port: UartPort
+    if args.tcp:
+        host, _, p = args.tcp.rpartition(":")
+        try:
+            port = TcpUart(host or "127.0.0.1", int(p))
+        except (ValueError, OSError) as e:
+            ap.error(f"--tcp {args.tcp}: {e}")
+    else:
+        port = PtyUart(args.link)
+    print(port.url, flush=True)
+    if args.port_file:
+        args.port_file.write_text(port.url + "\n")
+    runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
+                         lockstep_timeout_s=args.lockstep_timeout, truth_path=args.truth,
+                         truth_rate_hz=args.truth_rate, scheduled_faults=args.fault)
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        runner.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        runner.run(args.duration)
+    finally:
+        port.close()
+    print(f"board stopped at t = {board.time_s:.3f} s after {board.ticks} ticks, "
+          f"{runner.missed_deadlines} missed deadlines", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,734 @@
+"""Plant physics of the emulated AeCoM board: arm, tendons, motors, sensors, faults, truth.
+
+Model (see ``docs/simulator.md``): a 5-gimbal pseudo-rigid-body chain (10 DOF,
+``Rx(alpha) @ Ry(beta)`` per joint, springs and dampers per axis), gravity and the
+base's inertial forces on every segment and on the payload, four elastic tendons
+whose exact 3-D path lengths give the joint torques by virtual work
+(``tau = -J_l^T T``, attenuated by capstan friction in the disk holes), four
+velocity-commanded servos with a first-order response and a linear torque-speed
+limit, torque sensors on a 12-bit ADC and two IMUs following eq. 4.
+
+Integrator: a linearised theta-method (``integrator_theta``; 0.5 = trapezoidal)
+
+    (M + th*h*C + th^2*h^2*K) dv = h*f(q, v, u) - th*h^2*K v,   dq = h*(v + th*dv)
+
+with the mass matrix M, Jacobians, gravity Hessian and tendon geometric stiffness
+frozen at a linearisation point that is refreshed whenever a joint has moved
+more than ``relinearize_threshold_rad`` (or after ``relinearize_max_interval_s``).
+Between refreshes the whole step is one affine map, precomputed as a matrix, so
+a 1 ms step is a single 43x41 mat-vec plus ~40 lines of scalar Python for the
+motors and the tendon tensions (which stay nonlinear: slack, damping, stall).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sim_board.base_motion import BaseMotion, BaseState, PushDisturbance
+from sim_board.geometry import (
+    N_TENDONS,
+    ArmModel,
+    configuration_of,
+    joint_bend_angles,
+    quat_to_rot,
+    rot_to_quat,
+)
+from sim_board.plant_params import PlantParams, load_plant_params
+from sim_board.sensors import ImuModel, NormalStream, TorqueAdc
+
+__all__ = [
+    "ArmPlant",
+    "BaseMotion",
+    "BaseState",
+    "GroundTruth",
+    "PlantParams",
+    "PushDisturbance",
+    "load_plant_params",
+]
+
+FloatArray = NDArray[np.float64]
+_RX_PI = np.diag([1.0, -1.0, -1.0])  # R_V^B and the EE IMU mounting rotation
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """The simulator's VICON: true state and true (noise-free) sensor signals. SI units.
+
+    Joint angles are ``[alpha_0, beta_0, alpha_1, ...]`` (Rx(alpha) @ Ry(beta) per gimbal).
+    Tendon arrays are indexed 0..3 = T1..T4. ``tension_n`` is at the motor (what the
+    torque sensor sees); ``joint_tension_n[i, k]`` is what reaches gimbal k after
+    friction.
+    """
+
+    time_s: float
+    joint_angles_rad: FloatArray
+    joint_rates_rad_s: FloatArray
+    joint_bend_rad: FloatArray
+    theta_rad: float
+    phi_rad: float
+    ee_pos_b_m: FloatArray
+    ee_rot_b: FloatArray
+    ee_quat_b_wxyz: FloatArray
+    ee_pos_w_m: FloatArray
+    ee_rot_w: FloatArray
+    ee_quat_w_wxyz: FloatArray
+    base_pos_w_m: FloatArray
+    base_quat_w_wxyz: FloatArray
+    tension_n: FloatArray
+    joint_tension_n: FloatArray
+    path_length_m: FloatArray
+    free_length_m: FloatArray
+    slack: NDArray[np.bool_]
+    snapped: NDArray[np.bool_]
+    motor_angle_rad: FloatArray
+    motor_speed_rad_s: FloatArray
+    motor_torque_nm: FloatArray
+    motor_stalled: NDArray[np.bool_]
+    payload_kg: float
+    imu_ee_specific_force_m_s2: FloatArray
+    imu_ee_rate_rad_s: FloatArray
+    imu_base_specific_force_m_s2: FloatArray
+    imu_base_rate_rad_s: FloatArray
+
+
+def _rodrigues_t_apply(dx: float, dy: float, dz: float, v: list[float]) -> list[float]:
+    """exp([d]x)^T @ v for a rotation vector d (pure Python, small vectors)."""
+    th2 = dx * dx + dy * dy + dz * dz
+    if th2 < 1e-16:
+        a, b = 1.0, 0.5
+    else:
+        th = math.sqrt(th2)
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+    vx, vy, vz = v
+    # c = d x v
+    cx = dy * vz - dz * vy
+    cy = dz * vx - dx * vz
+    cz = dx * vy - dy * vx
+    # e = d x c
+    ex = dy * cz - dz * cy
+    ey = dz * cx - dx * cz
+    ez = dx * cy - dy * cx
+    return [vx - a * cx + b * ex, vy - a * cy + b * ey, vz - a * cz + b * ez]
+
+
+class ArmPlant:
+    """The emulated arm. Call ``step`` once per firmware tick; read sensors in between.
+
+    Conventions: motor velocity > 0 winds the tendon in (free length shrinks by
+    ``pulley_radius_m * angle``). Tendon/motor indices are 0..3 = T1..T4 / M1..M4.
+    """
+
+    def __init__(self, params: PlantParams | None = None, seed: int = 0) -> None:
+        p = load_plant_params() if params is None else params
+        self.params = p
+        self.model = ArmModel(p)
+        n2 = self.model.ndof
+        self._n2 = n2
+        # z = [q, v, T(4), w_motor(4), g_eff(3), dw_base(3), F_ext(3), M_ext(3), 1]
+        self._iT = 2 * n2
+        self._iw = self._iT + 4
+        self._ig = self._iw + 4
+        self._idw = self._ig + 3
+        self._iF = self._idw + 3
+        self._iM = self._iF + 3
+        self._nz = self._iM + 3 + 1
+        # out = [q', v', L(4), p_tip(3), dth_tip(3), Ldot(4), v_tip(3), w_tip(3), a_tip(3)]
+        self._nout = 2 * n2 + 23
+        self._z = np.zeros(self._nz)
+        self._z[-1] = 1.0
+        self._out = np.zeros(self._nout)
+        self._aux: list[float] = [0.0] * 23
+
+        ss = np.random.SeedSequence(seed)
+        s_torque, s_ee, s_base = ss.spawn(3)
+        self._torque_adc = TorqueAdc(
+            p.torque_adc_zero_counts,
+            p.torque_adc_counts_per_nm,
+            p.torque_sensor_offset_nm,
+            p.torque_sensor_gain,
+            p.torque_sensor_noise_nm,
+            NormalStream(np.random.default_rng(s_torque)),
+        )
+        self._imu_ee = self._make_imu(
+            p.imu_ee_accel_bias_m_s2, p.imu_ee_gyro_bias_rad_s, np.random.default_rng(s_ee)
+        )
+        self._imu_base = self._make_imu(
+            p.imu_base_accel_bias_m_s2, p.imu_base_gyro_bias_rad_s, np.random.default_rng(s_base)
+        )
+
+        # motors and tendons (plain Python lists: 4 scalars are cheaper than numpy)
+        self._rp = p.pulley_radius_m
+        self._kt = p.tendon_stiffness_n_per_m
+        self._ct = p.tendon_damping_ns_per_m
+        self._w0 = p.motor_no_load_speed_rad_s
+        self._stall = p.motor_stall_torque_nm
+        l_straight = self.model.straight_tendon_length_m()
+        self._l0 = [l_straight - s for s in p.tendon_initial_stretch_m]
+        self._theta_m = [0.0] * 4
+        self._omega_m = [0.0] * 4
+        self._tension = [0.0] * 4
+        self._taut = [False] * 4
+        self._stalled = [False] * 4
+        self._snapped = [False] * 4
+        self._cmd = [0.0] * 4
+        self._time_s = 0.0
+        self._payload_kg = p.payload_kg
+
+        # base
+        self._base = BaseState()
+        self._base_rot_wv: list[list[float]] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        self._g_b = [0.0, 0.0, p.gravity_m_s2]  # (g - a_V) in B
+        self._w_b = [0.0, 0.0, 0.0]
+        self._dw_b = [0.0, 0.0, 0.0]
+        self._f_base_v = [0.0, 0.0, p.gravity_m_s2]
+        self._w_base_v = [0.0, 0.0, 0.0]
+        # disturbance
+        self._dist_force = (0.0, 0.0, 0.0)
+        self._dist_torque = (0.0, 0.0, 0.0)
+        self._dist_frame: Literal["B", "W"] = "B"
+        self._dist_body: int | None = None
+        self._dist_until_s = math.inf
+
+        # linearisation state
+        self._h = 0.0
+        self._alpha_m = 0.0
+        self._step_cache: dict[tuple[int, float], FloatArray] = {}
+        self._mask = 0
+        self._y = np.zeros((self._nout, self._nz))
+        self._eye = np.eye(n2)
+        self._q0 = np.zeros(n2)
+        self._since_lin_s = 0.0
+        self._check_count = 0
+        self._lin_stale = False
+        self._lin_threshold = p.relinearize_threshold_rad
+        self._lin_max_interval = p.relinearize_max_interval_s
+        self._g0 = [0.0, 0.0, p.gravity_m_s2]
+        self._n2x2 = 2 * n2
+        self._last_dt = -1.0
+        self._last_split = (1, 0.0)
+        self._kload = p.motor_no_load_speed_rad_s * p.pulley_radius_m / p.motor_stall_torque_nm
+        self.n_relinearizations = 0
+        self._apply_base(self._base)
+        self._relinearize()
+
+    def _make_imu(
+        self,
+        accel_bias: tuple[float, float, float],
+        gyro_bias: tuple[float, float, float],
+        rng: np.random.Generator,
+    ) -> ImuModel:
+        p = self.params
+        return ImuModel(
+            accel_bias,
+            gyro_bias,
+            p.imu_accel_noise_m_s2,
+            p.imu_gyro_noise_rad_s,
+            p.imu_accel_bias_rw_m_s2_sqrt_s,
+            p.imu_gyro_bias_rw_rad_s_sqrt_s,
+            p.imu_accel_lsb_per_g,
+            p.imu_gyro_lsb_per_dps,
+            NormalStream(rng),
+        )
+
+    # ================================================================== properties
+    @property
+    def time_s(self) -> float:
+        """Simulated time since construction."""
+        return self._time_s
+
+    @property
+    def payload_kg(self) -> float:
+        """Current payload mass at the EE."""
+        return self._payload_kg
+
+    # ================================================================== faults / inputs
+    def set_payload(self, mass_kg: float) -> None:
+        """Change the EE payload (0 .. payload_max_kg); takes effect immediately."""
+        if not 0.0 <= mass_kg <= self.params.payload_max_kg:
+            raise ValueError(f"payload must be in [0, {self.params.payload_max_kg}] kg")
+        self._payload_kg = float(mass_kg)
+        self.model.payload_kg = float(mass_kg)
+        self._relinearize()
+
+    def snap_tendon(self, i: int) -> None:
+        """Tendon i (0..3 = T1..T4) breaks: its tension is 0 from now on, forever."""
+        self._check_index(i)
+        self._snapped[i] = True
+        mask = self._update_tensions()
+        if self._h > 0.0:
+            self._select(mask, self._h)
+        else:
+            self._mask = mask
+
+    def stall_motor(self, i: int, stalled: bool = True) -> None:
+        """Motor i (0..3) sticks (speed 0, holds its angle against any load) or is freed."""
+        self._check_index(i)
+        self._stalled[i] = bool(stalled)
+        if stalled:
+            self._omega_m[i] = 0.0
+
+    def set_disturbance(
+        self,
+        force_n: Sequence[float] | NDArray[np.float64] | None = None,
+        torque_nm: Sequence[float] | NDArray[np.float64] | None = None,
+        *,
+        frame: Literal["B", "W"] = "B",
+        body: int | None = None,
+        duration_s: float | None = None,
+    ) -> None:
+        """External force (N) and torque (N*m) on the arm, e.g. a person pushing it.
+
+        Applied at the EE (``body=None``) or at the centre of body ``body`` (0..n-1,
+        the rigid piece after gimbal ``body``), expressed in B or in W. It stays
+        until changed, cleared, or ``duration_s`` has elapsed.
+        """
+        f = (0.0, 0.0, 0.0) if force_n is None else tuple(float(x) for x in force_n)
+        t = (0.0, 0.0, 0.0) if torque_nm is None else tuple(float(x) for x in torque_nm)
+        if len(f) != 3 or len(t) != 3:
+            raise ValueError("force_n and torque_nm must have 3 components")
+        if body is not None and not 0 <= body < self.params.n_segments:
+            raise ValueError(f"body must be None or 0..{self.params.n_segments - 1}")
+        if frame not in ("B", "W"):
+            raise ValueError("frame must be 'B' or 'W'")
+        self._dist_force = (f[0], f[1], f[2])
+        self._dist_torque = (t[0], t[1], t[2])
+        self._dist_frame = frame
+        self._dist_until_s = math.inf if duration_s is None else self._time_s + duration_s
+        if body != self._dist_body:
+            self._dist_body = body
+            self._relinearize()
+        self._write_disturbance()
+
+    def clear_disturbance(self) -> None:
+        """Remove the external force and torque."""
+        self.set_disturbance(None, None, body=self._dist_body)
+
+    @staticmethod
+    def _check_index(i: int) -> None:
+        if not 0 <= i < N_TENDONS:
+            raise ValueError("tendon/motor index must be 0..3 (T1..T4)")
+
+    # ================================================================== base
+    def _apply_base(self, base: BaseState) -> None:
+        """Store the UAV state and write the uniform inertial field into z."""
+        self._base = base
+        rot = quat_to_rot(base.quat_wv_wxyz).tolist()
+        self._base_rot_wv = rot
+        g = self.params.gravity_m_s2
+        ax, ay, az = base.accel_w_m_s2
+        d = (-ax, -ay, -g - az)  # g_W - a_W
+        dv = [rot[0][j] * d[0] + rot[1][j] * d[1] + rot[2][j] * d[2] for j in range(3)]
+        self._f_base_v = [-dv[0], -dv[1], -dv[2]]  # specific force of the base IMU
+        gb = [dv[0], -dv[1], -dv[2]]
+        wv = base.omega_v_rad_s
+        dwv = base.omega_dot_v_rad_s2
+        self._w_base_v = [float(wv[0]), float(wv[1]), float(wv[2])]
+        wb = [float(wv[0]), -float(wv[1]), -float(wv[2])]
+        dwb = [float(dwv[0]), -float(dwv[1]), -float(dwv[2])]
+        self._g_b = gb
+        self._w_b = wb
+        self._dw_b = dwb
+        oz = -self.params.d_base_m  # V origin in B: (0, 0, -d_base)
+        # uniform part of g - a_point:  g - a_V + dw x o_V + w x (w x o_V)
+        c1 = [dwb[1] * oz, -dwb[0] * oz, 0.0]
+        wo = [wb[1] * oz, -wb[0] * oz, 0.0]
+        c2 = [wb[1] * wo[2] - wb[2] * wo[1], wb[2] * wo[0] - wb[0] * wo[2],
+              wb[0] * wo[1] - wb[1] * wo[0]]
+        ig, idw = self._ig, self._idw
+        gu = [gb[0] + c1[0] + c2[0], gb[1] + c1[1] + c2[1], gb[2] + c2[2]]
+        self._z[ig:ig + 3] = gu
+        g0 = self._g0
+        dg2 = (gu[0] - g0[0]) ** 2 + (gu[1] - g0[1]) ** 2 + (gu[2] - g0[2]) ** 2
+        if dg2 > (self._lin_threshold * g) ** 2:
+            self._lin_stale = True  # gravity Hessian is taken at the linearisation's g
+        self._z[idw:idw + 3] = dwb
+        if self._dist_frame == "W":
+            self._write_disturbance()
+
+    def _write_disturbance(self) -> None:
+        f, t = self._dist_force, self._dist_torque
+        if self._dist_frame == "W":
+            r = self._base_rot_wv
+
+            def to_b(v: tuple[float, float, float]) -> list[float]:
+                vv = [r[0][j] * v[0] + r[1][j] * v[1] + r[2][j] * v[2] for j in range(3)]
+                return [vv[0], -vv[1], -vv[2]]
+
+            fb, tb = to_b(f), to_b(t)
+        else:
+            fb, tb = list(f), list(t)
+        self._z[self._iF:self._iF + 3] = fb
+        self._z[self._iM:self._iM + 3] = tb
+
+    # ================================================================== linearisation
+    def _relinearize(self) -> None:
+        """Recompute geometry, mass matrix, gravity maps and the step matrices at q."""
+        m = self.model
+        p = self.params
+        n, n2 = m.n, self._n2
+        z = self._z
+        q = z[:n2].copy()
+        v = z[n2:2 * n2]
+        kin = m.kinematics(q)
+        pts, masses, bodies = m.mass_points(kin)
+        dist_body = n - 1 if self._dist_body is None else self._dist_body
+        dist_pt = kin.tip_pos if self._dist_body is None else kin.body_com[self._dist_body]
+        all_pts = np.vstack([pts, kin.tip_pos[None, :], dist_pt[None, :]])
+        all_bodies = np.append(bodies, [n - 1, dist_body])
+        jac_all = m.point_jacobians(kin, all_pts, all_bodies)
+        jac = jac_all[:, :, : n + 1]
+        j_tip = jac_all[:, :, n + 1].T  # (3, n2)
+        j_dist = jac_all[:, :, n + 2].T
+        j_w_tip = kin.axes.T  # (3, n2): every axis turns the EE
+        j_w_dist = (kin.axes * m.axis_body_mask[:, dist_body][:, None]).T
+        g_unif = z[self._ig:self._ig + 3].copy()
+        mass = m.mass_matrix(kin, jac, masses)
+        pmap, hess_g, emap = m.gravity_maps(kin, jac, pts, masses, g_unif)
+        tg = m.tendons(q)
+        atten = m.friction_attenuation(q)
+        a_t = tg.jacobian * np.repeat(atten, 2)[None, :]  # friction-attenuated dL/dq
+        tau_lim, k_lim = m.joint_limit(q)
+
+        self._q0 = q
+        self._j_l = tg.jacobian
+        self._a_t = a_t
+        self._l_lin = tg.length_m
+        self._atten = atten
+        self._rot_se0 = (kin.rot[-1] @ _RX_PI).T.tolist()  # R_S^B at q0 (S = EE IMU)
+        self._j_tip = j_tip
+        self._tip0 = kin.tip_pos.tolist()
+        self._j_w_tip = j_w_tip
+        self._mass = mass
+        # exact aux at the new linearisation point, then tensions from exact lengths
+        self._j_aux = np.vstack([tg.jacobian, j_tip, j_w_tip])  # rows of L, p_tip, dth_tip
+        self._aux0 = np.concatenate([tg.length_m, kin.tip_pos, np.zeros(3)]) - self._j_aux @ q
+        aux = np.concatenate(
+            [tg.length_m, kin.tip_pos, np.zeros(3), self._j_aux @ v, np.asarray(self._aux[20:23])]
+        )
+        self._aux = aux.tolist()
+        mask = self._update_tensions()
+
+        # tendon geometric stiffness at the current tensions: sum_i T_i c_k d2L_i/dq_k^2
+        blocks = np.einsum("i,ikab->kab", np.asarray(self._tension), tg.hessian_blocks)
+        blocks *= atten[:, None, None]
+        g_t = np.zeros((n2, n2))
+        for k in range(n):
+            g_t[2 * k:2 * k + 2, 2 * k:2 * k + 2] = blocks[k]
+        kj = p.joint_stiffness_nm_per_rad
+        cj = p.joint_damping_nms_per_rad
+        # f = F_q q + F_v v + B u + c  (u = [T, w_m, g, dw, F, M]); stiffness without tendons:
+        k_lin = k_lim - hess_g + g_t
+        k_lin[np.diag_indices(n2)] += kj
+        self._k_lin = k_lin
+        self._c_lin = cj
+        # h-independent blocks of the right-hand side  h*f(q, v, u) (times 1/h)
+        base = np.zeros((n2, self._nz))
+        base[:, :n2] = -k_lin
+        base[np.arange(n2), n2 + np.arange(n2)] = -cj
+        base[:, self._iT:self._iT + 4] = -a_t.T
+        base[:, self._ig:self._ig + 3] = pmap
+        base[:, self._idw:self._idw + 3] = emap
+        base[:, self._iF:self._iF + 3] = j_dist.T
+        base[:, self._iM:self._iM + 3] = j_w_dist.T
+        base[:, -1] = tau_lim + (k_lin - kj * np.eye(n2)) @ q
+        self._rhs_base = base
+        self._step_cache = {}
+        self._since_lin_s = 0.0
+        self._check_count = 0
+        self._lin_stale = False
+        self._g0 = g_unif.tolist()
+        self.n_relinearizations += 1
+        self._mask = mask
+        if self._h > 0.0:
+            self._select(mask, self._h)
+
+    def _build_step(self, mask: int, h: float) -> FloatArray:
+        """The affine step map out = Y @ z for a taut-tendon pattern and a step h.
+
+        theta-method: (M + th h C + th^2 h^2 K) dv = h f - th h^2 K v, dq = h (v + th dv),
+        where K, C include the axial stiffness/damping of the taut tendons, and the
+        tension change from the motors over th*h is added to f.
+        """
+        n2 = self._n2
+        th = self.params.integrator_theta
+        taut = np.array([(mask >> i) & 1 for i in range(N_TENDONS)], dtype=float)
+        atd = self._a_t.T * taut[None, :]  # (n2, 4)
+        aj = atd @ self._j_l
+        k_eff = self._k_lin + self._kt * aj
+        c_eff = self._ct * aj
+        c_eff[np.diag_indices(n2)] += self._c_lin
+        s = np.linalg.inv(self._mass + (th * h) * c_eff + (th * h) ** 2 * k_eff)
+        rhs = h * self._rhs_base
+        rhs[:, n2:2 * n2] -= (th * h * h) * k_eff
+        rhs[:, self._iw:self._iw + 4] = -(th * h * h * self._kt * self._rp) * atd
+        x = s @ rhs  # dv = X @ z
+        acc_rows = (self._j_tip / h) @ x
+        y_q = (th * h) * x
+        y_q[:, :n2] += self._eye
+        y_q[:, n2:2 * n2] += h * self._eye
+        y_v = x
+        y_v[:, n2:2 * n2] += self._eye
+        aux_q = self._j_aux @ y_q
+        aux_q[:, -1] += self._aux0
+        return np.vstack([y_q, y_v, aux_q, self._j_aux @ y_v, acc_rows])
+
+    def _select(self, mask: int, h: float) -> None:
+        key = (mask, h)
+        y = self._step_cache.get(key)
+        if y is None:
+            y = self._build_step(mask, h)
+            self._step_cache[key] = y
+        self._y = y
+        self._mask = mask
+        if h != self._h:
+            self._h = h
+            self._alpha_m = 1.0 - math.exp(-h / self.params.motor_time_constant_s)
+
+    # ================================================================== stepping
+    def _update_tensions(self) -> int:
+        """Tendon tensions from the current path lengths and motor angles; returns the taut mask."""
+        aux = self._aux
+        kt, ct, rp = self._kt, self._ct, self._rp
+        mask = 0
+        for i in range(N_TENDONS):
+            s = aux[i] - self._l0[i] + rp * self._theta_m[i]
+            if self._snapped[i] or s <= 0.0:
+                self._tension[i] = 0.0
+                self._taut[i] = False
+            else:
+                t = kt * s + ct * (aux[10 + i] + rp * self._omega_m[i])
+                self._tension[i] = t if t > 0.0 else 0.0
+                self._taut[i] = True
+                mask |= 1 << i
+        return mask
+
+    def step(
+        self,
+        dt_s: float,
+        motor_velocity_cmd_rad_s: Sequence[float] | NDArray[np.float64],
+        base: BaseState | None = None,
+    ) -> None:
+        """Advance the plant by ``dt_s`` with the motor speed commands (rad/s, >0 = wind in).
+
+        ``base`` (optional) is the UAV state for this step; ``None`` keeps the last one.
+        Steps longer than ``max_substep_s`` are split into equal sub-steps.
+        """
+        if base is not None and base is not self._base:
+            self._apply_base(base)
+        cmd = (
+            motor_velocity_cmd_rad_s.tolist()
+            if isinstance(motor_velocity_cmd_rad_s, np.ndarray)
+            else [float(c) for c in motor_velocity_cmd_rad_s]
+        )
+        if len(cmd) != N_TENDONS:
+            raise ValueError("motor_velocity_cmd_rad_s must have 4 entries")
+        w0 = self._w0
+        self._cmd = [w0 if c > w0 else (-w0 if c < -w0 else c) for c in cmd]
+        if dt_s == self._last_dt:
+            n_sub, h = self._last_split
+        else:
+            if not dt_s > 0.0:
+                raise ValueError("dt_s must be > 0")
+            max_h = self.params.max_substep_s
+            n_sub = 1 if dt_s <= max_h * (1.0 + 1e-9) else math.ceil(dt_s / max_h - 1e-9)
+            h = dt_s / n_sub
+            self._last_dt = dt_s
+            self._last_split = (n_sub, h)
+        if h != self._h:
+            self._select(self._mask, h)
+        if n_sub == 1:
+            self._substep(h)
+        else:
+            for _ in range(n_sub):
+                self._substep(h)
+
+    def _substep(self, h: float) -> None:
+        """One step: the affine mechanics map, then motors and tensions in scalar Python."""
+        z = self._z
+        tension = self._tension
+        omega = self._omega_m
+        z[self._iT:self._iw + 4] = tension + omega
+        out = self._out
+        np.dot(self._y, z, out=out)
+        n4 = self._n2x2
+        z[:n4] = out[:n4]
+        aux = out[n4:].tolist()
+        self._aux = aux
+        # motors: first-order speed response, linear torque-speed limit; then tensions
+        rp, w0, kload, am = self._rp, self._w0, self._kload, self._alpha_m
+        kt, ct = self._kt, self._ct
+        theta, cmd, l0 = self._theta_m, self._cmd, self._l0
+        stalled, snapped, taut = self._stalled, self._snapped, self._taut
+        mask = 0
+        for i in range(N_TENDONS):
+            w_old = omega[i]
+            if stalled[i]:
+                w_new = 0.0
+            else:
+                v_hi = w0 - kload * tension[i]
+                tgt = cmd[i]
+                if tgt > v_hi:
+                    tgt = v_hi
+                w_new = w_old + (tgt - w_old) * am
+                theta[i] += 0.5 * (w_old + w_new) * h
+            omega[i] = w_new
+            s = aux[i] - l0[i] + rp * theta[i]
+            if s <= 0.0 or snapped[i]:
+                tension[i] = 0.0
+                taut[i] = False
+            else:
+                t = kt * s + ct * (aux[10 + i] + rp * w_new)
+                tension[i] = t if t > 0.0 else 0.0
+                taut[i] = True
+                mask |= 1 << i
+        if mask != self._mask:
+            self._select(mask, h)
+        self._time_s += h
+        if self._dist_until_s <= self._time_s:
+            self._dist_until_s = math.inf
+            self._dist_force = (0.0, 0.0, 0.0)
+            self._dist_torque = (0.0, 0.0, 0.0)
+            self._write_disturbance()
+        self._check_count += 1
+        if self._check_count >= 4:
+            self._check_count = 0
+            self._since_lin_s += 4 * h
+            if (
+                self._lin_stale
+                or self._since_lin_s >= self._lin_max_interval
+                or float(np.abs(z[: self._n2] - self._q0).max()) > self._lin_threshold
+            ):
+                self._relinearize()
+
+    # ================================================================== sensors
+    def read_torque_adc(self) -> NDArray[np.int64]:
+        """Torque sensors (tension * pulley radius) as 12-bit ADC counts, shape (4,)."""
+        rp = self._rp
+        return self._torque_adc.read([t * rp for t in self._tension])
+
+    def read_encoders(self) -> NDArray[np.int64]:
+        """Motor encoder counts (multi-turn, floor of angle * cpr / 2 pi), shape (4,)."""
+        k = self.params.encoder_counts_per_rev / (2.0 * math.pi)
+        return np.array([math.floor(a * k) for a in self._theta_m], dtype=np.int64)
+
+    def _imu_ee_true(self) -> tuple[list[float], list[float]]:
+        """True specific force and rate of the EE IMU, in its frame S_E (eq. 4 inputs)."""
+        a = self._aux
+        px, py, pz = a[4], a[5], a[6]
+        vx, vy, vz = a[14], a[15], a[16]
+        wb, dwb, gb = self._w_b, self._dw_b, self._g_b
+        wx, wy, wz = wb
+        rz = pz + self.params.d_base_m  # p - o_V, o_V = (0, 0, -d_base)
+        # a_point - g = a_rel + 2 w x v + dw x r + w x (w x r) - (g - a_V)
+        cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx
+        ex = dwb[1] * rz - dwb[2] * py
+        ey = dwb[2] * px - dwb[0] * rz
+        ez = dwb[0] * py - dwb[1] * px
+        ux, uy, uz = wy * rz - wz * py, wz * px - wx * rz, wx * py - wy * px
+        fx = a[20] + 2 * cx + ex + (wy * uz - wz * uy) - gb[0]
+        fy = a[21] + 2 * cy + ey + (wz * ux - wx * uz) - gb[1]
+        fz = a[22] + 2 * cz + ez + (wx * uy - wy * ux) - gb[2]
+        dx, dy, dz = a[7], a[8], a[9]
+        f_e0 = _rodrigues_t_apply(dx, dy, dz, [fx, fy, fz])
+        w_e0 = _rodrigues_t_apply(dx, dy, dz, [wx + a[17], wy + a[18], wz + a[19]])
+        r = self._rot_se0
+        f_s = [r[j][0] * f_e0[0] + r[j][1] * f_e0[1] + r[j][2] * f_e0[2] for j in range(3)]
+        w_s = [r[j][0] * w_e0[0] + r[j][1] * w_e0[1] + r[j][2] * w_e0[2] for j in range(3)]
+        return f_s, w_s
+
+    def read_imu_ee(self) -> tuple[NDArray[np.int16], NDArray[np.int16]]:
+        """EE IMU raw registers (accel, gyro), int16, in the IMU frame S_E."""
+        f, w = self._imu_ee_true()
+        return self._imu_ee.read(self._time_s, f, w)
+
+    def read_imu_base(self) -> tuple[NDArray[np.int16], NDArray[np.int16]]:
+        """Base (UAV) IMU raw registers (accel, gyro), int16, in V."""
+        return self._imu_base.read(self._time_s, self._f_base_v, self._w_base_v)
+
+    def read_imu_ee_si(self) -> tuple[FloatArray, FloatArray]:
+        """EE IMU measurement in SI (m/s^2, rad/s) before quantisation (uses the same noise)."""
+        f, w = self._imu_ee_true()
+        acc, gyr = self._imu_ee.measure(self._time_s, f, w)
+        return np.array(acc), np.array(gyr)
+
+    # ================================================================== truth
+    def truth(self) -> GroundTruth:
+        """Ground truth (exact forward kinematics at the current state)."""
+        m = self.model
+        n2 = self._n2
+        q = self._z[:n2].copy()
+        v = self._z[n2:2 * n2].copy()
+        kin = m.kinematics(q)
+        rot_be = kin.rot[-1].copy()
+        theta, phi = configuration_of(rot_be)
+        base = self._base
+        rot_wv = np.array(self._base_rot_wv)
+        rot_wb = rot_wv @ _RX_PI
+        pos_wv = np.array(base.pos_w_m, dtype=float)
+        pos_wb = pos_wv + rot_wv @ np.array([0.0, 0.0, -self.params.d_base_m])
+        rot_we = rot_wb @ rot_be
+        tg = m.tendons(q)
+        atten = m.friction_attenuation(q)
+        tension = np.array(self._tension)
+        f_ee, w_ee = self._imu_ee_true()
+        free = np.array([self._l0[i] - self._rp * self._theta_m[i] for i in range(N_TENDONS)])
+        return GroundTruth(
+            time_s=self._time_s,
+            joint_angles_rad=q,
+            joint_rates_rad_s=v,
+            joint_bend_rad=joint_bend_angles(q),
+            theta_rad=theta,
+            phi_rad=phi,
+            ee_pos_b_m=kin.tip_pos.copy(),
+            ee_rot_b=rot_be,
+            ee_quat_b_wxyz=rot_to_quat(rot_be),
+            ee_pos_w_m=pos_wb + rot_wb @ kin.tip_pos,
+            ee_rot_w=rot_we,
+            ee_quat_w_wxyz=rot_to_quat(rot_we),
+            base_pos_w_m=pos_wv,
+            base_quat_w_wxyz=rot_to_quat(rot_wv),
+            tension_n=tension,
+            joint_tension_n=tension[:, None] * atten[None, :],
+            path_length_m=tg.length_m,
+            free_length_m=free,
+            slack=np.array([not t for t in self._taut]),
+            snapped=np.array(self._snapped),
+            motor_angle_rad=np.array(self._theta_m),
+            motor_speed_rad_s=np.array(self._omega_m),
+            motor_torque_nm=tension * self._rp,
+            motor_stalled=np.array(self._stalled),
+            payload_kg=self._payload_kg,
+            imu_ee_specific_force_m_s2=np.array(f_ee),
+            imu_ee_rate_rad_s=np.array(w_ee),
+            imu_base_specific_force_m_s2=np.array(self._f_base_v),
+            imu_base_rate_rad_s=np.array(self._w_base_v),
+        )
+
+    # ================================================================== helpers for tests
+    def set_joint_state(
+        self,
+        q_rad: Sequence[float] | FloatArray,
+        qd_rad_s: Sequence[float] | FloatArray | None = None,
+    ) -> None:
+        """Teleport the arm to a configuration (tests, scenario set-up)."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (self._n2,):
+            raise ValueError(f"q_rad must have shape ({self._n2},)")
+        self._z[: self._n2] = q
+        self._z[self._n2:2 * self._n2] = 0.0 if qd_rad_s is None else np.asarray(qd_rad_s, float)
+        self._relinearize()
+
+    def set_motor_angles(self, angles_rad: Sequence[float] | FloatArray) -> None:
+        """Set the motor angles (e.g. to pretension the tendons at start-up in tests)."""
+        a = [float(x) for x in angles_rad]
+        if len(a) != N_TENDONS:
+            raise ValueError("need 4 motor angles")
+        self._theta_m = a
+        self._relinearize()

@@ -1,0 +1,148 @@
+"""The emulated board's UART to the outside world: a pty (a virtual serial port) or TCP.
+
+Both are non-blocking byte pipes with a file descriptor to wait on, so the runner can sleep in
+`select` until the next tick deadline or the next host byte, whichever comes first.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import socket
+import termios
+import tty
+from typing import Protocol
+
+
+class UartPort(Protocol):
+    """What the runner needs from a transport."""
+
+    #: what a host opens: the pty's path or socket://host:port
+    url: str
+
+    def fileno(self) -> int: ...
+    def read(self) -> bytes: ...
+    def write(self, data: bytes) -> int: ...
+    def poll(self) -> None: ...
+    def close(self) -> None: ...
+
+
+class PtyUart:
+    """A pseudo-terminal pair in raw mode; hosts open `path` like /dev/ttyACM0.
+
+    The board keeps the slave side open too, so hosts may open and close the port at will
+    (without it, the master reads EIO whenever no host has the port open).
+    """
+
+    def __init__(self, link_path: str | None = None) -> None:
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave, termios.TCSANOW)
+        attrs = termios.tcgetattr(self._slave)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
+        os.set_blocking(self._master, False)
+        self.path = os.ttyname(self._slave)
+        self.link_path = link_path
+        if link_path:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(link_path)
+            os.symlink(self.path, link_path)
+        self.url = link_path or self.path
+        self.dropped_tx_bytes = 0
+
+    def fileno(self) -> int:
+        return self._master
+
+    def read(self) -> bytes:
+        try:
+            return os.read(self._master, 65536)
+        except BlockingIOError:
+            return b""
+        except OSError as e:  # EIO: no reader on the other side right now
+            if e.errno == errno.EIO:
+                return b""
+            raise
+
+    def write(self, data: bytes) -> int:
+        try:
+            n = os.write(self._master, data)
+        except BlockingIOError:
+            n = 0
+        except OSError as e:
+            if e.errno != errno.EIO:
+                raise
+            n = 0
+        self.dropped_tx_bytes += len(data) - n
+        return n
+
+    def poll(self) -> None:
+        """Nothing to do for a pty."""
+
+    def close(self) -> None:
+        for fd in (self._master, self._slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        if self.link_path:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.link_path)
+
+
+class TcpUart:
+    """A TCP server taking one host at a time (pyserial's `socket://host:port` reaches it)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        self._server = socket.create_server((host, port))
+        self._server.setblocking(False)
+        self.host, self.port = self._server.getsockname()[:2]
+        self.url = f"socket://{self.host}:{self.port}"
+        self._conn: socket.socket | None = None
+        self.dropped_tx_bytes = 0
+
+    def fileno(self) -> int:
+        return self._conn.fileno() if self._conn is not None else self._server.fileno()
+
+    def poll(self) -> None:
+        """Accepts a waiting host (a new one replaces the old)."""
+        try:
+            conn, _ = self._server.accept()
+        except BlockingIOError:
+            return
+        if self._conn is not None:
+            self._conn.close()
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._conn = conn
+
+    def read(self) -> bytes:
+        if self._conn is None:
+            self.poll()
+            return b""
+        try:
+            data = self._conn.recv(65536)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the host went away
+            self._conn.close()
+            self._conn = None
+        return data
+
+    def write(self, data: bytes) -> int:
+        if self._conn is None:
+            self.dropped_tx_bytes += len(data)
+            return 0
+        try:
+            n = self._conn.send(data)
+        except BlockingIOError:
+            n = 0
+        except OSError:
+            n = 0
+        self.dropped_tx_bytes += len(data) - n
+        return n
+
+    def close(self) -> None:
+        if self._conn is not None:
+            self._conn.close()
+        self._server.close()

@@ -1,0 +1,70 @@
+"""PlantParams loading: defaults, overrides, clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from sim_board.plant_params import DEFAULT_PARAMS_PATH, PlantParams, load_plant_params
+
+
+def test_defaults_load_and_are_frozen() -> None:
+    p = load_plant_params()
+    assert isinstance(p, PlantParams)
+    assert p.n_segments == 5
+    assert p.motor_stall_torque_nm == pytest.approx(0.441)
+    assert p.arm_mass_kg == pytest.approx(0.060)
+    assert p.tendon_initial_stretch_m == (0.0, 0.0, 0.0, 0.0)
+    assert p.stall_tension_n == pytest.approx(0.441 / p.pulley_radius_m)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.payload_kg = 1.0  # type: ignore[misc]
+
+
+def test_every_default_has_a_comment() -> None:
+    lines = DEFAULT_PARAMS_PATH.read_text().splitlines()
+    for i, line in enumerate(lines):
+        if "=" in line and not line.lstrip().startswith("#"):
+            assert lines[i - 1].lstrip().startswith("#"), f"no assumption comment above {line!r}"
+
+
+def test_overrides_and_replace() -> None:
+    p = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.001, 0.002, 0.0, 0])
+    assert p.payload_kg == 0.26
+    assert p.tendon_initial_stretch_m == (0.001, 0.002, 0.0, 0.0)
+    q = p.replace(joint_stiffness_nm_per_rad=2)
+    assert q.joint_stiffness_nm_per_rad == 2.0 and isinstance(q.joint_stiffness_nm_per_rad, float)
+
+
+def test_unknown_override_names_the_key() -> None:
+    with pytest.raises(ValueError, match=r"payload_kgs.*did you mean 'payload_kg'"):
+        load_plant_params(payload_kgs=0.1)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("n_segments", 5.0),
+        ("payload_kg", "heavy"),
+        ("tendon_initial_stretch_m", [0.0, 0.0]),
+        ("segment_length_m", -0.1),
+        ("integrator_theta", 0.3),
+        ("payload_kg", 0.9),
+    ],
+)
+def test_bad_values_are_rejected(key: str, value: object) -> None:
+    with pytest.raises(ValueError, match=key):
+        load_plant_params(**{key: value})
+
+
+def test_bad_file_keys(tmp_path: Path) -> None:
+    text = DEFAULT_PARAMS_PATH.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("joint_gap_m =", "joint_gapp_m ="))
+    with pytest.raises(ValueError, match="joint_gapp_m"):
+        load_plant_params(bad)
+    missing = tmp_path / "missing.toml"
+    missing.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("d_base_m")))
+    with pytest.raises(ValueError, match=r"missing.*d_base_m"):
+        load_plant_params(missing)
