@@ -25,10 +25,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim_board.base_motion import BaseMotion  # noqa: E402
-from sim_board.plant import ArmPlant  # noqa: E402
-from sim_board.plant_params import load_plant_params  # noqa: E402
-from sim_board.reference import accuracy_check, scripted_command  # noqa: E402
+from sim_board.base_motion import BaseMotion
+from sim_board.plant import ArmPlant
+from sim_board.plant_params import load_plant_params
+from sim_board.reference import accuracy_check, scripted_command
 
 TICK_S = 0.001
 BUDGET_US = 1e6 * TICK_S / 20.0  # real-time factor 20
@@ -78,8 +78,10 @@ def bench_cost(n: int) -> None:
         plant = ArmPlant(params, seed=0)
         total_us = _cost(name, plant, cmd_fn, base_fn, n, True)
         print(f"  {name}:")
-        print(f"    step only        {step_us:6.1f} us   ({relin / (n * TICK_S):5.1f} re-linearisations/s)")
-        print(f"    step + 4 reads   {total_us:6.1f} us   -> plant-only RTF {1e6 * TICK_S / total_us:5.0f},"
+        rate = relin / (n * TICK_S)
+        rtf = 1e6 * TICK_S / total_us
+        print(f"    step only        {step_us:6.1f} us   ({rate:5.1f} re-linearisations/s)")
+        print(f"    step + 4 reads   {total_us:6.1f} us   -> plant-only RTF {rtf:5.0f},"
               f" leaves {BUDGET_US - total_us:5.1f} us/tick for firmware + protocol")
     plant = ArmPlant(params, seed=0)
     t0 = time.perf_counter()
@@ -107,7 +109,8 @@ def bench_accuracy(duration_s: float, ref_step_s: float) -> None:
               f" (max |q| {res['max_joint_angle_rad']:.2f} rad),"
               f" max tension error {res['max_tension_error_n']:.3f} N"
               f" (rms {res['rms_tension_error_n']:.3f} N, max T {res['max_tension_n']:.1f} N),"
-              f" {res['n_relinearizations']:.0f} re-linearisations  [{time.perf_counter() - t0:.0f} s]")
+              f" {res['n_relinearizations']:.0f} re-linearisations"
+              f"  [{time.perf_counter() - t0:.0f} s]")
 
 
 def main() -> None:

@@ -97,27 +97,6 @@ class GroundTruth:
     imu_base_rate_rad_s: FloatArray
 
 
-def _rodrigues_t_apply(dx: float, dy: float, dz: float, v: list[float]) -> list[float]:
-    """exp([d]x)^T @ v for a rotation vector d (pure Python, small vectors)."""
-    th2 = dx * dx + dy * dy + dz * dz
-    if th2 < 1e-16:
-        a, b = 1.0, 0.5
-    else:
-        th = math.sqrt(th2)
-        a = math.sin(th) / th
-        b = (1.0 - math.cos(th)) / th2
-    vx, vy, vz = v
-    # c = d x v
-    cx = dy * vz - dz * vy
-    cy = dz * vx - dx * vz
-    cz = dx * vy - dy * vx
-    # e = d x c
-    ex = dy * cz - dz * cy
-    ey = dz * cx - dx * cz
-    ez = dx * cy - dy * cx
-    return [vx - a * cx + b * ex, vy - a * cy + b * ey, vz - a * cz + b * ez]
-
-
 class ArmPlant:
     """The emulated arm. Call ``step`` once per firmware tick; read sensors in between.
 
@@ -335,6 +314,7 @@ class ArmPlant:
         self._g_b = gb
         self._w_b = wb
         self._dw_b = dwb
+        self._base_rotating = any(x != 0.0 for x in wb) or any(x != 0.0 for x in dwb)
         oz = -self.params.d_base_m  # V origin in B: (0, 0, -d_base)
         # uniform part of g - a_point:  g - a_V + dw x o_V + w x (w x o_V)
         c1 = [dwb[1] * oz, -dwb[0] * oz, 0.0]
@@ -610,8 +590,7 @@ class ArmPlant:
     # ================================================================== sensors
     def read_torque_adc(self) -> NDArray[np.int64]:
         """Torque sensors (tension * pulley radius) as 12-bit ADC counts, shape (4,)."""
-        rp = self._rp
-        return self._torque_adc.read([t * rp for t in self._tension])
+        return self._torque_adc.read(self._tension, self._rp)
 
     def read_encoders(self) -> NDArray[np.int64]:
         """Motor encoder counts (multi-turn, floor of angle * cpr / 2 pi), shape (4,)."""
@@ -619,29 +598,47 @@ class ArmPlant:
         return np.array([math.floor(a * k) for a in self._theta_m], dtype=np.int64)
 
     def _imu_ee_true(self) -> tuple[list[float], list[float]]:
-        """True specific force and rate of the EE IMU, in its frame S_E (eq. 4 inputs)."""
+        """True specific force and rate of the EE IMU, in its frame S_E (eq. 4 inputs).
+
+        f_B = a_rel + 2 w x v_rel + dw x r + w x (w x r) - (g - a_V), r = p_tip - o_V;
+        rotated into S_E with R_S^B(q) = R_S^B(q0) exp([dth]x)^T, dth = J_w (q - q0).
+        """
         a = self._aux
-        px, py, pz = a[4], a[5], a[6]
-        vx, vy, vz = a[14], a[15], a[16]
-        wb, dwb, gb = self._w_b, self._dw_b, self._g_b
-        wx, wy, wz = wb
-        rz = pz + self.params.d_base_m  # p - o_V, o_V = (0, 0, -d_base)
-        # a_point - g = a_rel + 2 w x v + dw x r + w x (w x r) - (g - a_V)
-        cx, cy, cz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx
-        ex = dwb[1] * rz - dwb[2] * py
-        ey = dwb[2] * px - dwb[0] * rz
-        ez = dwb[0] * py - dwb[1] * px
-        ux, uy, uz = wy * rz - wz * py, wz * px - wx * rz, wx * py - wy * px
-        fx = a[20] + 2 * cx + ex + (wy * uz - wz * uy) - gb[0]
-        fy = a[21] + 2 * cy + ey + (wz * ux - wx * uz) - gb[1]
-        fz = a[22] + 2 * cz + ez + (wx * uy - wy * ux) - gb[2]
+        gb = self._g_b
+        wx, wy, wz = self._w_b
+        fx, fy, fz = a[20] - gb[0], a[21] - gb[1], a[22] - gb[2]
+        if self._base_rotating:
+            px, py = a[4], a[5]
+            rz = a[6] + self.params.d_base_m  # o_V = (0, 0, -d_base)
+            vx, vy, vz = a[14], a[15], a[16]
+            dwx, dwy, dwz = self._dw_b
+            ux, uy, uz = wy * rz - wz * py, wz * px - wx * rz, wx * py - wy * px
+            fx += 2 * (wy * vz - wz * vy) + dwy * rz - dwz * py + wy * uz - wz * uy
+            fy += 2 * (wz * vx - wx * vz) + dwz * px - dwx * rz + wz * ux - wx * uz
+            fz += 2 * (wx * vy - wy * vx) + dwx * py - dwy * px + wx * uy - wy * ux
+        ox, oy, oz = wx + a[17], wy + a[18], wz + a[19]
         dx, dy, dz = a[7], a[8], a[9]
-        f_e0 = _rodrigues_t_apply(dx, dy, dz, [fx, fy, fz])
-        w_e0 = _rodrigues_t_apply(dx, dy, dz, [wx + a[17], wy + a[18], wz + a[19]])
-        r = self._rot_se0
-        f_s = [r[j][0] * f_e0[0] + r[j][1] * f_e0[1] + r[j][2] * f_e0[2] for j in range(3)]
-        w_s = [r[j][0] * w_e0[0] + r[j][1] * w_e0[1] + r[j][2] * w_e0[2] for j in range(3)]
-        return f_s, w_s
+        th2 = dx * dx + dy * dy + dz * dz
+        if th2 < 1e-16:
+            sa, sb = 1.0, 0.5
+        else:
+            th = math.sqrt(th2)
+            sa = math.sin(th) / th
+            sb = (1.0 - math.cos(th)) / th2
+        # exp([d]x)^T v = v - sa (d x v) + sb d x (d x v)
+        cx, cy, cz = dy * fz - dz * fy, dz * fx - dx * fz, dx * fy - dy * fx
+        ex, ey, ez = dy * cz - dz * cy, dz * cx - dx * cz, dx * cy - dy * cx
+        fx, fy, fz = fx - sa * cx + sb * ex, fy - sa * cy + sb * ey, fz - sa * cz + sb * ez
+        cx, cy, cz = dy * oz - dz * oy, dz * ox - dx * oz, dx * oy - dy * ox
+        ex, ey, ez = dy * cz - dz * cy, dz * cx - dx * cz, dx * cy - dy * cx
+        ox, oy, oz = ox - sa * cx + sb * ex, oy - sa * cy + sb * ey, oz - sa * cz + sb * ez
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rot_se0
+        return (
+            [r00 * fx + r01 * fy + r02 * fz, r10 * fx + r11 * fy + r12 * fz,
+             r20 * fx + r21 * fy + r22 * fz],
+            [r00 * ox + r01 * oy + r02 * oz, r10 * ox + r11 * oy + r12 * oz,
+             r20 * ox + r21 * oy + r22 * oz],
+        )
 
     def read_imu_ee(self) -> tuple[NDArray[np.int16], NDArray[np.int16]]:
         """EE IMU raw registers (accel, gyro), int16, in the IMU frame S_E."""

@@ -73,6 +73,10 @@ class TorqueAdc:
         self.gain = list(gain)
         self.noise_nm = noise_nm
         self._noise = noise
+        k = counts_per_nm
+        self._a = [k * g for g in self.gain]
+        self._b = [zero_counts + 0.5 + k * o for o in self.offset_nm]
+        self._c = k
 
     def measure_nm(self, torque_nm: list[float]) -> list[float]:
         """Sensor output in N*m before the ADC (gain, offset and noise applied)."""
@@ -81,13 +85,24 @@ class TorqueAdc:
         gain, off = self.gain, self.offset_nm
         return [gain[i] * torque_nm[i] + off[i] + sigma * noise[i] for i in range(len(noise))]
 
-    def read(self, torque_nm: list[float]) -> NDArray[np.int64]:
-        """12-bit counts for the true torques ``torque_nm`` (round to nearest, clip)."""
-        z = self.zero_counts + 0.5
-        k = self.counts_per_nm
-        out = [math.floor(z + k * tau) for tau in self.measure_nm(torque_nm)]
+    def read(self, torque_nm: list[float], scale: float = 1.0) -> NDArray[np.int64]:
+        """12-bit counts for the true torques ``scale * torque_nm`` (round to nearest, clip).
+
+        Same arithmetic as ``measure_nm`` followed by the ADC, folded into one pass.
+        """
+        w = self._noise.take_n(4)
+        a0, a1, a2, a3 = self._a
+        b0, b1, b2, b3 = self._b
+        c = self._c * self.noise_nm
+        t = [scale * x for x in torque_nm]
+        out = [
+            math.floor(b0 + a0 * t[0] + c * w[0]),
+            math.floor(b1 + a1 * t[1] + c * w[1]),
+            math.floor(b2 + a2 * t[2] + c * w[2]),
+            math.floor(b3 + a3 * t[3] + c * w[3]),
+        ]
         return np.array(
-            [0 if c < 0 else (ADC_MAX_COUNTS if c > ADC_MAX_COUNTS else c) for c in out],
+            [0 if x < 0 else (ADC_MAX_COUNTS if x > ADC_MAX_COUNTS else x) for x in out],
             dtype=np.int64,
         )
 
@@ -160,10 +175,25 @@ class ImuModel:
     def read(
         self, t_s: float, specific_force_m_s2: list[float], rate_rad_s: list[float]
     ) -> tuple[NDArray[np.int16], NDArray[np.int16]]:
-        """Raw int16 (accel, gyro) registers: round to nearest, saturate at the int16 range."""
-        acc, gyr = self.measure(t_s, specific_force_m_s2, rate_rad_s)
+        """Raw int16 (accel, gyro) registers: round to nearest, saturate at the int16 range.
+
+        The same arithmetic as ``measure`` followed by the quantiser, in one pass.
+        """
+        self._advance_bias(t_s)
+        w = self._noise.take_n(6)
+        sa, sg = self.accel_noise, self.gyro_noise
         ka, kg = self.accel_scale, self.gyro_scale
-        raw = [math.floor(ka * x + 0.5) for x in acc] + [math.floor(kg * x + 0.5) for x in gyr]
+        ab, gb = self.accel_bias, self.gyro_bias
+        f, r = specific_force_m_s2, rate_rad_s
+        fl = math.floor
+        raw = [
+            fl(ka * (f[0] + ab[0] + sa * w[0]) + 0.5),
+            fl(ka * (f[1] + ab[1] + sa * w[1]) + 0.5),
+            fl(ka * (f[2] + ab[2] + sa * w[2]) + 0.5),
+            fl(kg * (r[0] + gb[0] + sg * w[3]) + 0.5),
+            fl(kg * (r[1] + gb[1] + sg * w[4]) + 0.5),
+            fl(kg * (r[2] + gb[2] + sg * w[5]) + 0.5),
+        ]
         raw = [INT16_MIN if c < INT16_MIN else (INT16_MAX if c > INT16_MAX else c) for c in raw]
         out = np.array(raw, dtype=np.int16)
         return out[:3], out[3:]
