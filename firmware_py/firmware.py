@@ -52,6 +52,9 @@ E = m.Error
 _TORQUE_SENSOR_FLAGS = (F.TORQUE_SENSOR_T1, F.TORQUE_SENSOR_T2, F.TORQUE_SENSOR_T3,
                         F.TORQUE_SENSOR_T4)
 _SLACK_FLAGS = (int(S.SLACK_T1), int(S.SLACK_T2), int(S.SLACK_T3), int(S.SLACK_T4))
+_TORQUE_CLAMPED = int(S.TORQUE_CLAMPED)
+_VELOCITY_SATURATED = int(S.VELOCITY_SATURATED)
+_ZERO4: list[int] = [0, 0, 0, 0]
 
 
 def _sat_u16(x: int) -> int:
@@ -321,37 +324,52 @@ class Firmware:
         same = self._adc_same
         rail = self._adc_rail
         last = self._adc_last
+        stuck_ticks = c.SENSOR_STUCK_TICKS
         for i in range(4):
             a = adc[i]
-            same[i] = same[i] + 1 if a == last[i] else 0
-            rail[i] = rail[i] + 1 if (a <= 0 or a >= 4095) else 0
-            last[i] = a
-            if same[i] >= c.SENSOR_STUCK_TICKS or rail[i] >= 10:
-                self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
-            if self.torque[i] > self.torque_ceiling + c.OVER_TENSION_MARGIN:
-                self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
-        for k, (sample, flag, code) in enumerate(
-                ((self.imu_ee, F.IMU_EE, m.FaultCode.IMU_EE),
-                 (self.imu_base, F.IMU_BASE, m.FaultCode.IMU_BASE))):
-            if sample == self._imu_last[k]:
+            if a == last[i]:
+                same[i] += 1
+                if same[i] >= stuck_ticks:
+                    self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
+            else:
+                same[i] = 0
+                last[i] = a
+            if a <= 0 or a >= 4095:
+                rail[i] += 1
+                if rail[i] >= 10:
+                    self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
+            elif rail[i]:
+                rail[i] = 0
+        torque = self.torque
+        if max(torque) > self.torque_ceiling + c.OVER_TENSION_MARGIN:
+            i = torque.index(max(torque))
+            self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
+        imu_last = self._imu_last
+        for k, sample in enumerate((self.imu_ee, self.imu_base)):
+            if sample == imu_last[k]:
                 self._imu_same[k] += 1
-                if self._imu_same[k] >= c.SENSOR_STUCK_TICKS:
+                if self._imu_same[k] >= stuck_ticks:
+                    flag, code = ((F.IMU_EE, m.FaultCode.IMU_EE) if k == 0
+                                  else (F.IMU_BASE, m.FaultCode.IMU_BASE))
                     self._raise_fault(flag, code, 0, now)
             else:
                 self._imu_same[k] = 0
-                self._imu_last[k] = sample
-        still = self._enc_still
+                imu_last[k] = sample
         enc_last = self._enc_last
+        moved = enc != enc_last
+        still = self._enc_still
         cmd = self.motor_command
+        lo, hi = -c.STALL_MIN_COMMAND, c.STALL_MIN_COMMAND
         for i in range(4):
-            if enc[i] == enc_last[i] and (cmd[i] >= c.STALL_MIN_COMMAND
-                                          or cmd[i] <= -c.STALL_MIN_COMMAND):
+            v = cmd[i]
+            if (v >= hi or v <= lo) and enc[i] == enc_last[i]:
                 still[i] += 1
                 if still[i] >= c.STALL_TICKS:
                     self._raise_fault(F.MOTOR_STALL, m.FaultCode.MOTOR_STALL, i, now)
-            else:
+            elif still[i]:
                 still[i] = 0
-            enc_last[i] = enc[i]
+        if moved:
+            self._enc_last = list(enc)
         if self.hal.fault_line():
             self._raise_fault(F.ESTOP_LINE, m.FaultCode.ESTOP_LINE, 0, now)
 
@@ -394,11 +412,17 @@ class Firmware:
         off = cfg.torque_offset_counts
         gain = cfg.torque_gain_q16
         torque = self.torque = [
-            sat_q15(((adc[i] - off[i]) * gain[i] + 0x8000) >> 16) for i in range(4)]
+            sat_q15(((adc[0] - off[0]) * gain[0] + 0x8000) >> 16),
+            sat_q15(((adc[1] - off[1]) * gain[1] + 0x8000) >> 16),
+            sat_q15(((adc[2] - off[2]) * gain[2] + 0x8000) >> 16),
+            sat_q15(((adc[3] - off[3]) * gain[3] + 0x8000) >> 16)]
         zero = self._encoder_zero
         mrad_q16 = cfg.encoder_mrad_per_count_q16
         self.position_mrad = [
-            (wrap_i32(enc[i] - zero[i]) * mrad_q16 + 0x8000) >> 16 for i in range(4)]
+            (wrap_i32(enc[0] - zero[0]) * mrad_q16 + 0x8000) >> 16,
+            (wrap_i32(enc[1] - zero[1]) * mrad_q16 + 0x8000) >> 16,
+            (wrap_i32(enc[2] - zero[2]) * mrad_q16 + 0x8000) >> 16,
+            (wrap_i32(enc[3] - zero[3]) * mrad_q16 + 0x8000) >> 16]
 
         # 3. faults; 4. boot and watchdog
         self._detect_faults(adc, enc, now)
@@ -419,16 +443,18 @@ class Firmware:
         floor = self.pretension_floor
         ceiling = self.torque_ceiling
         k = self.inner_gain
+        events = 0
         if mode == TORQUE:
             desired = []
+            setpoint = self.torque_setpoint
             for i in range(4):
-                target = self.torque_setpoint[i]
+                target = setpoint[i]
                 if target < floor:
                     target = floor
-                    self._events |= S.TORQUE_CLAMPED
+                    events |= _TORQUE_CLAMPED
                 elif target > ceiling:
                     target = ceiling
-                    self._events |= S.TORQUE_CLAMPED
+                    events |= _TORQUE_CLAMPED
                 # eq. 24-25: v = k_t,p * (T_d - T), Q4.12 gain on raw counts
                 desired.append(mul_shift_round_sat16(k, sat_q15(target - torque[i]), 12))
         elif mode == INIT:
@@ -437,36 +463,38 @@ class Firmware:
             # keep the floor; never wind out
             desired = [max(0, mul_shift_round_sat16(k, sat_q15(floor - t), 12)) for t in torque]
         elif mode == VELOCITY:
-            desired = list(self.velocity_command)
+            desired = self.velocity_command
         else:  # BOOT, IDLE, FAULT, ESTOP: stopped
-            desired = [0, 0, 0, 0]
+            desired = _ZERO4
 
         # 6. limits
         out = self.motor_command
-        if mode in (TORQUE, INIT, HOLD, VELOCITY):
+        if desired is not _ZERO4:
             vlim = self.velocity_limit
             slew = self.slew_per_tick
             for i in range(4):
                 v = desired[i]
                 if v > vlim:
                     v = vlim
-                    self._events |= S.VELOCITY_SATURATED
+                    events |= _VELOCITY_SATURATED
                 elif v < -vlim:
                     v = -vlim
-                    self._events |= S.VELOCITY_SATURATED
+                    events |= _VELOCITY_SATURATED
                 if v > 0 and torque[i] >= ceiling:
                     v = 0  # never wind in above the tension ceiling
-                    self._events |= S.TORQUE_CLAMPED
+                    events |= _TORQUE_CLAMPED
                 prev = out[i]
                 if v > prev + slew:
                     v = prev + slew
-                    self._events |= S.VELOCITY_SATURATED
+                    events |= _VELOCITY_SATURATED
                 elif v < prev - slew:
                     v = prev - slew
-                    self._events |= S.VELOCITY_SATURATED
+                    events |= _VELOCITY_SATURATED
                 out[i] = v
         else:
             out[0] = out[1] = out[2] = out[3] = 0
+        if events:
+            self._events |= events
 
         # 7. motor commands and telemetry
         hal.set_motor_velocity(out)

@@ -177,6 +177,8 @@ class EmulatedBoard:
         self.disturbance: PushDisturbance | None = None
         self.link_stats = {"rx_dropped": 0, "rx_corrupted": 0, "tx_dropped": 0,
                            "tx_corrupted": 0}
+        self._rx_delayed: deque[tuple[float, bytes]] = deque()
+        self._tx_delayed: deque[tuple[float, bytes]] = deque()
         self.hal = SimHal(self)
         self.firmware = self._boot()
 
@@ -218,6 +220,9 @@ class EmulatedBoard:
             return
         if lf.drop or lf.corrupt:
             data = self._damage(data, "rx")
+        if lf.delay_s > 0 or self._rx_delayed:
+            self._rx_delayed.append((self.time_s + lf.delay_s, data))
+            return
         self.hal.rx += data
 
     def take_tx(self, max_bytes: int | None = None) -> bytes:
@@ -236,14 +241,21 @@ class EmulatedBoard:
             hal.tx.appendleft(frame[cut:])
             hal.tx_bytes -= cut
         lf = self.link_faults
-        if not out:
-            return b""
-        if lf.stall_until_s > self.time_s:
-            self.link_stats["tx_dropped"] += len(out)
-            return b""
-        if lf.drop or lf.corrupt:
-            return self._damage(bytes(out), "tx")
-        return bytes(out)
+        data = bytes(out)
+        if data and lf.stall_until_s > self.time_s:
+            self.link_stats["tx_dropped"] += len(data)
+            data = b""
+        if data and (lf.drop or lf.corrupt):
+            data = self._damage(data, "tx")
+        if lf.delay_s > 0 or self._tx_delayed:
+            if data:
+                self._tx_delayed.append((self.time_s + lf.delay_s, data))
+            now = self.time_s
+            due = bytearray()
+            while self._tx_delayed and self._tx_delayed[0][0] <= now:
+                due += self._tx_delayed.popleft()[1]
+            return bytes(due)
+        return data
 
     def _damage(self, data: bytes, side: str) -> bytes:
         lf = self.link_faults
@@ -274,6 +286,10 @@ class EmulatedBoard:
         hal = self.hal
         dt = self.dt_s
         for _ in range(n):
+            if self._rx_delayed:
+                now = self.time_s
+                while self._rx_delayed and self._rx_delayed[0][0] <= now:
+                    hal.rx += self._rx_delayed.popleft()[1]
             self.firmware.tick()
             if hal.reset_requested:
                 self.reset(m.ResetCause.COMMAND)
