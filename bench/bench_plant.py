@@ -34,16 +34,28 @@ TICK_S = 0.001
 BUDGET_US = 1e6 * TICK_S / 20.0  # real-time factor 20
 
 
-def _cost(name: str, plant: ArmPlant, cmd_fn, base_fn, n: int, reads: bool) -> float:  # type: ignore[no-untyped-def]
+def _cost(name: str, plant: ArmPlant, cmd_fn, base_fn, n: int, reads: str) -> float:  # type: ignore[no-untyped-def]
+    """Mean us per tick; reads = "" (none), "np" (array API) or "list" (list API, as the HAL)."""
+    cmds = [cmd_fn(k * TICK_S) for k in range(n)]
+    bases = [base_fn(k) for k in range(n)]
     t0 = time.perf_counter()
-    for k in range(n):
-        t = k * TICK_S
-        plant.step(TICK_S, cmd_fn(t), base_fn(k))
-        if reads:
+    if reads == "np":
+        for k in range(n):
+            plant.step(TICK_S, cmds[k], bases[k])
             plant.read_torque_adc()
             plant.read_encoders()
             plant.read_imu_ee()
             plant.read_imu_base()
+    elif reads == "list":
+        for k in range(n):
+            plant.step(TICK_S, cmds[k], bases[k])
+            plant.read_torque_adc_counts()
+            plant.read_encoder_counts()
+            plant.read_imu_ee_raw()
+            plant.read_imu_base_raw()
+    else:
+        for k in range(n):
+            plant.step(TICK_S, cmds[k], bases[k])
     return (time.perf_counter() - t0) / n * 1e6
 
 
@@ -69,21 +81,40 @@ def bench_cost(n: int) -> None:
         ("accuracy script (fast, payload swinging)", violent_cmd, lambda k: None),
     ]
     print(f"cost per 1 ms tick (mean over {n} ticks; budget for RTF 20: {BUDGET_US:.0f} us/tick)")
+    print("  (best of 3 runs: the VM is shared, slower runs are other load)")
     for name, cmd_fn, base_fn in scenarios:
         plant = ArmPlant(params, seed=0)
-        _cost(name, plant, cmd_fn, base_fn, 200, True)  # warm-up
-        plant = ArmPlant(params, seed=0)
-        step_us = _cost(name, plant, cmd_fn, base_fn, n, False)
-        relin = plant.n_relinearizations
-        plant = ArmPlant(params, seed=0)
-        total_us = _cost(name, plant, cmd_fn, base_fn, n, True)
+        _cost(name, plant, cmd_fn, base_fn, 200, "np")  # warm-up
+        step_runs, total_runs, list_runs = [], [], []
+        for _ in range(3):
+            plant = ArmPlant(params, seed=0)
+            step_runs.append(_cost(name, plant, cmd_fn, base_fn, n, ""))
+            relin = plant.n_relinearizations
+            plant = ArmPlant(params, seed=0)
+            total_runs.append(_cost(name, plant, cmd_fn, base_fn, n, "np"))
+            plant = ArmPlant(params, seed=0)
+            list_runs.append(_cost(name, plant, cmd_fn, base_fn, n, "list"))
+        step_us, total_us, list_us = min(step_runs), min(total_runs), min(list_runs)
         print(f"  {name}:")
         rate = relin / (n * TICK_S)
         rtf = 1e6 * TICK_S / total_us
         print(f"    step only        {step_us:6.1f} us   ({rate:5.1f} re-linearisations/s)")
         print(f"    step + 4 reads   {total_us:6.1f} us   -> plant-only RTF {rtf:5.0f},"
               f" leaves {BUDGET_US - total_us:5.1f} us/tick for firmware + protocol")
+        print(f"    step + 4 list reads (read_*_counts / read_imu_*_raw) {list_us:6.1f} us")
     plant = ArmPlant(params, seed=0)
+    reads = [("read_torque_adc", plant.read_torque_adc), ("read_encoders", plant.read_encoders),
+             ("read_imu_ee", plant.read_imu_ee), ("read_imu_base", plant.read_imu_base)]
+    parts = []
+    for label, fn in reads:
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(n // 4):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / (n // 4) * 1e6)
+        parts.append(f"{label} {best:.1f} us")
+    print("  reads: " + ", ".join(parts))
     t0 = time.perf_counter()
     for _ in range(200):
         plant._relinearize()

@@ -18,7 +18,8 @@ DEFAULT_WATCHDOG_TIMEOUT_MS = 100   # see PROTOCOL.md, section 4
 
 SLACK_THRESHOLD = 50                # 0.005 N*m: below this a tendon is reported slack
 OVER_TENSION_MARGIN = 500           # 0.05 N*m above the ceiling raises OVER_TENSION
-SENSOR_STUCK_TICKS = 200            # identical raw readings for this many ticks: stuck sensor
+SENSOR_STUCK_TICKS = 200            # identical torque ADC readings for this many ticks: stuck
+IMU_STUCK_SAMPLES = 50              # identical IMU samples (read at the telemetry rate): stuck
 STALL_TICKS = 250                   # commanded but no encoder motion for this many ticks
 STALL_MIN_COMMAND = 1000            # 1 rad/s: a smaller command may not move the encoder
 BOOT_TICKS = 2                      # ticks spent in BOOT before IDLE

@@ -320,6 +320,20 @@ class Firmware:
         self._imu_same = [0, 0]
         self._enc_still = [0] * 4
 
+    def _check_imus(self, now: int) -> None:
+        """An IMU whose six registers repeat exactly is stuck (a live one always shows noise)."""
+        imu_last = self._imu_last
+        for k, sample in enumerate((self.imu_ee, self.imu_base)):
+            if sample == imu_last[k]:
+                self._imu_same[k] += 1
+                if self._imu_same[k] >= c.IMU_STUCK_SAMPLES:
+                    flag, code = ((F.IMU_EE, m.FaultCode.IMU_EE) if k == 0
+                                  else (F.IMU_BASE, m.FaultCode.IMU_BASE))
+                    self._raise_fault(flag, code, 0, now)
+            else:
+                self._imu_same[k] = 0
+                imu_last[k] = sample
+
     def _detect_faults(self, adc: list[int], enc: list[int], now: int) -> None:
         same = self._adc_same
         rail = self._adc_rail
@@ -344,17 +358,6 @@ class Firmware:
         if max(torque) > self.torque_ceiling + c.OVER_TENSION_MARGIN:
             i = torque.index(max(torque))
             self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
-        imu_last = self._imu_last
-        for k, sample in enumerate((self.imu_ee, self.imu_base)):
-            if sample == imu_last[k]:
-                self._imu_same[k] += 1
-                if self._imu_same[k] >= stuck_ticks:
-                    flag, code = ((F.IMU_EE, m.FaultCode.IMU_EE) if k == 0
-                                  else (F.IMU_BASE, m.FaultCode.IMU_BASE))
-                    self._raise_fault(flag, code, 0, now)
-            else:
-                self._imu_same[k] = 0
-                imu_last[k] = sample
         enc_last = self._enc_last
         moved = enc != enc_last
         still = self._enc_still
@@ -406,8 +409,12 @@ class Firmware:
         # 2. sensors and calibration: torque = (adc - offset) * gain_q16, rounded, saturated
         adc = hal.read_torque_adc()
         enc = hal.read_encoders()
-        self.imu_ee = hal.read_imu_ee()
-        self.imu_base = hal.read_imu_base()
+        telemetry_tick = self.tick_count % self.telemetry_divider == 0
+        if telemetry_tick:
+            # the IMUs are read over I2C for telemetry only (the host runs the filters)
+            self.imu_ee = hal.read_imu_ee()
+            self.imu_base = hal.read_imu_base()
+            self._check_imus(now)
         cfg = self.config
         off = cfg.torque_offset_counts
         gain = cfg.torque_gain_q16
@@ -498,7 +505,7 @@ class Firmware:
 
         # 7. motor commands and telemetry
         hal.set_motor_velocity(out)
-        if self.tick_count % self.telemetry_divider == 0 and mode != BOOT:
+        if telemetry_tick and mode != BOOT:
             self._send_telemetry(now)
 
         # 8. the tick's own duration

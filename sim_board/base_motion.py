@@ -59,58 +59,72 @@ def euler_rates_to_body(
 
 AttitudeFn = Callable[[float], tuple[float, float, float]]
 PositionFn = Callable[[float], tuple[float, float, float]]
+# (t) -> (values, first derivatives, second derivatives), each a 3-tuple
+Profile = Callable[[float], tuple[Vec3, Vec3, Vec3]]
+
+
+def _differentiated(fn: AttitudeFn, eps: float) -> Profile:
+    """Value, rate and acceleration of a plain function by central differences."""
+
+    def prof(t: float) -> tuple[Vec3, Vec3, Vec3]:
+        a0, ap, am = fn(t), fn(t + eps), fn(t - eps)
+        d1 = tuple((ap[i] - am[i]) / (2.0 * eps) for i in range(3))
+        d2 = tuple((ap[i] - 2.0 * a0[i] + am[i]) / (eps * eps) for i in range(3))
+        return (a0[0], a0[1], a0[2]), (d1[0], d1[1], d1[2]), (d2[0], d2[1], d2[2])
+
+    return prof
+
+
+def _zero_profile(value: Vec3) -> Profile:
+    zero: Vec3 = (0.0, 0.0, 0.0)
+    return lambda t: (value, zero, zero)
 
 
 class BaseMotion:
     """A UAV attitude (and position) profile; ``state(t)`` returns the ``BaseState``.
 
-    Rates and accelerations come from central differences of the profile (step
-    ``eps_s``), so any smooth function can be used.
+    Built from functions of time (rates and accelerations by central differences of
+    step ``eps_s``) or, in the factories, from analytic profiles. Body rates and
+    accelerations follow from the ZYX Euler angles and their first two derivatives.
     """
 
     def __init__(
         self,
-        attitude_fn: AttitudeFn,
+        attitude_fn: AttitudeFn | None = None,
         position_fn: PositionFn | None = None,
-        eps_s: float = 1e-4,
+        eps_s: float = 1e-3,
+        *,
+        attitude_profile: Profile | None = None,
+        position_profile: Profile | None = None,
     ) -> None:
-        self._att = attitude_fn
-        self._pos = position_fn
-        self._eps = eps_s
-
-    def _omega(self, t: float) -> Vec3:
-        e = self._eps
-        a0 = self._att(t)
-        ap = self._att(t + e)
-        am = self._att(t - e)
-        rates = [(ap[i] - am[i]) / (2.0 * e) for i in range(3)]
-        return euler_rates_to_body(a0, rates)
+        if attitude_profile is None:
+            if attitude_fn is None:
+                raise ValueError("give attitude_fn or attitude_profile")
+            attitude_profile = _differentiated(attitude_fn, eps_s)
+        if position_profile is None:
+            position_profile = (
+                _zero_profile((0.0, 0.0, 0.0)) if position_fn is None
+                else _differentiated(position_fn, eps_s)
+            )
+        self._att = attitude_profile
+        self._pos = position_profile
 
     def state(self, t_s: float) -> BaseState:
         """Base state at time ``t_s``."""
-        e = self._eps
-        roll, pitch, yaw = self._att(t_s)
-        w0 = self._omega(t_s)
-        wp = self._omega(t_s + e)
-        wm = self._omega(t_s - e)
-        wdot = tuple((wp[i] - wm[i]) / (2.0 * e) for i in range(3))
-        if self._pos is None:
-            pos: Vec3 = (0.0, 0.0, 0.0)
-            acc: Vec3 = (0.0, 0.0, 0.0)
-        else:
-            p0 = self._pos(t_s)
-            pp = self._pos(t_s + 10 * e)
-            pm = self._pos(t_s - 10 * e)
-            pos = (p0[0], p0[1], p0[2])
-            acc = (
-                (pp[0] - 2 * p0[0] + pm[0]) / (10 * e) ** 2,
-                (pp[1] - 2 * p0[1] + pm[1]) / (10 * e) ** 2,
-                (pp[2] - 2 * p0[2] + pm[2]) / (10 * e) ** 2,
-            )
+        (roll, pitch, yaw), (dr, dp, dy), (ddr, ddp, ddy) = self._att(t_s)
+        pos, _, acc = self._pos(t_s)
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        w = (dr - dy * sp, dp * cr + dy * cp * sr, -dp * sr + dy * cp * cr)
+        wdot = (
+            ddr - ddy * sp - dy * dp * cp,
+            ddp * cr - dp * dr * sr + ddy * cp * sr - dy * dp * sp * sr + dy * dr * cp * cr,
+            -ddp * sr - dp * dr * cr + ddy * cp * cr - dy * dp * sp * cr - dy * dr * cp * sr,
+        )
         return BaseState(
             quat_wv_wxyz=euler_zyx_to_quat(roll, pitch, yaw),
-            omega_v_rad_s=w0,
-            omega_dot_v_rad_s2=(wdot[0], wdot[1], wdot[2]),
+            omega_v_rad_s=w,
+            omega_dot_v_rad_s2=wdot,
             accel_w_m_s2=acc,
             pos_w_m=pos,
         )
@@ -119,7 +133,8 @@ class BaseMotion:
     @classmethod
     def level(cls, height_m: float = 0.0) -> BaseMotion:
         """Perfectly level, still hover."""
-        return cls(lambda t: (0.0, 0.0, 0.0), lambda t: (0.0, 0.0, height_m))
+        return cls(attitude_profile=_zero_profile((0.0, 0.0, 0.0)),
+                   position_profile=_zero_profile((0.0, 0.0, height_m)))
 
     @classmethod
     def hover(
@@ -135,28 +150,38 @@ class BaseMotion:
 
         Each of roll, pitch, x, y, z is a sum of ``n_components`` sines with
         frequencies drawn in [0.5, 1.5] * ``sway_frequency_hz`` (the UAV position
-        loop's typical bandwidth), so rates and accelerations are smooth.
+        loop's typical bandwidth), so rates and accelerations are smooth (analytic).
         """
         rng = np.random.default_rng(seed)
         freq = rng.uniform(0.5, 1.5, size=(5, n_components)) * sway_frequency_hz
         phase = rng.uniform(0.0, 2.0 * math.pi, size=(5, n_components))
         scale = 1.0 / math.sqrt(n_components)
-        w_list = (2.0 * math.pi * freq).tolist()
-        ph_list = phase.tolist()
+        comps = [
+            list(zip(w_row, ph_row, strict=True))
+            for w_row, ph_row in zip((2.0 * math.pi * freq).tolist(), phase.tolist(), strict=True)
+        ]
+        amp = [sway_amplitude_rad * scale] * 2 + [position_amplitude_m * scale] * 2 + [
+            0.5 * position_amplitude_m * scale]
 
-        def chan(j: int, t: float) -> float:
-            return scale * sum(
-                math.sin(w * t + ph) for w, ph in zip(w_list[j], ph_list[j], strict=True)
-            )
+        def chan(j: int, t: float) -> tuple[float, float, float]:
+            v = d = dd = 0.0
+            for w, ph in comps[j]:
+                s, c = math.sin(w * t + ph), math.cos(w * t + ph)
+                v += s
+                d += w * c
+                dd -= w * w * s
+            a = amp[j]
+            return a * v, a * d, a * dd
 
-        def att(t: float) -> tuple[float, float, float]:
-            return (sway_amplitude_rad * chan(0, t), sway_amplitude_rad * chan(1, t), 0.0)
+        def att(t: float) -> tuple[Vec3, Vec3, Vec3]:
+            r, p = chan(0, t), chan(1, t)
+            return (r[0], p[0], 0.0), (r[1], p[1], 0.0), (r[2], p[2], 0.0)
 
-        def pos(t: float) -> tuple[float, float, float]:
-            a = position_amplitude_m
-            return (a * chan(2, t), a * chan(3, t), height_m + 0.5 * a * chan(4, t))
+        def pos(t: float) -> tuple[Vec3, Vec3, Vec3]:
+            x, y, z = chan(2, t), chan(3, t), chan(4, t)
+            return (x[0], y[0], height_m + z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2])
 
-        return cls(att, pos)
+        return cls(attitude_profile=att, position_profile=pos)
 
     @classmethod
     def scripted(
@@ -177,25 +202,30 @@ class BaseMotion:
             raise ValueError("each knot must be (roll, pitch, yaw)")
         if any(b <= a for a, b in itertools.pairwise(ts)):
             raise ValueError("times_s must be strictly increasing")
+        zero: Vec3 = (0.0, 0.0, 0.0)
 
-        def att(t: float) -> tuple[float, float, float]:
+        def att(t: float) -> tuple[Vec3, Vec3, Vec3]:
             if t <= ts[0]:
                 k = knots[0]
-                return (k[0], k[1], k[2])
+                return (k[0], k[1], k[2]), zero, zero
             for j in range(1, len(ts)):
                 if t < ts[j]:
-                    u = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
+                    span = ts[j] - ts[j - 1]
+                    u = (t - ts[j - 1]) / span
                     s = u * u * (3.0 - 2.0 * u)
+                    ds = 6.0 * u * (1.0 - u) / span
+                    dds = (6.0 - 12.0 * u) / (span * span)
                     a, b = knots[j - 1], knots[j]
+                    dk = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
                     return (
-                        a[0] + s * (b[0] - a[0]),
-                        a[1] + s * (b[1] - a[1]),
-                        a[2] + s * (b[2] - a[2]),
+                        (a[0] + s * dk[0], a[1] + s * dk[1], a[2] + s * dk[2]),
+                        (ds * dk[0], ds * dk[1], ds * dk[2]),
+                        (dds * dk[0], dds * dk[1], dds * dk[2]),
                     )
             k = knots[-1]
-            return (k[0], k[1], k[2])
+            return (k[0], k[1], k[2]), zero, zero
 
-        return cls(att, lambda t: (0.0, 0.0, height_m))
+        return cls(attitude_profile=att, position_profile=_zero_profile((0.0, 0.0, height_m)))
 
 
 class PushDisturbance:

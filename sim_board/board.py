@@ -80,7 +80,7 @@ class SimHal:
         return self._board.time_us & U32
 
     def read_torque_adc(self) -> list[int]:
-        counts: list[int] = self._board.plant.read_torque_adc().tolist()
+        counts = self._board.plant.read_torque_adc_counts()
         faults = self._board.sensor_faults
         if faults.stuck_torque or faults.noisy_torque:
             rng = self._board.fault_rng
@@ -91,21 +91,19 @@ class SimHal:
         return counts
 
     def read_encoders(self) -> list[int]:
-        return [int(x) for x in self._board.plant.read_encoders().tolist()]
+        return self._board.plant.read_encoder_counts()
 
     def read_imu_ee(self) -> list[int]:
         stuck = self._board.sensor_faults.stuck_imu_ee
         if stuck is not None:
             return list(stuck)
-        acc, gyr = self._board.plant.read_imu_ee()
-        return [*acc.tolist(), *gyr.tolist()]
+        return self._board.plant.read_imu_ee_raw()
 
     def read_imu_base(self) -> list[int]:
         stuck = self._board.sensor_faults.stuck_imu_base
         if stuck is not None:
             return list(stuck)
-        acc, gyr = self._board.plant.read_imu_base()
-        return [*acc.tolist(), *gyr.tolist()]
+        return self._board.plant.read_imu_base_raw()
 
     def set_motor_velocity(self, velocity_mrad_s: list[int]) -> None:
         self.motor_velocity_mrad_s = list(velocity_mrad_s)
@@ -165,6 +163,8 @@ class EmulatedBoard:
         self.wall_clock_tick_timer = wall_clock_tick_timer
         #: the UAV's attitude profile; None keeps the base level and still (the fast path)
         self.base_motion = base_motion
+        #: the UAV's attitude is sampled every 10 ms (its motion is far slower than that)
+        self._base_every = max(1, tick_rate_hz // 100)
         self.board_uid = board_uid
         self.plant = ArmPlant(self.params, seed=seed)
         self.time_us = 0
@@ -294,7 +294,9 @@ class EmulatedBoard:
             if hal.reset_requested:
                 self.reset(m.ResetCause.COMMAND)
             v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
-            base = None if self.base_motion is None else self.base_motion.state(self.time_s)
+            base = None
+            if self.base_motion is not None and self.ticks % self._base_every == 0:
+                base = self.base_motion.state(self.time_s)
             if self.disturbance is not None:
                 self._apply_disturbance()
             plant.step(dt, [x * 1e-3 for x in v], base)

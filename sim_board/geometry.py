@@ -157,47 +157,87 @@ class ArmModel:
         self.hole_y = (self.r * np.sin(angles))[:, None]
         self.payload_kg = p.payload_kg if payload_kg is None else payload_kg
         self._upper = np.triu(np.ones((self.ndof, self.ndof), dtype=bool))
+        self._d2_const = 2.0 * (self.r**2 + self.h**2)
+        self._l_const = p.arm_length_m - n * 2.0 * self.h
+        self._coef = self._tendon_coefficients()
 
     # ------------------------------------------------------------------ kinematics
     def kinematics(self, q: FloatArray) -> Kinematics:
-        """Forward kinematics (frames, joint axes, mass points) of configuration q."""
+        """Forward kinematics (frames, joint axes, mass points) of configuration q.
+
+        Scalar Python for the 5-joint recursion (cheaper than numpy on 3x3 blocks).
+        """
+        n = self.n
+        seg = self.seg_len
+        ql = q.tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        rots = [(r00, r01, r02, r10, r11, r12, r20, r21, r22)]
+        axes: list[tuple[float, float, float]] = []
+        joints: list[tuple[float, float, float]] = []
+        zs: list[tuple[float, float, float]] = []
+        px, py, pz = 0.0, 0.0, 0.5 * seg
+        cos, sin = math.cos, math.sin
+        for k in range(n):
+            a, b = ql[2 * k], ql[2 * k + 1]
+            ca, sa, cb, sb = cos(a), sin(a), cos(b), sin(b)
+            axes.append((r00, r10, r20))
+            axes.append((r01 * ca + r02 * sa, r11 * ca + r12 * sa, r21 * ca + r22 * sa))
+            # R <- R @ Q, Q = [[cb, 0, sb], [sa sb, ca, -sa cb], [-ca sb, sa, ca cb]]
+            q10, q12, q20, q22 = sa * sb, -sa * cb, -ca * sb, ca * cb
+            r00, r01, r02 = (r00 * cb + r01 * q10 + r02 * q20, r01 * ca + r02 * sa,
+                             r00 * sb + r01 * q12 + r02 * q22)
+            r10, r11, r12 = (r10 * cb + r11 * q10 + r12 * q20, r11 * ca + r12 * sa,
+                             r10 * sb + r11 * q12 + r12 * q22)
+            r20, r21, r22 = (r20 * cb + r21 * q10 + r22 * q20, r21 * ca + r22 * sa,
+                             r20 * sb + r21 * q12 + r22 * q22)
+            rots.append((r00, r01, r02, r10, r11, r12, r20, r21, r22))
+            joints.append((px, py, pz))
+            zs.append((r02, r12, r22))
+            if k < n - 1:
+                px, py, pz = px + seg * r02, py + seg * r12, pz + seg * r22
+        h = 0.5 * seg
+        tip = np.array([px + h * r02, py + h * r12, pz + h * r22])
+        joint_pos = np.array(joints)
+        z = np.array(zs)
+        off = self.params.payload_com_offset_m
+        return Kinematics(
+            rot=np.array(rots).reshape(n + 1, 3, 3),
+            joint_pos=joint_pos,
+            axes=np.array(axes),
+            axis_origin=np.repeat(joint_pos, 2, axis=0),
+            body_com=joint_pos + self.body_com_offset[:, None] * z,
+            tip_pos=tip,
+            payload_pos=tip + off * z[-1],
+        )
+
+    def kinematics_numpy(self, q: FloatArray) -> Kinematics:
+        """Reference implementation of ``kinematics`` with numpy matrix products (tests)."""
         n = self.n
         ca, sa = np.cos(q[0::2]), np.sin(q[0::2])
         cb, sb = np.cos(q[1::2]), np.sin(q[1::2])
-        qk = np.empty((n, 3, 3))
-        qk[:, 0, 0] = cb
-        qk[:, 0, 1] = 0.0
-        qk[:, 0, 2] = sb
-        qk[:, 1, 0] = sa * sb
-        qk[:, 1, 1] = ca
-        qk[:, 1, 2] = -sa * cb
-        qk[:, 2, 0] = -ca * sb
-        qk[:, 2, 1] = sa
-        qk[:, 2, 2] = ca * cb
         rot = np.empty((n + 1, 3, 3))
         rot[0] = np.eye(3)
         for k in range(n):
-            rot[k + 1] = rot[k] @ qk[k]
-        prox = rot[:-1]  # frame before each joint
+            rot[k + 1] = rot[k] @ (rot_x(float(q[2 * k])) @ rot_y(float(q[2 * k + 1])))
+        prox = rot[:-1]
         axes = np.empty((2 * n, 3))
         axes[0::2] = prox[:, :, 0]
         axes[1::2] = prox[:, :, 1] * ca[:, None] + prox[:, :, 2] * sa[:, None]
-        z = rot[1:, :, 2]  # (n, 3) body z axes
+        del cb, sb
+        z = rot[1:, :, 2]
         joint_pos = np.empty((n, 3))
         joint_pos[0] = (0.0, 0.0, 0.5 * self.seg_len)
         if n > 1:
             joint_pos[1:] = joint_pos[0] + self.seg_len * np.cumsum(z[:-1], axis=0)
         tip = joint_pos[-1] + 0.5 * self.seg_len * z[-1]
-        com = joint_pos + self.body_com_offset[:, None] * z
-        payload = tip + self.params.payload_com_offset_m * z[-1]
         return Kinematics(
             rot=rot,
             joint_pos=joint_pos,
             axes=axes,
             axis_origin=np.repeat(joint_pos, 2, axis=0),
-            body_com=com,
+            body_com=joint_pos + self.body_com_offset[:, None] * z,
             tip_pos=tip,
-            payload_pos=payload,
+            payload_pos=tip + self.params.payload_com_offset_m * z[-1],
         )
 
     def point_jacobians(
@@ -272,20 +312,18 @@ class ArmModel:
         return pmap, hess, emap
 
     # ------------------------------------------------------------------ tendons
-    def tendons(self, q: FloatArray) -> TendonGeometry:
-        """Exact 3-D tendon path lengths, Jacobian dL/dq and per-joint Hessian blocks.
+    def _b_values(self, ca: FloatArray, sa: FloatArray, cb: FloatArray, sb: FloatArray
+                  ) -> FloatArray:
+        """B = b_i . (Q a_i) and its first/second derivatives, shape (6, 4, m).
 
-        d_ik = sqrt(2 (r^2 + h^2) - 2 B), B = b_i . (Q_k a_i). With the holes at
-        (+-r, 0) (T1, T3) and (0, +-r) (T2, T4), B and its derivatives split into a
-        part common to the pair and a part that flips sign within it.
+        Rows: B, B_a, B_b, B_aa, B_bb, B_ab. With the holes at (+-r, 0) (T1, T3) and
+        (0, +-r) (T2, T4) each splits into a part common to the pair and a part that
+        flips sign within it.
         """
-        ca, sa = np.cos(q[0::2]), np.sin(q[0::2])
-        cb, sb = np.cos(q[1::2]), np.sin(q[1::2])
         r, h = self.r, self.h
         rr, hh, rh = r * r, h * h, r * h
         cc, ss, sc, cs = ca * cb, sa * sb, sa * cb, ca * sb
         pa, pb = 1.0 + ca, 1.0 + cb
-        # rows: B, B_a, B_b, B_aa, B_bb, B_ab ; group A = T1/T3 (x = +-r), B = T2/T4 (y = +-r)
         even = np.array([
             [rr * cb - hh * cc, rr * ca - hh * cc],
             [hh * sc, (hh * cb - rr) * sa],
@@ -302,21 +340,43 @@ class ArmModel:
             [-sb * pa, sc],
             [-sc, cs],
         ])
-        f = np.concatenate([even + odd, even - odd], axis=1)  # (6, 4, n): T1, T2, T3, T4
-        d2 = np.maximum(2.0 * (rr + hh) - 2.0 * f[0], 1e-12)
-        d = np.sqrt(d2)
+        out: FloatArray = np.concatenate([even + odd, even - odd], axis=1)  # T1, T2, T3, T4
+        return out
+
+    def _tendon_coefficients(self) -> FloatArray:
+        """(24, 8) matrix C with B-values = C @ [ca, cb, sa, sb, ca cb, sa sb, sa cb, ca sb]."""
+        ang = np.random.default_rng(0).uniform(-1.0, 1.0, (2, 40))
+        ca, sa, cb, sb = np.cos(ang[0]), np.sin(ang[0]), np.cos(ang[1]), np.sin(ang[1])
+        terms = np.array([ca, cb, sa, sb, ca * cb, sa * sb, sa * cb, ca * sb])
+        vals = self._b_values(ca, sa, cb, sb).reshape(24, -1)
+        coef, *_ = np.linalg.lstsq(terms.T, vals.T, rcond=None)
+        out: FloatArray = coef.T
+        return out
+
+    def tendons(self, q: FloatArray) -> TendonGeometry:
+        """Exact 3-D tendon path lengths, Jacobian dL/dq and per-joint Hessian blocks.
+
+        d_ik = sqrt(2 (r^2 + h^2) - 2 B), B = b_i . (Q_k a_i); B and its derivatives are
+        linear in 8 trigonometric products of (alpha_k, beta_k), evaluated as one mat-mul.
+        """
+        ca, sa = np.cos(q[0::2]), np.sin(q[0::2])
+        cb, sb = np.cos(q[1::2]), np.sin(q[1::2])
+        terms = np.array([ca, cb, sa, sb, ca * cb, sa * sb, sa * cb, ca * sb])
+        f = (self._coef @ terms).reshape(6, N_TENDONS, self.n)
+        d = np.sqrt(np.maximum(self._d2_const - 2.0 * f[0], 1e-12))
         inv_d = 1.0 / d
         da = -f[1] * inv_d
         db = -f[2] * inv_d
         hess = np.empty((N_TENDONS, self.n, 2, 2))
         hess[:, :, 0, 0] = -(f[3] + da * da) * inv_d
         hess[:, :, 1, 1] = -(f[4] + db * db) * inv_d
-        hess[:, :, 0, 1] = -(f[5] + da * db) * inv_d
-        hess[:, :, 1, 0] = hess[:, :, 0, 1]
+        hab = -(f[5] + da * db) * inv_d
+        hess[:, :, 0, 1] = hab
+        hess[:, :, 1, 0] = hab
         jac = np.empty((N_TENDONS, self.ndof))
         jac[:, 0::2] = da
         jac[:, 1::2] = db
-        length = self.params.arm_length_m - self.n * 2.0 * h + d.sum(axis=1)
+        length = self._l_const + d.sum(axis=1)
         return TendonGeometry(length_m=length, jacobian=jac, hessian_blocks=hess)
 
     def tendons_general(self, q: FloatArray) -> TendonGeometry:
@@ -360,10 +420,16 @@ class ArmModel:
         exp(-mu * (base wrap + sum of bends of proximal joints + half of this joint's bend)):
         each hole deflects the tendon by about half the bend of the adjacent gimbal.
         """
-        theta = joint_bend_angles(q)
-        wrap = self.params.base_routing_wrap_rad + np.cumsum(theta) - 0.5 * theta
-        out: FloatArray = np.exp(-self.params.friction_coefficient * wrap)
-        return out
+        mu = self.params.friction_coefficient
+        ql = q.tolist()
+        wrap = self.params.base_routing_wrap_rad
+        out = []
+        for k in range(self.n):
+            c = math.cos(ql[2 * k]) * math.cos(ql[2 * k + 1])
+            th = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
+            out.append(math.exp(-mu * (wrap + 0.5 * th)))
+            wrap += th
+        return np.array(out)
 
     # ------------------------------------------------------------------ joint stop
     def joint_limit(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -36,7 +36,6 @@ from sim_board.geometry import (
     ArmModel,
     configuration_of,
     joint_bend_angles,
-    quat_to_rot,
     rot_to_quat,
 )
 from sim_board.plant_params import PlantParams, load_plant_params
@@ -182,16 +181,23 @@ class ArmPlant:
         self._mask = 0
         self._y = np.zeros((self._nout, self._nz))
         self._eye = np.eye(n2)
+        self._diag = np.diag_indices(n2)
+        blk = [(2 * k + a, 2 * k + b) for k in range(self.model.n) for a in (0, 1) for b in (0, 1)]
+        self._blk_rows = np.array([r for r, _ in blk])
+        self._blk_cols = np.array([c for _, c in blk])
         self._q0 = np.zeros(n2)
         self._since_lin_s = 0.0
         self._check_count = 0
         self._lin_stale = False
         self._lin_threshold = p.relinearize_threshold_rad
+        self._lin_g_threshold2 = (p.relinearize_threshold_rad * p.gravity_m_s2) ** 2
+        self._gravity = p.gravity_m_s2
         self._lin_max_interval = p.relinearize_max_interval_s
         self._g0 = [0.0, 0.0, p.gravity_m_s2]
         self._n2x2 = 2 * n2
         self._last_dt = -1.0
         self._last_split = (1, 0.0)
+        self._enc_scale = p.encoder_counts_per_rev / (2.0 * math.pi)
         self._kload = p.motor_no_load_speed_rad_s * p.pulley_radius_m / p.motor_stall_torque_nm
         self.n_relinearizations = 0
         self._apply_base(self._base)
@@ -298,37 +304,45 @@ class ArmPlant:
     def _apply_base(self, base: BaseState) -> None:
         """Store the UAV state and write the uniform inertial field into z."""
         self._base = base
-        rot = quat_to_rot(base.quat_wv_wxyz).tolist()
-        self._base_rot_wv = rot
-        g = self.params.gravity_m_s2
+        w, x, y, z = base.quat_wv_wxyz
+        nq = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w * nq, x * nq, y * nq, z * nq
+        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        self._base_rot_wv = [[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]]
+        g = self._gravity
         ax, ay, az = base.accel_w_m_s2
-        d = (-ax, -ay, -g - az)  # g_W - a_W
-        dv = [rot[0][j] * d[0] + rot[1][j] * d[1] + rot[2][j] * d[2] for j in range(3)]
-        self._f_base_v = [-dv[0], -dv[1], -dv[2]]  # specific force of the base IMU
-        gb = [dv[0], -dv[1], -dv[2]]
-        wv = base.omega_v_rad_s
-        dwv = base.omega_dot_v_rad_s2
-        self._w_base_v = [float(wv[0]), float(wv[1]), float(wv[2])]
-        wb = [float(wv[0]), -float(wv[1]), -float(wv[2])]
-        dwb = [float(dwv[0]), -float(dwv[1]), -float(dwv[2])]
-        self._g_b = gb
+        d0, d1, d2 = -ax, -ay, -g - az  # g_W - a_W, then in V:
+        v0 = r00 * d0 + r10 * d1 + r20 * d2
+        v1 = r01 * d0 + r11 * d1 + r21 * d2
+        v2 = r02 * d0 + r12 * d1 + r22 * d2
+        self._f_base_v = [-v0, -v1, -v2]  # specific force of the base IMU
+        wx, wy, wz = base.omega_v_rad_s
+        ex, ey, ez = base.omega_dot_v_rad_s2
+        self._w_base_v = [float(wx), float(wy), float(wz)]
+        wb = [float(wx), -float(wy), -float(wz)]  # R_B^V = diag(1, -1, -1)
+        dwb = [float(ex), -float(ey), -float(ez)]
+        self._g_b = [v0, -v1, -v2]
         self._w_b = wb
         self._dw_b = dwb
-        self._base_rotating = any(x != 0.0 for x in wb) or any(x != 0.0 for x in dwb)
-        oz = -self.params.d_base_m  # V origin in B: (0, 0, -d_base)
-        # uniform part of g - a_point:  g - a_V + dw x o_V + w x (w x o_V)
-        c1 = [dwb[1] * oz, -dwb[0] * oz, 0.0]
-        wo = [wb[1] * oz, -wb[0] * oz, 0.0]
-        c2 = [wb[1] * wo[2] - wb[2] * wo[1], wb[2] * wo[0] - wb[0] * wo[2],
-              wb[0] * wo[1] - wb[1] * wo[0]]
-        ig, idw = self._ig, self._idw
-        gu = [gb[0] + c1[0] + c2[0], gb[1] + c1[1] + c2[1], gb[2] + c2[2]]
-        self._z[ig:ig + 3] = gu
+        rotating = wx != 0.0 or wy != 0.0 or wz != 0.0 or ex != 0.0 or ey != 0.0 or ez != 0.0
+        self._base_rotating = rotating
+        # uniform part of g - a_point:  g - a_V + dw x o_V + w x (w x o_V), o_V = (0, 0, oz)
+        gu = [v0, -v1, -v2]
+        if rotating:
+            oz = -self.params.d_base_m
+            bx, by, bz = wb
+            wo0, wo1 = by * oz, -bx * oz
+            gu[0] += dwb[1] * oz - bz * wo1
+            gu[1] += -dwb[0] * oz + bz * wo0
+            gu[2] += bx * wo1 - by * wo0
+        ig = self._ig
+        self._z[ig:ig + 6] = gu + dwb
         g0 = self._g0
         dg2 = (gu[0] - g0[0]) ** 2 + (gu[1] - g0[1]) ** 2 + (gu[2] - g0[2]) ** 2
-        if dg2 > (self._lin_threshold * g) ** 2:
+        if dg2 > self._lin_g_threshold2:
             self._lin_stale = True  # gravity Hessian is taken at the linearisation's g
-        self._z[idw:idw + 3] = dwb
         if self._dist_frame == "W":
             self._write_disturbance()
 
@@ -357,11 +371,13 @@ class ArmPlant:
         q = z[:n2].copy()
         v = z[n2:2 * n2]
         kin = m.kinematics(q)
-        pts, masses, bodies = m.mass_points(kin)
         dist_body = n - 1 if self._dist_body is None else self._dist_body
         dist_pt = kin.tip_pos if self._dist_body is None else kin.body_com[self._dist_body]
-        all_pts = np.vstack([pts, kin.tip_pos[None, :], dist_pt[None, :]])
-        all_bodies = np.append(bodies, [n - 1, dist_body])
+        # mass points (body centres, payload), then the tip and the disturbance point
+        all_pts = np.vstack([kin.body_com, kin.payload_pos, kin.tip_pos, dist_pt])
+        all_bodies = np.array([*range(n), n - 1, n - 1, dist_body])
+        pts = all_pts[: n + 1]
+        masses = np.append(m.body_mass, m.payload_kg)
         jac_all = m.point_jacobians(kin, all_pts, all_bodies)
         jac = jac_all[:, :, : n + 1]
         j_tip = jac_all[:, :, n + 1].T  # (3, n2)
@@ -396,28 +412,27 @@ class ArmPlant:
         mask = self._update_tensions()
 
         # tendon geometric stiffness at the current tensions: sum_i T_i c_k d2L_i/dq_k^2
-        blocks = np.einsum("i,ikab->kab", np.asarray(self._tension), tg.hessian_blocks)
-        blocks *= atten[:, None, None]
-        g_t = np.zeros((n2, n2))
-        for k in range(n):
-            g_t[2 * k:2 * k + 2, 2 * k:2 * k + 2] = blocks[k]
+        blocks = (np.array(self._tension) @ tg.hessian_blocks.reshape(N_TENDONS, -1)).reshape(
+            n, 4) * atten[:, None]
+        k_geo = k_lim - hess_g  # stiffness of the stop, gravity and tendon geometry
+        k_geo[self._blk_rows, self._blk_cols] += blocks.ravel()
         kj = p.joint_stiffness_nm_per_rad
         cj = p.joint_damping_nms_per_rad
         # f = F_q q + F_v v + B u + c  (u = [T, w_m, g, dw, F, M]); stiffness without tendons:
-        k_lin = k_lim - hess_g + g_t
-        k_lin[np.diag_indices(n2)] += kj
+        k_lin = k_geo.copy()
+        k_lin[self._diag] += kj
         self._k_lin = k_lin
         self._c_lin = cj
         # h-independent blocks of the right-hand side  h*f(q, v, u) (times 1/h)
         base = np.zeros((n2, self._nz))
         base[:, :n2] = -k_lin
-        base[np.arange(n2), n2 + np.arange(n2)] = -cj
+        base[self._diag[0], n2 + self._diag[1]] = -cj
         base[:, self._iT:self._iT + 4] = -a_t.T
         base[:, self._ig:self._ig + 3] = pmap
         base[:, self._idw:self._idw + 3] = emap
         base[:, self._iF:self._iF + 3] = j_dist.T
         base[:, self._iM:self._iM + 3] = j_w_dist.T
-        base[:, -1] = tau_lim + (k_lin - kj * np.eye(n2)) @ q
+        base[:, -1] = tau_lim + k_geo @ q
         self._rhs_base = base
         self._step_cache = {}
         self._since_lin_s = 0.0
@@ -443,7 +458,7 @@ class ArmPlant:
         aj = atd @ self._j_l
         k_eff = self._k_lin + self._kt * aj
         c_eff = self._ct * aj
-        c_eff[np.diag_indices(n2)] += self._c_lin
+        c_eff[self._diag] += self._c_lin
         s = np.linalg.inv(self._mass + (th * h) * c_eff + (th * h) ** 2 * k_eff)
         rhs = h * self._rhs_base
         rhs[:, n2:2 * n2] -= (th * h * h) * k_eff
@@ -590,12 +605,32 @@ class ArmPlant:
     # ================================================================== sensors
     def read_torque_adc(self) -> NDArray[np.int64]:
         """Torque sensors (tension * pulley radius) as 12-bit ADC counts, shape (4,)."""
-        return self._torque_adc.read(self._tension, self._rp)
+        return np.array(self._torque_adc.read_counts(self._tension, self._rp), dtype=np.int64)
 
     def read_encoders(self) -> NDArray[np.int64]:
         """Motor encoder counts (multi-turn, floor of angle * cpr / 2 pi), shape (4,)."""
-        k = self.params.encoder_counts_per_rev / (2.0 * math.pi)
-        return np.array([math.floor(a * k) for a in self._theta_m], dtype=np.int64)
+        return np.array(self.read_encoder_counts(), dtype=np.int64)
+
+    # plain-list variants (same values, same noise stream): cheaper for the HAL, which wants lists
+    def read_torque_adc_counts(self) -> list[int]:
+        """``read_torque_adc`` as a list of 4 ints."""
+        return self._torque_adc.read_counts(self._tension, self._rp)
+
+    def read_encoder_counts(self) -> list[int]:
+        """``read_encoders`` as a list of 4 ints."""
+        k = self._enc_scale
+        fl = math.floor
+        a = self._theta_m
+        return [fl(a[0] * k), fl(a[1] * k), fl(a[2] * k), fl(a[3] * k)]
+
+    def read_imu_ee_raw(self) -> list[int]:
+        """``read_imu_ee`` as [ax, ay, az, gx, gy, gz] ints."""
+        f, w = self._imu_ee_true()
+        return self._imu_ee.read_raw(self._time_s, f, w)
+
+    def read_imu_base_raw(self) -> list[int]:
+        """``read_imu_base`` as [ax, ay, az, gx, gy, gz] ints."""
+        return self._imu_base.read_raw(self._time_s, self._f_base_v, self._w_base_v)
 
     def _imu_ee_true(self) -> tuple[list[float], list[float]]:
         """True specific force and rate of the EE IMU, in its frame S_E (eq. 4 inputs).

@@ -86,6 +86,10 @@ class TorqueAdc:
         return [gain[i] * torque_nm[i] + off[i] + sigma * noise[i] for i in range(len(noise))]
 
     def read(self, torque_nm: list[float], scale: float = 1.0) -> NDArray[np.int64]:
+        """12-bit counts for the true torques ``scale * torque_nm`` as an int64 array."""
+        return np.array(self.read_counts(torque_nm, scale), dtype=np.int64)
+
+    def read_counts(self, torque_nm: list[float], scale: float = 1.0) -> list[int]:
         """12-bit counts for the true torques ``scale * torque_nm`` (round to nearest, clip).
 
         Same arithmetic as ``measure_nm`` followed by the ADC, folded into one pass.
@@ -101,10 +105,7 @@ class TorqueAdc:
             math.floor(b2 + a2 * t[2] + c * w[2]),
             math.floor(b3 + a3 * t[3] + c * w[3]),
         ]
-        return np.array(
-            [0 if x < 0 else (ADC_MAX_COUNTS if x > ADC_MAX_COUNTS else x) for x in out],
-            dtype=np.int64,
-        )
+        return [0 if x < 0 else (ADC_MAX_COUNTS if x > ADC_MAX_COUNTS else x) for x in out]
 
 
 class ImuModel:
@@ -175,7 +176,14 @@ class ImuModel:
     def read(
         self, t_s: float, specific_force_m_s2: list[float], rate_rad_s: list[float]
     ) -> tuple[NDArray[np.int16], NDArray[np.int16]]:
-        """Raw int16 (accel, gyro) registers: round to nearest, saturate at the int16 range.
+        """Raw int16 (accel, gyro) registers as two int16 arrays."""
+        out = np.array(self.read_raw(t_s, specific_force_m_s2, rate_rad_s), dtype=np.int16)
+        return out[:3], out[3:]
+
+    def read_raw(
+        self, t_s: float, specific_force_m_s2: list[float], rate_rad_s: list[float]
+    ) -> list[int]:
+        """[ax, ay, az, gx, gy, gz] registers: round to nearest, saturate at the int16 range.
 
         The same arithmetic as ``measure`` followed by the quantiser, in one pass.
         """
@@ -194,6 +202,4 @@ class ImuModel:
             fl(kg * (r[1] + gb[1] + sg * w[4]) + 0.5),
             fl(kg * (r[2] + gb[2] + sg * w[5]) + 0.5),
         ]
-        raw = [INT16_MIN if c < INT16_MIN else (INT16_MAX if c > INT16_MAX else c) for c in raw]
-        out = np.array(raw, dtype=np.int16)
-        return out[:3], out[3:]
+        return [INT16_MIN if c < INT16_MIN else (INT16_MAX if c > INT16_MAX else c) for c in raw]

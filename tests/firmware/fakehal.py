@@ -29,6 +29,7 @@ class FakeHal:
         self.cause = 0
         self.reset_requested = False
         self._n = 0
+        self._imu_reads = 0
         self._frac = [0.0, 0.0, 0.0, 0.0]
         self.host = FrameEncoder()
         self.host_decoder = StreamDecoder()
@@ -52,11 +53,12 @@ class FakeHal:
         return list(self.encoders)
 
     def read_imu_ee(self) -> list[int]:
-        j = (self.t_us // self.period_us) % 2 if self.imu_noise else 0
+        self._imu_reads += 1
+        j = self._imu_reads % 2 if self.imu_noise else 0
         return [v + j for v in self.imu_ee]
 
     def read_imu_base(self) -> list[int]:
-        j = (self.t_us // self.period_us) % 2 if self.imu_noise else 0
+        j = self._imu_reads % 2 if self.imu_noise else 0
         return [v + j for v in self.imu_base]
 
     def set_motor_velocity(self, velocity_mrad_s: list[int]) -> None:

@@ -293,7 +293,7 @@ def test_stuck_torque_sensor_faults_and_stops_the_motors() -> None:
 def test_stuck_imu_faults() -> None:
     fw, hal = session()
     hal.imu_noise = False
-    run(fw, hal, c.SENSOR_STUCK_TICKS + 2)
+    run(fw, hal, (c.IMU_STUCK_SAMPLES + 2) * fw.telemetry_divider)
     assert fw.mode == M.FAULT and fw.fault_flags & m.FaultFlag.IMU_EE
 
 

@@ -49,3 +49,17 @@ def test_reading_one_sensor_does_not_change_another() -> None:
         p2.read_imu_ee()
         p2.read_imu_base()
         assert np.array_equal(p1.read_torque_adc(), p2.read_torque_adc())
+
+
+def test_list_reads_equal_array_reads() -> None:
+    a, b = make_plant(seed=9), make_plant(seed=9)
+    for k in range(30):
+        cmd = [1.0, -0.5, 0.2 * k, 0.0]
+        a.step(0.001, cmd)
+        b.step(0.001, cmd)
+        assert a.read_torque_adc().tolist() == b.read_torque_adc_counts()
+        assert a.read_encoders().tolist() == b.read_encoder_counts()
+        acc, gyr = a.read_imu_ee()
+        assert [*acc.tolist(), *gyr.tolist()] == b.read_imu_ee_raw()
+        acc, gyr = a.read_imu_base()
+        assert [*acc.tolist(), *gyr.tolist()] == b.read_imu_base_raw()

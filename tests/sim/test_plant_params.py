@@ -68,3 +68,9 @@ def test_bad_file_keys(tmp_path: Path) -> None:
     missing.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("d_base_m")))
     with pytest.raises(ValueError, match=r"missing.*d_base_m"):
         load_plant_params(missing)
+
+
+def test_docs_list_every_parameter() -> None:
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "simulator.md").read_text()
+    for field in dataclasses.fields(PlantParams):
+        assert f"`{field.name}`" in doc, field.name

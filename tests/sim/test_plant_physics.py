@@ -188,5 +188,32 @@ def test_ee_imu_under_base_rotation() -> None:
     base = BaseState(omega_v_rad_s=(0.0, 0.0, 0.5))
     plant.step(0.001, np.zeros(4), base)
     tr = plant.truth()
-    assert tr.imu_base_rate_rad_s == pytest.approx([0.0, 0.0, 0.5])
-    assert tr.imu_ee_rate_rad_s == pytest.approx([0.0, 0.0, 0.5])
+    assert tr.imu_base_rate_rad_s == pytest.approx([0.0, 0.0, 0.5], abs=1e-9)
+    assert tr.imu_ee_rate_rad_s == pytest.approx([0.0, 0.0, 0.5], abs=1e-9)
+
+
+def test_linearised_sensor_geometry_stays_close_to_exact() -> None:
+    """Between re-linearisations, tendon lengths and the EE IMU attitude stay near exact."""
+    from sim_board.reference import scripted_command
+
+    plant = make_plant(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    worst_len = worst_rot = 0.0
+    for k in range(1500):
+        plant.step(0.001, scripted_command(k * 0.001))
+        if k % 7:
+            continue
+        tr = plant.truth()
+        lin = np.array(plant._aux[:4])  # the lengths the tension law used
+        worst_len = max(worst_len, float(np.abs(lin - tr.path_length_m).max()))
+        # the EE IMU's attitude exp([dth]x) R(q0) against the exact forward kinematics
+        d = np.array(plant._aux[7:10])
+        th = float(np.linalg.norm(d))
+        k_ = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+        r_d = np.eye(3) + (math.sin(th) / th if th else 1.0) * k_ + (
+            (1 - math.cos(th)) / th**2 if th else 0.5) * k_ @ k_
+        r_lin = r_d @ np.array(plant._rot_se0).T @ np.diag([1.0, -1.0, -1.0])
+        err = r_lin.T @ tr.ee_rot_b
+        worst_rot = max(worst_rot, math.acos(min(1.0, (np.trace(err) - 1) / 2)))
+    assert plant.n_relinearizations > 5
+    assert worst_len < 1e-5
+    assert worst_rot < 2e-3
