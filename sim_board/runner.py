@@ -136,6 +136,9 @@ class BoardRunner:
             fw = board.firmware
             if lockstep and fw.reply_pending:
                 board.service_uart()
+                out = board.take_tx()  # answers to commands go out while the clock waits
+                if out:
+                    port.write(out)
                 if board.firmware.reply_pending:
                     now = time.monotonic()
                     if waited_since is None:

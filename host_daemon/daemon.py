@@ -1,0 +1,354 @@
+"""The daemon: session + estimation + the outer loop + telemetry, on one asyncio loop.
+
+Per telemetry frame: raw IMU counts -> both Mahony filters (eq. 5-8) -> configuration
+(eq. 9-11) -> FK (eq. 12) -> `ArmState`. Per control cycle: target (eq. 13 / trajectories)
+-> controller (eq. 20, 21 or 23) -> one TORQUE_SETPOINT or VELOCITY_COMMAND naming the
+telemetry it answers. The cycle runs on a timerfd at absolute deadlines (wall clock), or, when
+the board runs its clock in lockstep, once per telemetry frame (deterministic, faster than
+real time).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from host_daemon.config import DaemonConfig
+from host_daemon.control import (
+    ArmState,
+    CascadedController,
+    ConfigPiController,
+    Controller,
+    OpenLoopController,
+)
+from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
+from host_daemon.kinematics import ee_pose_world, forward_kinematics
+from host_daemon.session import BoardSession, NackError
+from host_daemon.timing import PeriodicTimer
+from host_daemon.trajectory import Hold, Target
+from protocol import messages as m
+
+U32 = 0xFFFF_FFFF
+TORQUE_SCALE = m.Telemetry.SCALE["tendon_torque"]
+POSITION_SCALE = m.Telemetry.SCALE["motor_position"]
+VELOCITY_SCALE = m.Telemetry.SCALE["motor_velocity"]
+RUN_MODES = ("idle", "init", "run", "hold", "estop")
+
+
+def _raw16(x: float, scale: float) -> int:
+    v = round(x / scale)
+    return -32768 if v < -32768 else (32767 if v > 32767 else v)
+
+
+@dataclass
+class CycleStats:
+    cycles: int = 0
+    sent: int = 0
+    #: host compute per cycle (estimation is per telemetry and counted separately), us
+    compute_us: list[float] = field(default_factory=list)
+    estimate_us: list[float] = field(default_factory=list)
+    slack_events: int = 0
+    watchdog_holds: int = 0
+
+    def keep_last(self, n: int = 20000) -> None:
+        if len(self.compute_us) > 2 * n:
+            del self.compute_us[:-n]
+        if len(self.estimate_us) > 2 * n:
+            del self.estimate_us[:-n]
+
+
+class Daemon:
+    """One arm behind one port."""
+
+    def __init__(self, url: str, cfg: DaemonConfig, *, logger: Any, baud: int = 921600,
+                 clock: str = "auto", rate_hz: float | None = None,
+                 controller: str | None = None) -> None:
+        if clock not in ("auto", "wall", "telemetry"):
+            raise ValueError("clock must be auto, wall or telemetry")
+        self.cfg = cfg
+        self.log = logger
+        self.rate_hz = float(rate_hz or cfg.loop.rate_hz)
+        if not 1 <= self.rate_hz <= 1000:
+            raise ValueError("the loop rate must be within 1..1000 Hz")
+        self.clock = clock
+        self.session = BoardSession(url, baud, logger=logger,
+                                    parameters=cfg.board.set_parameters(round(self.rate_hz)))
+        self.session.on_telemetry = self._on_telemetry
+        self.session.on_message = self._on_message
+        self.session.on_state = self._on_session_state
+        self.estimator = ConfigEstimator(cfg.filter.k_p, cfg.filter.k_i)
+        self.state = ArmState()
+        self.controller_name = controller or cfg.loop.controller
+        self.controller: Controller = self._make_controller(self.controller_name)
+        self.target: Target = Hold()
+        self.target_t0 = 0.0
+        self.run_mode = "idle"
+        self.stats = CycleStats()
+        self.initialized = False
+        self._init_since: float | None = None
+        self._init_t0 = 0.0
+        self._last_board_us: int | None = None
+        self._board_time_s = 0.0
+        self._timer: PeriodicTimer | None = None
+        self._telemetry_driven = False
+        self._tasks: list[asyncio.Task[Any]] = []
+        self._last_slack = 0
+        #: listeners: called with every new ArmState (recorders, MQTT, tests)
+        self.state_listeners: list[Callable[[ArmState], None]] = []
+        self.event_listeners: list[Callable[[str, dict[str, Any]], None]] = []
+        self._mode_lock = asyncio.Lock()
+        self.uav_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.uav_quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+        #: the MQTT bridge when one is attached (host_daemon.integration.attach_mqtt)
+        self.mqtt_bridge: Any = None
+
+    # ------------------------------------------------------------------------------------------
+    # set-up
+    # ------------------------------------------------------------------------------------------
+
+    def _make_controller(self, name: str) -> Controller:
+        c = self.cfg
+        if name == "cascaded":
+            return CascadedController(c.cascaded, c.board.pretension_floor_nm)
+        if name == "open_loop":
+            return OpenLoopController(c.open_loop, c.arm.pulley_radius_m, c.arm.disk_radius_m,
+                                      c.board.velocity_limit_rad_s)
+        if name == "config_pi":
+            return ConfigPiController(c.config_pi, c.board.velocity_limit_rad_s)
+        raise ValueError(f"unknown controller {name!r} (cascaded, open_loop, config_pi)")
+
+    async def start(self) -> m.BoardInfo:
+        """Connects (raises on a missing/busy port, a silent board or a version mismatch),
+        then keeps the session and the loop running in background tasks."""
+        info = await self.session.connect()
+        self._telemetry_driven = self.clock == "telemetry" or (
+            self.clock == "auto" and bool(info.capabilities & m.CapabilitiesFlag.LOCKSTEP))
+        if self._telemetry_driven and self.state.samples:
+            self.cycle()  # answer the telemetry that arrived during the handshake
+        if not self._telemetry_driven:
+            self._timer = PeriodicTimer(1.0 / self.rate_hz, self.cycle)
+            self._timer.start()
+        self._tasks.append(asyncio.create_task(self.session.maintain(), name="session"))
+        self.emit("started", {"clock": "telemetry" if self._telemetry_driven else "wall",
+                              "rate_hz": self.rate_hz, "controller": self.controller_name})
+        return info
+
+    async def stop(self) -> None:
+        if self._timer is not None:
+            self._timer.stop()
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        await self.session.aclose()
+
+    def emit(self, name: str, payload: dict[str, Any]) -> None:
+        """One structured event per state change (log + listeners), never per cycle."""
+        self.log.info(name, **payload)
+        for listener in self.event_listeners:
+            listener(name, payload)
+
+    # ------------------------------------------------------------------------------------------
+    # estimation (per telemetry frame)
+    # ------------------------------------------------------------------------------------------
+
+    def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
+        t0 = time.perf_counter()
+        last = self._last_board_us
+        self._last_board_us = t.board_time_us
+        dt = ((t.board_time_us - last) & U32) * 1e-6 if last is not None else 1.0 / self.rate_hz
+        if not 0.0 < dt < 0.5:
+            dt = 1.0 / self.rate_hz
+        self._board_time_s += dt
+        theta, phi = self.estimator.update_raw(t.ee_gyro, t.ee_accel, t.base_gyro, t.base_accel,
+                                               dt)
+        roll, pitch = euler_roll_pitch(self.estimator.ee.q)
+        tq = t.tendon_torque
+        mp = t.motor_position
+        mv = t.motor_velocity
+        st = self.state
+        st.time_s = self._board_time_s
+        st.theta_rad, st.phi_rad = theta, phi
+        st.torque_nm = (tq[0] * TORQUE_SCALE, tq[1] * TORQUE_SCALE, tq[2] * TORQUE_SCALE,
+                        tq[3] * TORQUE_SCALE)
+        st.motor_angle_rad = (mp[0] * POSITION_SCALE, mp[1] * POSITION_SCALE,
+                              mp[2] * POSITION_SCALE, mp[3] * POSITION_SCALE)
+        st.motor_velocity_rad_s = (mv[0] * VELOCITY_SCALE, mv[1] * VELOCITY_SCALE,
+                                   mv[2] * VELOCITY_SCALE, mv[3] * VELOCITY_SCALE)
+        st.mode, st.status_flags, st.fault_flags = t.mode, t.status_flags, t.fault_flags
+        st.ee_pos_b_m = forward_kinematics(theta, phi, self.cfg.arm.length_m)
+        st.ee_roll_rad, st.ee_pitch_rad = roll, pitch
+        st.telemetry_seq = seq
+        st.samples += 1
+        slack = t.status_flags & 0b1111
+        if slack & ~self._last_slack:
+            self.stats.slack_events += 1
+        self._last_slack = slack
+        self.stats.estimate_us.append((time.perf_counter() - t0) * 1e6)
+        for listener in self.state_listeners:
+            listener(st)
+        if self._telemetry_driven:
+            self.cycle()
+
+    def _on_message(self, msg: Any) -> None:
+        if isinstance(msg, m.FaultEvent):
+            self.emit("board_fault", {"code": m.FaultCode(msg.fault_code).name,
+                                      "mode_before": m.Mode(msg.mode_before).name,
+                                      "mode_after": m.Mode(msg.mode_after).name,
+                                      "detail": msg.detail})
+            if msg.fault_code == m.FaultCode.WATCHDOG:
+                self.stats.watchdog_holds += 1
+                if self.run_mode in ("run", "init"):
+                    self._spawn(self._resume_after_hold())
+
+    def _on_session_state(self, what: str) -> None:
+        self.emit("session_" + what, {})
+        if what == "ready" and self._telemetry_driven and self.state.samples:
+            self.cycle()  # a lockstep board waits for an answer to its last telemetry
+        again = self.session.stats.handshakes > 1
+        if what == "ready" and again and self.run_mode in ("run", "init"):
+            # a reset or a reconnect: the board is IDLE with defaults; start over from INIT
+            self.initialized = False
+            self._spawn(self.set_run_mode("init"))
+
+    def _spawn(self, coro: Awaitable[Any]) -> None:
+        self._tasks.append(asyncio.ensure_future(coro))
+
+    async def _resume_after_hold(self) -> None:
+        await asyncio.sleep(0)
+        if self.state.mode == m.Mode.HOLD or self.run_mode in ("run", "init"):
+            with contextlib.suppress(NackError, TimeoutError, ConnectionError):
+                await self.session.request(m.SetMode(mode=self.controller.board_mode))
+                self.emit("resumed_after_hold", {"mode": m.Mode(self.controller.board_mode).name})
+
+    # ------------------------------------------------------------------------------------------
+    # the cycle
+    # ------------------------------------------------------------------------------------------
+
+    def cycle(self) -> None:
+        """One outer-loop cycle: target -> controller -> one frame to the board."""
+        if not self.session.ready:
+            return
+        t0 = time.perf_counter()
+        st = self.state
+        seq = st.telemetry_seq
+        self.stats.cycles += 1
+        mode = self.run_mode
+        dt = 1.0 / self.rate_hz
+        if mode == "init":
+            self._init_step(st)
+        if mode in ("run", "init") and st.mode == self.controller.board_mode and st.samples:
+            if mode == "init":
+                theta_d, phi_d = 0.0, 0.0
+            else:
+                theta_d, phi_d = self.target.at(st.time_s - self.target_t0)
+            u = self.controller.update(st, theta_d, phi_d, dt)
+            if self.controller.board_mode == m.Mode.TORQUE:
+                msg: m.TorqueSetpoint | m.VelocityCommand | m.Heartbeat = m.TorqueSetpoint(
+                    telemetry_seq=seq, tendon_torque=[_raw16(x, TORQUE_SCALE) for x in u])
+            else:
+                msg = m.VelocityCommand(telemetry_seq=seq,
+                                        motor_velocity=[_raw16(x, VELOCITY_SCALE) for x in u])
+        else:
+            msg = m.Heartbeat(telemetry_seq=seq)
+        self.session.send(msg)
+        self.stats.sent += 1
+        self.stats.compute_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.keep_last()
+
+    def _init_step(self, st: ArmState) -> None:
+        """Sec. V-A: converged when the torques agree and the EE is level, for settle_s."""
+        ic = self.cfg.init
+        mean = sum(st.torque_nm) / 4
+        spread = max(abs(x - mean) for x in st.torque_nm)
+        tilt = math.degrees(math.hypot(st.ee_roll_rad, st.ee_pitch_rad))
+        if spread <= ic.torque_tolerance_nm and tilt <= ic.level_tolerance_deg:
+            if self._init_since is None:
+                self._init_since = st.time_s
+            elif st.time_s - self._init_since >= ic.settle_s:
+                self.initialized = True
+                self.run_mode = "run"
+                self.controller.reset(st)
+                self.target_t0 = st.time_s
+                self.emit("initialized", {"after_s": round(st.time_s - self._init_t0, 3),
+                                          "torque_nm": [round(x, 4) for x in st.torque_nm],
+                                          "tilt_deg": round(tilt, 2)})
+        else:
+            self._init_since = None
+        if self.run_mode == "init" and st.time_s - self._init_t0 > ic.timeout_s:
+            self.emit("init_timeout", {"spread_nm": round(spread, 4), "tilt_deg": round(tilt, 2)})
+            self._init_t0 = st.time_s
+
+    # ------------------------------------------------------------------------------------------
+    # commands (CLI, MQTT, scenarios)
+    # ------------------------------------------------------------------------------------------
+
+    async def set_run_mode(self, mode: str) -> None:
+        """idle | init | run | hold | estop."""
+        if mode not in RUN_MODES:
+            raise ValueError(f"mode must be one of {RUN_MODES}")
+        async with self._mode_lock:
+            board_mode = {"idle": m.Mode.IDLE, "hold": m.Mode.HOLD, "estop": m.Mode.ESTOP}.get(
+                mode)
+            if mode == "init":
+                # initialization always runs the cascaded loop toward a level EE
+                if not isinstance(self.controller, CascadedController):
+                    self.controller = self._make_controller("cascaded")
+                board_mode = m.Mode.TORQUE
+                self._init_t0 = self.state.time_s
+                self._init_since = None
+            elif mode == "run":
+                wanted = self._make_controller(self.controller_name)
+                if type(wanted) is not type(self.controller):
+                    self.controller = wanted
+                board_mode = m.Mode(self.controller.board_mode)
+                self.target_t0 = self.state.time_s
+            assert board_mode is not None
+            if self.state.mode in (m.Mode.FAULT, m.Mode.ESTOP) and board_mode != m.Mode.IDLE:
+                await self.session.request(m.SetMode(mode=m.Mode.IDLE))
+            if self.state.mode != board_mode or mode in ("init", "run"):
+                self.controller.reset(self.state)
+                await self.session.request(m.SetMode(mode=board_mode))
+            previous, self.run_mode = self.run_mode, mode
+            self.emit("run_mode", {"from": previous, "to": mode})
+
+    def set_uav_pose(self, position_m: tuple[float, float, float],
+                     quat_wxyz: tuple[float, float, float, float]) -> None:
+        """The UAV's pose in W (eq. 1-2; from VICON, the flight controller or MQTT)."""
+        self.uav_position_m = position_m
+        self.uav_quat_wxyz = quat_wxyz
+
+    def ee_pose_world(self) -> Any:
+        """T_E^W = T_V^W T_B^V T_E^B (eq. 1-2) for the current configuration, 4x4."""
+        st = self.state
+        return ee_pose_world(self.uav_position_m, self.uav_quat_wxyz, self.cfg.arm.base_offset_m,
+                             st.theta_rad, st.phi_rad, self.cfg.arm.length_m)
+
+    def set_target(self, target: Target) -> None:
+        self.target = target
+        self.target_t0 = self.state.time_s
+        self.emit("target", {"target": type(target).__name__,
+                             "duration_s": None if math.isinf(target.duration_s)
+                             else round(target.duration_s, 3)})
+
+    async def set_controller(self, name: str) -> None:
+        self.controller_name = name
+        self.controller = self._make_controller(name)
+        self.emit("controller", {"controller": name})
+        if self.run_mode == "run":
+            await self.set_run_mode("run")
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Waits (in board time when telemetry-driven, else wall time) until predicate()."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            await asyncio.sleep(0.005)
+        return predicate()

@@ -1,0 +1,150 @@
+"""Wires the MQTT bridge to the daemon: state and events out, validated commands in.
+
+The daemon's loop only ever calls `MqttBridge.offer_state` / `offer_event`, which never block;
+commands arrive as typed objects (`host_daemon.commands`) and are applied here.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+from typing import Any
+
+from host_daemon.commands import (
+    Command,
+    CommandError,
+    ConfigTarget,
+    ControllerCommand,
+    DualSwingTrajectory,
+    GainsCommand,
+    ModeCommand,
+    PointToPointTrajectory,
+    PositionTarget,
+    SwingTrajectory,
+    UavPoseCommand,
+)
+from host_daemon.control import (
+    ArmState,
+    CascadedController,
+    ConfigPiController,
+    OpenLoopController,
+)
+from host_daemon.daemon import Daemon
+from host_daemon.kinematics import inverse_kinematics
+from host_daemon.mqtt import MqttBridge, MqttSettings
+from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
+
+
+def state_payload(daemon: Daemon, st: ArmState) -> dict[str, Any]:
+    """The published state (SI units, degrees where the key says so)."""
+    return {
+        "t_s": round(st.time_s, 4),
+        "run_mode": daemon.run_mode,
+        "board_mode": st.mode,
+        "controller": daemon.controller_name,
+        "initialized": daemon.initialized,
+        "theta_deg": round(math.degrees(st.theta_rad), 3),
+        "phi_deg": round(math.degrees(st.phi_rad), 3),
+        "ee_pos_b_m": [round(x, 5) for x in st.ee_pos_b_m],
+        "ee_pos_w_m": [round(x, 5) for x in daemon.ee_pose_world()[:3, 3]],
+        "ee_roll_deg": round(math.degrees(st.ee_roll_rad), 3),
+        "ee_pitch_deg": round(math.degrees(st.ee_pitch_rad), 3),
+        "torque_nm": [round(x, 5) for x in st.torque_nm],
+        "motor_angle_rad": [round(x, 4) for x in st.motor_angle_rad],
+        "status_flags": st.status_flags,
+        "fault_flags": st.fault_flags,
+        "slack": st.slack,
+        "slack_events": daemon.stats.slack_events,
+        "loop_cycles": daemon.stats.cycles,
+        "missed_cycles": daemon._timer.stats.missed if daemon._timer is not None else 0,
+        "link": daemon.session.counters(),
+    }
+
+
+def target_of(daemon: Daemon, cmd: Command) -> Target:
+    st = daemon.state
+    if isinstance(cmd, ConfigTarget):
+        return Hold(cmd.theta_rad, cmd.phi_rad)
+    if isinstance(cmd, PositionTarget):
+        try:
+            theta, phi = inverse_kinematics((cmd.x, cmd.y, cmd.z), daemon.cfg.arm.length_m)
+        except ValueError as e:
+            raise CommandError("target", f"position unreachable: {e}") from None
+        if theta > math.radians(90):
+            raise CommandError("target", "position needs a bend beyond 90 degrees")
+        return Hold(theta, phi)
+    if isinstance(cmd, SwingTrajectory):
+        return Swing(cmd.axis, math.radians(cmd.amplitude_deg), cmd.rate_rad_s, cmd.cycles)
+    if isinstance(cmd, DualSwingTrajectory):
+        return DualSwing(math.radians(cmd.amplitude_deg), cmd.rate_rad_s, cmd.cycles,
+                         math.radians(cmd.phase_deg))
+    if isinstance(cmd, PointToPointTrajectory):
+        goal = (math.radians(cmd.theta_deg), math.radians(cmd.phi_deg))
+        start = (st.theta_rad, st.phi_rad)
+        dx = goal[0] * math.cos(goal[1]) - start[0] * math.cos(start[1])
+        dy = goal[0] * math.sin(goal[1]) - start[0] * math.sin(start[1])
+        # minimum jerk peaks at 1.875 times the mean rate
+        move_s = max(0.2, 1.875 * math.hypot(dx, dy) / cmd.rate_rad_s)
+        return PointToPoint(start, goal, move_s)
+    raise CommandError("target", f"unsupported target {type(cmd).__name__}")
+
+
+async def apply_command(daemon: Daemon, cmd: Command) -> None:
+    """Acts on one validated command; CommandError refuses it with a reason."""
+    if isinstance(cmd, ModeCommand):
+        await daemon.set_run_mode(str(cmd.mode))
+    elif isinstance(cmd, ControllerCommand):
+        await daemon.set_controller(str(cmd.controller))
+    elif isinstance(cmd, GainsCommand):
+        apply_gains(daemon, cmd)
+    elif isinstance(cmd, UavPoseCommand):
+        daemon.set_uav_pose(cmd.position_m, cmd.quat_wxyz)
+    else:
+        daemon.set_target(target_of(daemon, cmd))
+
+
+def apply_gains(daemon: Daemon, cmd: GainsCommand) -> None:
+    cfg = daemon.cfg
+    if cmd.k_tp is not None:
+        raise CommandError("gains", "k_tp is the board's inner gain: set it in the config "
+                           "file ([board] inner_gain); it is sent at the handshake")
+    c = daemon.controller
+    if isinstance(c, CascadedController):
+        c.cfg = dataclasses.replace(c.cfg, k_cp=c.cfg.k_cp if cmd.k_cp is None else cmd.k_cp,
+                                    k_ci=c.cfg.k_ci if cmd.k_ci is None else cmd.k_ci)
+        daemon.cfg = dataclasses.replace(cfg, cascaded=c.cfg)
+    elif isinstance(c, ConfigPiController):
+        c.cfg = dataclasses.replace(c.cfg, k_cp=c.cfg.k_cp if cmd.k_cp is None else cmd.k_cp,
+                                    k_ci=c.cfg.k_ci if cmd.k_ci is None else cmd.k_ci)
+        daemon.cfg = dataclasses.replace(cfg, config_pi=c.cfg)
+    if isinstance(c, OpenLoopController) and cmd.k_lambda is not None:
+        c.cfg = dataclasses.replace(c.cfg, k_lambda_m=cmd.k_lambda)
+        daemon.cfg = dataclasses.replace(cfg, open_loop=c.cfg)
+    daemon.emit("gains", {k: v for k, v in dataclasses.asdict(cmd).items() if v is not None})
+
+
+def attach_mqtt(daemon: Daemon, url: str, *, commands: bool, log: Any,
+                **settings: Any) -> asyncio.Task[None]:
+    """Starts the bridge for `daemon`; returns its task (cancel it to stop)."""
+    info = daemon.session.board_info
+    board_id = f"{info.board_id:08x}" if info is not None else "board0"
+    s = MqttSettings.from_url(url, board_id=board_id, commands_enabled=commands, **settings)
+    bridge = MqttBridge(s, log)
+    period = 1.0 / s.state_rate_hz
+    last = [-math.inf]
+
+    def on_state(st: ArmState) -> None:
+        if st.time_s - last[0] >= period:  # the bridge keeps only the newest anyway
+            last[0] = st.time_s
+            bridge.offer_state(state_payload(daemon, st))
+
+    daemon.state_listeners.append(on_state)
+    daemon.event_listeners.append(lambda name, payload: bridge.offer_event(name, payload))
+    daemon.mqtt_bridge = bridge
+
+    async def handler(cmd: Command) -> None:
+        await apply_command(daemon, cmd)
+
+    return asyncio.create_task(bridge.run(on_command=handler if commands else None),
+                               name="mqtt")

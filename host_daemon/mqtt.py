@@ -1,0 +1,589 @@
+"""MQTT side of the host daemon: telemetry out, (optional) commands in.
+
+The control loop talks to :class:`MqttBridge` through two synchronous, non-blocking
+calls, :meth:`MqttBridge.offer_state` and :meth:`MqttBridge.offer_event`; the bridge's
+own task (:meth:`MqttBridge.run`) owns the broker connection, reconnects with backoff
+and never lets a slow or absent broker reach back into the loop.
+
+Topics (``<base>`` defaults to ``aecom/<board_id>``)::
+
+    <base>/availability            "online" / "offline", retained; "offline" is the will
+    <base>/state                   latest state as JSON, at most state_rate_hz
+    <base>/event/<name>            state-change events (mode changes, faults), JSON
+    <base>/command/<kind>          commands in (only when commands_enabled)
+    <base>/command/<kind>/result   {"ok": true} or {"ok": false, "error": "..."}
+
+Drop policy: states are *sampled*: ``offer_state`` only keeps the latest state, a ticker
+takes it ``state_rate_hz`` times a second (states superseded in between are coalesced,
+not counted as drops) and puts it on a bounded queue shared with events. A sample or an
+event that finds the queue full, or the broker disconnected, is dropped and counted in
+``stats.dropped``; what is still queued when the connection breaks is dropped too, so a
+reconnect never replays stale telemetry.
+
+All methods must be called from the thread running the bridge's event loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import inspect
+import json
+import math
+import ssl
+from collections.abc import Awaitable, Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Final, Protocol
+from urllib.parse import unquote, urlsplit
+
+import aiomqtt
+import structlog
+from aiomqtt.exceptions import MqttConnectError
+
+from host_daemon.commands import Command, CommandError, parse_command
+
+__all__ = [
+    "BACKOFF_INITIAL_S",
+    "BACKOFF_MAX_S",
+    "CommandHandler",
+    "LoggerLike",
+    "MqttBridge",
+    "MqttConfigError",
+    "MqttSettings",
+    "MqttStats",
+    "encode_json",
+]
+
+BACKOFF_INITIAL_S: Final = 0.5
+BACKOFF_MAX_S: Final = 10.0
+_OFFLINE_TIMEOUT_S: Final = 2.0
+_EVENT_QOS: Final = 1
+_STATE_QOS: Final = 0
+
+CommandHandler = Callable[[Command], Awaitable[None] | None]
+"""Called once per valid command, in arrival order; may be sync or async and should
+return promptly (commands are handled one at a time). Raising refuses the command: a
+:class:`CommandError` sends its message back, any other exception is logged and
+reported as an internal error."""
+
+
+class LoggerLike(Protocol):
+    """What the bridge needs of a (structlog) logger."""
+
+    def debug(self, event: str, *args: Any, **kw: Any) -> Any: ...
+    def info(self, event: str, *args: Any, **kw: Any) -> Any: ...
+    def warning(self, event: str, *args: Any, **kw: Any) -> Any: ...
+    def error(self, event: str, *args: Any, **kw: Any) -> Any: ...
+
+
+class MqttConfigError(ValueError):
+    """Invalid MQTT settings (bad URL, contradictory options)."""
+
+
+def _check_topic_level(what: str, value: str) -> None:
+    if not value or any(c in value for c in "/+#\x00"):
+        raise MqttConfigError(f"{what} {value!r} must be a non-empty topic level without / + #")
+
+
+@dataclass(frozen=True, slots=True)
+class MqttSettings:
+    """Where and how to connect, and what to publish.
+
+    Usually built with :meth:`from_url`. ``password`` is never logged or shown in
+    :attr:`display_url`.
+    """
+
+    host: str = "localhost"
+    port: int = 1883
+    tls: bool = False
+    board_id: str = "board0"
+    base_topic: str | None = None
+    """Topic prefix; ``None`` means ``aecom/<board_id>``."""
+    client_id: str | None = None
+    """MQTT client identifier; ``None`` means ``aecom-host-<board_id>``."""
+    username: str | None = None
+    password: str | None = field(default=None, repr=False)
+    ca_file: str | None = None
+    """CA bundle to verify the broker with (``None``: the system's default CAs)."""
+    cert_file: str | None = None
+    """Client certificate (PEM) for mutual TLS; may also hold the key."""
+    key_file: str | None = None
+    tls_insecure: bool = False
+    """Do not verify the broker's certificate nor its host name (testing only)."""
+    commands_enabled: bool = False
+    """Subscribe to ``<base>/command/+``. Off by default: the bridge is read-only."""
+    state_rate_hz: float = 20.0
+    queue_size: int = 256
+    keepalive: int = 10
+    """Seconds; the broker declares the daemon dead (will: "offline") after 1.5x this."""
+
+    def __post_init__(self) -> None:
+        if not self.host:
+            raise MqttConfigError("MQTT host must not be empty")
+        if not 1 <= self.port <= 65535:
+            raise MqttConfigError(f"MQTT port {self.port} is outside 1..65535")
+        _check_topic_level("board_id", self.board_id)
+        if self.base_topic is not None:
+            parts = self.base_topic.split("/")
+            if self.base_topic.startswith("$") or not all(parts):
+                raise MqttConfigError(
+                    f"base_topic {self.base_topic!r} must be non-empty levels joined by '/'"
+                    " (no leading/trailing '/', no leading '$')"
+                )
+            for part in parts:
+                _check_topic_level("base_topic level", part)
+        if self.client_id is not None and not self.client_id:
+            raise MqttConfigError("client_id must not be empty (use None for the default)")
+        if self.username is not None and not self.username:
+            raise MqttConfigError("MQTT username must not be empty (use None for anonymous)")
+        if self.password is not None and self.username is None:
+            raise MqttConfigError("an MQTT password needs a username")
+        if not self.tls and (self.ca_file or self.cert_file or self.key_file or self.tls_insecure):
+            raise MqttConfigError(
+                "TLS options (ca_file, cert_file, key_file, tls_insecure) need TLS: "
+                "use an mqtts:// URL or tls=True"
+            )
+        if self.key_file and not self.cert_file:
+            raise MqttConfigError("key_file given without cert_file")
+        if not (math.isfinite(self.state_rate_hz) and 0 < self.state_rate_hz <= 1000):
+            raise MqttConfigError(f"state_rate_hz {self.state_rate_hz} is outside (0, 1000]")
+        if self.queue_size < 1:
+            raise MqttConfigError(f"queue_size {self.queue_size} must be >= 1")
+        if not 1 <= self.keepalive <= 65535:
+            raise MqttConfigError(f"keepalive {self.keepalive} s is outside 1..65535")
+
+    @classmethod
+    def from_url(cls, url: str, **kw: Any) -> MqttSettings:
+        """Settings from ``mqtt://[user[:pass]@]host[:port]`` or ``mqtts://...``.
+
+        The default port is 1883 for ``mqtt`` and 8883 for ``mqtts``. User name and
+        password are percent-decoded. Keyword arguments set the other fields and
+        override what the URL says (e.g. ``password=`` from a secret store).
+        """
+        try:
+            parts = urlsplit(url)
+            port = parts.port
+        except ValueError as exc:
+            raise MqttConfigError(f"bad MQTT URL {_redact(url)!r}: {exc}") from None
+        scheme = parts.scheme.lower()
+        if scheme not in ("mqtt", "mqtts"):
+            raise MqttConfigError(
+                f"bad MQTT URL {_redact(url)!r}: scheme must be mqtt:// or mqtts://"
+                f" (got {parts.scheme + '://' if parts.scheme else 'none'})"
+            )
+        if not parts.hostname:
+            raise MqttConfigError(f"bad MQTT URL {_redact(url)!r}: no host")
+        if parts.path not in ("", "/") or parts.query or parts.fragment:
+            raise MqttConfigError(
+                f"bad MQTT URL {_redact(url)!r}: no path, query or fragment allowed"
+                " (set the topic prefix with base_topic=)"
+            )
+        tls = scheme == "mqtts"
+        values: dict[str, Any] = {
+            "host": parts.hostname,
+            "port": port if port is not None else (8883 if tls else 1883),
+            "tls": tls,
+        }
+        if parts.username:  # "mqtt://:pw@h" has an empty user name: treat as none
+            values["username"] = unquote(parts.username)
+        if parts.password is not None:
+            values["password"] = unquote(parts.password)
+        values.update(kw)
+        try:
+            return cls(**values)
+        except TypeError as exc:
+            raise MqttConfigError(f"bad MQTT setting: {exc}") from None
+
+    @property
+    def base(self) -> str:
+        return self.base_topic if self.base_topic is not None else f"aecom/{self.board_id}"
+
+    @property
+    def identifier(self) -> str:
+        return self.client_id if self.client_id is not None else f"aecom-host-{self.board_id}"
+
+    @property
+    def display_url(self) -> str:
+        """The broker URL without the password, for logs."""
+        user = f"{self.username}@" if self.username is not None else ""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{'mqtts' if self.tls else 'mqtt'}://{user}{host}:{self.port}"
+
+    @property
+    def availability_topic(self) -> str:
+        return f"{self.base}/availability"
+
+    @property
+    def state_topic(self) -> str:
+        return f"{self.base}/state"
+
+    def event_topic(self, name: str) -> str:
+        return f"{self.base}/event/{name}"
+
+    def command_topic(self, kind: str) -> str:
+        return f"{self.base}/command/{kind}"
+
+    def result_topic(self, kind: str) -> str:
+        return f"{self.base}/command/{kind}/result"
+
+    def tls_parameters(self) -> aiomqtt.TLSParameters | None:
+        if not self.tls:
+            return None
+        return aiomqtt.TLSParameters(
+            ca_certs=self.ca_file,
+            certfile=self.cert_file,
+            keyfile=self.key_file,
+            cert_reqs=ssl.CERT_NONE if self.tls_insecure else ssl.CERT_REQUIRED,
+        )
+
+
+def _redact(url: str) -> str:
+    """``url`` with any password replaced by ``***``."""
+    try:
+        parts = urlsplit(url)
+        if parts.password is None:
+            return url
+        netloc = parts.netloc.rsplit("@", 1)
+        user = netloc[0].split(":", 1)[0]
+        return parts._replace(netloc=f"{user}:***@{netloc[1]}").geturl()
+    except ValueError:
+        return "<unparseable URL>"
+
+
+@dataclass(slots=True)
+class MqttStats:
+    """Counters of a bridge; live (read them any time)."""
+
+    published: int = 0
+    """States and events handed to the broker."""
+    dropped: int = 0
+    """States (samples) and events lost: queue full, disconnected, or unencodable."""
+    reconnects: int = 0
+    """Connections made after the first one (each means a connection was lost)."""
+    connect_failures: int = 0
+    """Connection attempts that failed (broker unreachable, refused, TLS error)."""
+    commands_accepted: int = 0
+    commands_rejected: int = 0
+    states_offered: int = 0
+    last_error: str | None = None
+    """The most recent connection error, for status displays."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Outgoing:
+    topic: str
+    payload: Mapping[str, Any]
+    qos: int
+
+
+def _json_default(obj: Any) -> Any:
+    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
+    if callable(tolist):
+        return tolist()
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def encode_json(payload: Mapping[str, Any]) -> bytes:
+    """Compact JSON; NaN/inf become ``null`` (JSON has no such numbers)."""
+    try:
+        text = json.dumps(payload, separators=(",", ":"), allow_nan=False, default=_json_default)
+    except ValueError:
+        text = json.dumps(
+            _finite(json.loads(json.dumps(payload, default=_json_default))),
+            separators=(",", ":"),
+            allow_nan=False,
+        )
+    return text.encode()
+
+
+class MqttBridge:
+    """Publishes daemon state/events and receives commands over MQTT."""
+
+    def __init__(
+        self,
+        settings: MqttSettings,
+        logger: LoggerLike | None = None,
+        *,
+        on_command: CommandHandler | None = None,
+    ) -> None:
+        self.settings = settings
+        self.stats = MqttStats()
+        self._log: LoggerLike = (
+            logger if logger is not None else structlog.get_logger("host_daemon.mqtt")
+        )
+        self._on_command = on_command
+        self._queue: asyncio.Queue[_Outgoing] = asyncio.Queue(maxsize=settings.queue_size)
+        self._latest_state: dict[str, Any] | None = None
+        self._state_seq = 0
+        self._connected = False
+        self._running = False
+        self._queue_full_logged = False
+        self._command_prefix = settings.command_topic("")
+
+    # ------------------------------------------------------------------ control-loop API
+
+    @property
+    def connected(self) -> bool:
+        return self._connected
+
+    def offer_state(self, state: Mapping[str, Any]) -> None:
+        """Hand over the latest state; never blocks, never raises on broker trouble.
+
+        Only the newest state is kept (a shallow copy); the bridge samples it at
+        ``state_rate_hz``. Do not mutate nested containers after offering them.
+        """
+        self._latest_state = dict(state)
+        self._state_seq += 1
+        self.stats.states_offered += 1
+
+    def offer_event(self, name: str, payload: Mapping[str, Any]) -> None:
+        """Queue an event for ``<base>/event/<name>``; dropped (and counted) when the
+        queue is full or the broker is not connected. Never blocks."""
+        if not name or any(c in name for c in "/+#\x00"):
+            raise ValueError(f"event name {name!r} must be one topic level without / + #")
+        self._enqueue(_Outgoing(self.settings.event_topic(name), dict(payload), _EVENT_QOS))
+
+    def _enqueue(self, item: _Outgoing) -> None:
+        if not self._connected:
+            self.stats.dropped += 1
+            return
+        try:
+            self._queue.put_nowait(item)
+        except asyncio.QueueFull:
+            self.stats.dropped += 1
+            if not self._queue_full_logged:
+                self._queue_full_logged = True
+                self._log.warning(
+                    "mqtt.queue_full", queue_size=self.settings.queue_size, note="dropping"
+                )
+
+    # ------------------------------------------------------------------ connection loop
+
+    async def run(self, on_command: CommandHandler | None = None) -> None:
+        """Connect and serve until cancelled; reconnects with backoff, never raises on
+        broker loss. On cancellation publishes "offline" (retained) and disconnects."""
+        if self._running:
+            raise RuntimeError("MqttBridge.run() is already running")
+        if on_command is not None:
+            self._on_command = on_command
+        if self.settings.commands_enabled and self._on_command is None:
+            raise ValueError("commands_enabled needs an on_command handler")
+        self._running = True
+        sampler = asyncio.create_task(self._sample_states(), name="mqtt-state-sampler")
+        try:
+            await self._connection_loop()
+        finally:
+            self._running = False
+            sampler.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sampler
+            self._set_disconnected()
+
+    async def _connection_loop(self) -> None:
+        s = self.settings
+        delay = BACKOFF_INITIAL_S
+        ever_connected = False
+        failing: str | None = None  # kind of the current failure streak, if any
+        if s.tls_insecure:
+            self._log.warning("mqtt.tls_insecure", url=s.display_url)
+        while True:
+            client = aiomqtt.Client(
+                s.host,
+                s.port,
+                username=s.username,
+                password=s.password,
+                identifier=s.identifier,
+                will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True),
+                clean_session=True,
+                keepalive=s.keepalive,
+                timeout=max(5.0, float(s.keepalive)),
+                tls_params=s.tls_parameters(),
+                tls_insecure=True if s.tls_insecure else None,
+            )
+            was_up = False
+            try:
+                async with client:
+                    was_up = True
+                    if ever_connected:
+                        self.stats.reconnects += 1
+                    ever_connected = True
+                    failing = None
+                    delay = BACKOFF_INITIAL_S
+                    await self._serve(client)
+            except MqttConnectError as exc:
+                self.stats.connect_failures += 1
+                self.stats.last_error = f"refused by broker: {exc}"
+                if failing != "refused":
+                    failing = "refused"
+                    self._log.error(
+                        "mqtt.refused",
+                        url=s.display_url,
+                        client_id=s.identifier,
+                        reason=str(exc),
+                        retry="with backoff",
+                    )
+                else:
+                    self._log.debug("mqtt.retry_refused", reason=str(exc), delay_s=delay)
+            except aiomqtt.MqttError as exc:
+                self.stats.last_error = str(exc) or type(exc).__name__
+                if was_up:
+                    self._log.warning(
+                        "mqtt.disconnected", url=s.display_url, error=self.stats.last_error
+                    )
+                    failing = "disconnected"
+                else:
+                    self.stats.connect_failures += 1
+                    if failing != "unreachable":
+                        self._log.warning(
+                            "mqtt.unreachable",
+                            url=s.display_url,
+                            error=self.stats.last_error,
+                            retry="with backoff",
+                        )
+                        failing = "unreachable"
+                    else:
+                        self._log.debug("mqtt.retry", error=self.stats.last_error, delay_s=delay)
+            finally:
+                self._set_disconnected()
+            await asyncio.sleep(delay)
+            delay = min(delay * 2, BACKOFF_MAX_S)
+
+    async def _serve(self, client: aiomqtt.Client) -> None:
+        s = self.settings
+        try:
+            await client.publish(s.availability_topic, b"online", qos=1, retain=True)
+            if s.commands_enabled:
+                await client.subscribe(s.command_topic("+"), qos=1)
+            self._connected = True
+            self._queue_full_logged = False
+            self._log.info(
+                "mqtt.connected",
+                url=s.display_url,
+                client_id=s.identifier,
+                base=s.base,
+                commands_enabled=s.commands_enabled,
+                reconnects=self.stats.reconnects,
+            )
+            sender = asyncio.create_task(self._send_loop(client), name="mqtt-sender")
+            receiver = asyncio.create_task(self._receive_loop(client), name="mqtt-receiver")
+            tasks = {sender, receiver}
+            try:
+                done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for task in tasks:
+                    task.cancel()
+                await asyncio.gather(*tasks, return_exceptions=True)
+            for task in done:
+                task.result()  # re-raises the MqttError that ended the connection
+            raise aiomqtt.MqttError("connection tasks ended")  # pragma: no cover
+        except asyncio.CancelledError:
+            # Clean shutdown: say so before the graceful DISCONNECT (which cancels the will).
+            self._connected = False
+            with contextlib.suppress(aiomqtt.MqttError, asyncio.TimeoutError):
+                await client.publish(
+                    s.availability_topic,
+                    b"offline",
+                    qos=1,
+                    retain=True,
+                    timeout=_OFFLINE_TIMEOUT_S,
+                )
+            self._log.info("mqtt.stopped", url=s.display_url)
+            raise
+
+    def _set_disconnected(self) -> None:
+        self._connected = False
+        while not self._queue.empty():  # stale telemetry is not replayed after a reconnect
+            self._queue.get_nowait()
+            self.stats.dropped += 1
+
+    async def _sample_states(self) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.settings.state_rate_hz
+        next_tick = loop.time()
+        seen = self._state_seq
+        while True:
+            next_tick += period
+            now = loop.time()
+            if next_tick < now:  # fell behind (loop stalled): skip, do not burst
+                next_tick = now + period
+            await asyncio.sleep(next_tick - now)
+            if self._state_seq != seen and self._latest_state is not None:
+                seen = self._state_seq
+                self._enqueue(_Outgoing(self.settings.state_topic, self._latest_state, _STATE_QOS))
+
+    async def _send_loop(self, client: aiomqtt.Client) -> None:
+        while True:
+            item = await self._queue.get()
+            try:
+                payload = encode_json(item.payload)
+            except (TypeError, ValueError) as exc:
+                self.stats.dropped += 1
+                self._log.debug("mqtt.unencodable", topic=item.topic, error=str(exc))
+                continue
+            try:
+                await client.publish(item.topic, payload, qos=item.qos)
+            except aiomqtt.MqttError:
+                self.stats.dropped += 1
+                raise
+            self.stats.published += 1
+            self._queue_full_logged = False
+
+    async def _receive_loop(self, client: aiomqtt.Client) -> None:
+        # Iterated even with commands disabled: it is how a lost connection shows up.
+        async for message in client.messages:
+            topic = str(message.topic)
+            if not topic.startswith(self._command_prefix):
+                continue
+            kind = topic[len(self._command_prefix) :]
+            if "/" in kind:  # e.g. our own .../result replies; not subscribed, but be safe
+                continue
+            payload = message.payload
+            raw = payload if isinstance(payload, bytes) else str(payload or "").encode()
+            ok, error = await self._handle_command(kind, raw, retained=message.retain)
+            reply: dict[str, Any] = {"ok": True} if ok else {"ok": False, "error": error}
+            await client.publish(self.settings.result_topic(kind), encode_json(reply), qos=1)
+
+    async def _handle_command(self, kind: str, raw: bytes, *, retained: bool) -> tuple[bool, str]:
+        if retained:
+            # A retained command would be re-executed on every reconnect: never act on it.
+            self.stats.commands_rejected += 1
+            self._log.debug("mqtt.command_rejected", kind=kind, error="retained")
+            return False, f"{kind}: retained commands are ignored (publish with retain=false)"
+        try:
+            command = parse_command(kind, raw)
+        except CommandError as exc:
+            self.stats.commands_rejected += 1
+            self._log.debug("mqtt.command_rejected", kind=kind, error=str(exc))
+            return False, str(exc)
+        handler = self._on_command
+        try:
+            if handler is None:
+                raise CommandError(kind, "no command handler")
+            result = handler(command)
+            if inspect.isawaitable(result):
+                await result
+        except CommandError as exc:
+            self.stats.commands_rejected += 1
+            self._log.debug("mqtt.command_refused", kind=kind, error=str(exc))
+            return False, str(exc)
+        except Exception as exc:
+            self.stats.commands_rejected += 1
+            self._log.error(
+                "mqtt.command_handler_failed", kind=kind, error=repr(exc), exc_info=True
+            )
+            return False, f"{kind}: internal error while executing the command"
+        self.stats.commands_accepted += 1
+        self._log.debug("mqtt.command_accepted", kind=kind)
+        return True, ""

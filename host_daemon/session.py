@@ -1,0 +1,330 @@
+"""The session with the board: handshake, parameters, heartbeat, counters, reset detection,
+reconnection. Application layer over `transport` (bytes) and `protocol.framing` (frames).
+
+The session never knows whether the board is real: it speaks the protocol over a port URL.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from host_daemon.transport import SerialTransport, TransportError
+from protocol import messages as m
+from protocol.base import Message
+from protocol.framing import FrameEncoder, StreamDecoder
+
+U32 = 0xFFFF_FFFF
+
+
+class SessionError(RuntimeError):
+    """The board cannot be talked to (the message says why)."""
+
+
+class VersionMismatchError(SessionError):
+    """Board and host were built from different protocol catalogues."""
+
+
+class NoAnswerError(SessionError):
+    """The board never answered the handshake."""
+
+
+class NackError(SessionError):
+    def __init__(self, nack: m.Nack, command: str) -> None:
+        try:
+            name = m.Error(nack.error).name
+        except ValueError:
+            name = str(nack.error)
+        super().__init__(f"board refused {command}: {name} (detail {nack.detail})")
+        self.nack = nack
+
+
+def describe_version(major: int, minor: int, schema_hash: int) -> str:
+    return f"protocol {major}.{minor} (schema 0x{schema_hash:08X})"
+
+
+HOST_VERSION = describe_version(m.PROTOCOL_VERSION_MAJOR, m.PROTOCOL_VERSION_MINOR,
+                                m.SCHEMA_HASH)
+
+
+@dataclass
+class SessionStats:
+    nacks: int = 0
+    resets_detected: int = 0
+    reconnects: int = 0
+    handshakes: int = 0
+    fault_events: int = 0
+    port_losses: int = 0
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+class BoardSession:
+    """One board behind one port URL, kept alive across resets and port losses."""
+
+    def __init__(self, url: str, baud: int = 921600, *, logger: Any,
+                 parameters: m.SetParameters | None = None,
+                 handshake_timeout_s: float = 0.5, handshake_attempts: int = 4,
+                 reconnect_max_backoff_s: float = 0.5) -> None:
+        self.url = url
+        self.baud = baud
+        self.log = logger
+        self.parameters_wanted = parameters
+        self.handshake_timeout_s = handshake_timeout_s
+        self.handshake_attempts = handshake_attempts
+        self.reconnect_max_backoff_s = reconnect_max_backoff_s
+        self.encoder = FrameEncoder()
+        self.decoder = StreamDecoder()
+        self.stats = SessionStats()
+        self.board_info: m.BoardInfo | None = None
+        self.parameters: m.Parameters | None = None
+        self.ready = False
+        self.last_telemetry_seq = 0
+        self.last_send_s = 0.0
+        #: callbacks: telemetry (seq, message, host receive time), any other message, and
+        #: session state changes ("ready", "lost", "reset")
+        self.on_telemetry: Callable[[int, m.Telemetry, float], None] | None = None
+        self.on_message: Callable[[Message], None] | None = None
+        self.on_state: Callable[[str], None] | None = None
+        self._transport: SerialTransport | None = None
+        self._pending: dict[tuple[int, int], asyncio.Future[Message]] = {}
+        self._info_waiter: asyncio.Future[m.BoardInfo] | None = None
+        self._lost = asyncio.Event()
+        self._reset = asyncio.Event()
+        self._last_board_time: int | None = None
+
+    # ------------------------------------------------------------------------------------------
+    # bytes in, frames out
+    # ------------------------------------------------------------------------------------------
+
+    def _on_bytes(self, data: bytes) -> None:
+        now = time.monotonic()
+        for seq, msg in self.decoder.feed(data):
+            if isinstance(msg, m.Telemetry):
+                self._check_reset_by_time(msg.board_time_us)
+                self.last_telemetry_seq = seq
+                if self.on_telemetry is not None:
+                    self.on_telemetry(seq, msg, now)
+                continue
+            if isinstance(msg, (m.Ack, m.Nack)):
+                if isinstance(msg, m.Nack):
+                    self.stats.nacks += 1
+                fut = self._pending.pop((msg.command_id, msg.command_seq), None)
+                if fut is not None and not fut.done():
+                    fut.set_result(msg)
+            elif isinstance(msg, m.BoardInfo):
+                waiter = self._info_waiter
+                if waiter is not None and not waiter.done():
+                    waiter.set_result(msg)
+                elif self.ready:
+                    self._board_reset("unsolicited BOARD_INFO")
+                self.board_info = msg
+            elif isinstance(msg, m.Parameters):
+                self.parameters = msg
+            elif isinstance(msg, m.FaultEvent):
+                self.stats.fault_events += 1
+            if self.on_message is not None:
+                self.on_message(msg)
+
+    def _check_reset_by_time(self, board_time_us: int) -> None:
+        last = self._last_board_time
+        self._last_board_time = board_time_us
+        if last is None or not self.ready:
+            return
+        back = (last - board_time_us) & U32
+        if 0 < back < 0x8000_0000:  # went backwards (a forward wrap would look like ~2^32)
+            self._board_reset("board clock went backwards")
+
+    def _board_reset(self, why: str) -> None:
+        if not self.ready:
+            return
+        self.stats.resets_detected += 1
+        self.ready = False
+        self.log.warning("board_reset_detected", reason=why, url=self.url)
+        self._reset.set()
+        if self.on_state is not None:
+            self.on_state("reset")
+
+    def _on_lost(self, exc: Exception | None) -> None:
+        self.stats.port_losses += 1
+        self.ready = False
+        self.log.warning("port_lost", url=self.url, error=str(exc) if exc else None)
+        for fut in self._pending.values():
+            if not fut.done():
+                fut.set_exception(TransportError(f"{self.url}: port lost"))
+        self._pending.clear()
+        self._lost.set()
+        if self.on_state is not None:
+            self.on_state("lost")
+
+    # ------------------------------------------------------------------------------------------
+    # sending
+    # ------------------------------------------------------------------------------------------
+
+    def send(self, msg: Message) -> int:
+        """Sends one frame now (no waiting); returns its sequence number."""
+        seq = self.encoder.seq
+        frame = self.encoder.encode(msg)
+        if self._transport is not None:
+            self._transport.write(frame)
+            self.last_send_s = time.monotonic()
+        return seq
+
+    async def request(self, msg: Message, timeout_s: float = 0.5) -> m.Ack:
+        """Sends a command and waits for its ACK; raises NackError or TimeoutError."""
+        loop = asyncio.get_running_loop()
+        fut: asyncio.Future[Message] = loop.create_future()
+        seq = self.encoder.seq
+        self._pending[(msg.MSG_ID, seq)] = fut
+        self.send(msg)
+        try:
+            reply = await asyncio.wait_for(fut, timeout_s)
+        finally:
+            self._pending.pop((msg.MSG_ID, seq), None)
+        if isinstance(reply, m.Nack):
+            raise NackError(reply, msg.NAME)
+        assert isinstance(reply, m.Ack)
+        return reply
+
+    # ------------------------------------------------------------------------------------------
+    # connecting
+    # ------------------------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        self._lost.clear()
+        self.decoder.reset()
+        transport = SerialTransport(self.url, self.baud, self._on_bytes, self._on_lost)
+        transport.open()
+        self._transport = transport
+
+    async def handshake(self) -> m.BoardInfo:
+        """HELLO until the board answers; checks versions; applies the wanted parameters."""
+        loop = asyncio.get_running_loop()
+        hello = m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
+                        protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH)
+        for attempt in range(self.handshake_attempts):
+            self._info_waiter = loop.create_future()
+            ack_fut: asyncio.Future[Message] = loop.create_future()
+            seq = self.encoder.seq
+            self._pending[(m.Hello.MSG_ID, seq)] = ack_fut
+            self.send(hello)
+            try:
+                info = await asyncio.wait_for(asyncio.shield(self._info_waiter),
+                                              self.handshake_timeout_s)
+                reply = await asyncio.wait_for(ack_fut, self.handshake_timeout_s)
+            except TimeoutError:
+                self.log.info("handshake_retry", attempt=attempt + 1, url=self.url)
+                continue
+            finally:
+                self._info_waiter = None
+                self._pending.pop((m.Hello.MSG_ID, seq), None)
+            if isinstance(reply, m.Nack):
+                board = describe_version(info.protocol_major, info.protocol_minor,
+                                         info.schema_hash)
+                raise VersionMismatchError(
+                    f"board at {self.url} speaks {board}, this host speaks {HOST_VERSION}: "
+                    f"refusing to talk ({m.Error(reply.error).name})")
+            self.board_info = info
+            self.stats.handshakes += 1
+            self._last_board_time = None
+            self.ready = True
+            await self._apply_parameters()
+            self.log.info("session_ready", url=self.url,
+                          board=describe_version(info.protocol_major, info.protocol_minor,
+                                                 info.schema_hash),
+                          board_id=f"0x{info.board_id:08X}", tick_rate_hz=info.tick_rate_hz,
+                          reset_cause=m.ResetCause(info.reset_cause).name)
+            if self.on_state is not None:
+                self.on_state("ready")
+            return info
+        raise NoAnswerError(
+            f"no answer to HELLO from {self.url} after {self.handshake_attempts} tries of "
+            f"{self.handshake_timeout_s} s: is it an AeCoM board, powered, at {self.baud} baud?")
+
+    async def _apply_parameters(self) -> None:
+        want = self.parameters_wanted
+        if want is None:
+            return
+        if self.parameters is not None and self.parameters.to_dict() == want.to_dict():
+            return
+        try:
+            await self.request(want)
+        except NackError as e:
+            self.log.warning("parameters_refused", error=str(e))
+        except TimeoutError:
+            self.log.warning("parameters_unanswered")
+
+    async def connect(self) -> m.BoardInfo:
+        """Opens the port and does the handshake (raises TransportError or SessionError)."""
+        self._open()
+        try:
+            return await self.handshake()
+        except BaseException:
+            self.close()
+            raise
+
+    async def maintain(self) -> None:
+        """Keeps the session up until cancelled: re-handshakes after a board reset, reopens
+        the port with backoff after it disappears. Version mismatches end it (raised)."""
+        backoff = 0.05
+        while True:
+            lost = asyncio.ensure_future(self._lost.wait())
+            reset = asyncio.ensure_future(self._reset.wait())
+            try:
+                await asyncio.wait({lost, reset}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                lost.cancel()
+                reset.cancel()
+            if self._reset.is_set() and not self._lost.is_set():
+                self._reset.clear()
+                try:
+                    await self.handshake()
+                except NoAnswerError as e:
+                    self.log.warning("rehandshake_failed", error=str(e))
+                    self._reset.set()
+                    await asyncio.sleep(backoff)
+                continue
+            # the port is gone: reopen with backoff
+            self._reset.clear()
+            while True:
+                await asyncio.sleep(backoff)
+                try:
+                    self._open()
+                    await self.handshake()
+                except TransportError:
+                    backoff = min(backoff * 2, self.reconnect_max_backoff_s)
+                    self.close()
+                    continue
+                except NoAnswerError:
+                    backoff = min(backoff * 2, self.reconnect_max_backoff_s)
+                    self.close()
+                    continue
+                self.stats.reconnects += 1
+                backoff = 0.05
+                self.log.info("reconnected", url=self.url, reconnects=self.stats.reconnects)
+                break
+
+    def counters(self) -> dict[str, int]:
+        """Every counter of the link: decoder rejections, gaps, nacks, resets, reconnects."""
+        out = self.decoder.stats.as_dict()
+        s = self.stats
+        out.update(nacks=s.nacks, resets_detected=s.resets_detected, reconnects=s.reconnects,
+                   handshakes=s.handshakes, fault_events=s.fault_events,
+                   port_losses=s.port_losses)
+        return out
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        self.ready = False
+
+    async def aclose(self) -> None:
+        """Closes politely: the board goes idle if it can still hear us."""
+        if self.ready:
+            with contextlib.suppress(Exception):
+                await self.request(m.SetMode(mode=m.Mode.IDLE), timeout_s=0.2)
+        self.close()

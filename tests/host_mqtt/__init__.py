@@ -1,0 +1,1 @@
+"""MQTT bridge tests against a real mosquitto broker."""
