@@ -255,6 +255,8 @@ class Firmware:
             self._send(self.board_info_message())
             return
         self.session_open = True
+        if self.mode == BOOT:
+            self.mode = IDLE  # the self test is done; a host is waiting, so finish booting now
         self._feed_watchdog(seq, now)
         self._send(self.board_info_message())
         self._send(self.parameters_message())
@@ -436,7 +438,8 @@ class Firmware:
         mode = self.mode
         if mode == BOOT and self.tick_count >= c.BOOT_TICKS:
             self.mode = mode = IDLE
-            self._send(self.board_info_message())
+            if not self.session_open:  # a HELLO during boot was answered with BOARD_INFO
+                self._send(self.board_info_message())
         if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 > \
                 self.watchdog_timeout_ms * 1000:
             self.watchdog_expired = True

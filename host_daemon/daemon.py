@@ -162,10 +162,16 @@ class Daemon:
         t0 = time.perf_counter()
         last = self._last_board_us
         self._last_board_us = t.board_time_us
-        dt = ((t.board_time_us - last) & U32) * 1e-6 if last is not None else 1.0 / self.rate_hz
-        if not 0.0 < dt < 0.5:
+        if last is None:
+            # state.time_s is the board's clock (unwrapped), so it lines up with the board's
+            # own records (e.g. an emulated board's ground truth)
+            self._board_time_s = t.board_time_us * 1e-6
             dt = 1.0 / self.rate_hz
-        self._board_time_s += dt
+        else:
+            dt = ((t.board_time_us - last) & U32) * 1e-6
+            if not 0.0 < dt < 0.5:  # a reset or a gap: keep the clock continuous
+                dt = 1.0 / self.rate_hz
+            self._board_time_s += dt
         theta, phi = self.estimator.update_raw(t.ee_gyro, t.ee_accel, t.base_gyro, t.base_accel,
                                                dt)
         roll, pitch = euler_roll_pitch(self.estimator.ee.q)
@@ -268,7 +274,8 @@ class Daemon:
         mean = sum(st.torque_nm) / 4
         spread = max(abs(x - mean) for x in st.torque_nm)
         tilt = math.degrees(math.hypot(st.ee_roll_rad, st.ee_pitch_rad))
-        if spread <= ic.torque_tolerance_nm and tilt <= ic.level_tolerance_deg:
+        taut = st.mode == m.Mode.TORQUE and mean >= self.cfg.board.pretension_floor_nm
+        if taut and spread <= ic.torque_tolerance_nm and tilt <= ic.level_tolerance_deg:
             if self._init_since is None:
                 self._init_since = st.time_s
             elif st.time_s - self._init_since >= ic.settle_s:

@@ -353,3 +353,12 @@ def test_tx_overflow_is_reported() -> None:
     hal.tx_room = True
     tele = of(m.Telemetry, run(fw, hal, 4))[-1]
     assert tele.status_flags & S.TX_OVERFLOW
+
+
+def test_a_hello_during_boot_is_not_followed_by_a_second_board_info() -> None:
+    hal = FakeHal()
+    fw = Firmware(hal)
+    hal.send(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
+                     protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH))
+    msgs = run(fw, hal, c.BOOT_TICKS + 3)
+    assert len(of(m.BoardInfo, msgs)) == 1 and fw.mode == M.IDLE and fw.session_open

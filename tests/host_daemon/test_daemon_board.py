@@ -77,7 +77,8 @@ async def test_reconnects_when_the_port_disappears_and_comes_back(
         second = start_board(tmp_path, "--link", link, name="truth2.jsonl")
         board_factory.append(second)
         assert await daemon.wait_for(lambda: daemon.session.stats.reconnects == 1, 5)
-        assert daemon.session.ready
+        assert await daemon.wait_for(lambda: daemon.session.ready, 2)
+        assert daemon.session.stats.resets_detected == 0  # a new board, not a reset
         # the daemon re-initializes the new board and keeps its own state
         assert await daemon.wait_for(lambda: daemon.state.mode == m.Mode.TORQUE, 5)
         assert daemon.stats.cycles > 0
