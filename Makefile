@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/aecom-protocol-demo
+	$(VENV)/bin/aecom run
 
 test: $(STAMP)
 	$(PY) -m protocol.generate --check

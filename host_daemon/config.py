@@ -28,6 +28,7 @@ class ArmConfig:
 class LoopConfig:
     rate_hz: float
     controller: str
+    error_form: str
 
 
 @dataclass(frozen=True)
@@ -169,6 +170,8 @@ def load_config(path: Path | None = None) -> DaemonConfig:
     )
     if not 1 <= cfg.loop.rate_hz <= 1000:
         raise ConfigError(f"{source}: [loop] rate_hz must be within 1..1000")
+    if cfg.loop.error_form not in ("projection", "rotation"):
+        raise ConfigError(f"{source}: [loop] error_form must be 'projection' or 'rotation'")
     if cfg.loop.controller not in CONTROLLERS:
         raise ConfigError(f"{source}: [loop] controller must be one of {CONTROLLERS}")
     if cfg.arm.length_m <= 0 or cfg.arm.disk_radius_m <= 0 or cfg.arm.pulley_radius_m <= 0:

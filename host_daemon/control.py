@@ -1,7 +1,9 @@
 """The outer loop: the paper's proposed cascaded controller and its two baselines.
 
-All three take the configuration error of eq. 17-19 (in the physically consistent form of
-`kinematics.config_error`) mapped onto the tendons (`kinematics.error_to_tendons`, E_lambda):
+All three take the configuration error of eq. 17-19 (`kinematics.config_error`, the
+physically consistent projection form, or by default `kinematics.config_error_rotation`, its
+rotation-vector form that stays monotonic past 90 deg; `[loop] error_form`) mapped onto the
+tendons (`kinematics.error_to_tendons`, E_lambda):
 
 - `CascadedController` (eq. 23, the board's inner loop doing eq. 24-25): an outer PI gives a
   torque difference per antagonistic pair; the board tracks the resulting tendon torques.
@@ -24,7 +26,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from host_daemon.config import CascadedConfig, ConfigPiConfig, OpenLoopConfig
-from host_daemon.kinematics import config_error, config_from_tendon_lengths, error_to_tendons
+from host_daemon.kinematics import (
+    ERROR_FORMS,
+    config_from_tendon_lengths,
+    error_to_tendons,
+)
 from protocol import messages as m
 
 Vec4 = tuple[float, float, float, float]
@@ -74,6 +80,7 @@ class CascadedController:
 
     cfg: CascadedConfig
     floor_nm: float
+    error_form: str = "rotation"
     board_mode: int = int(m.Mode.TORQUE)
     integral: list[float] = field(default_factory=lambda: [0.0, 0.0])
 
@@ -81,7 +88,7 @@ class CascadedController:
         self.integral = [0.0, 0.0]
 
     def update(self, state: ArmState, theta_d: float, phi_d: float, dt_s: float) -> Vec4:
-        e_x, e_y = config_error(state.theta_rad, state.phi_rad, theta_d, phi_d)
+        e_x, e_y = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad, theta_d, phi_d)
         # the pairs (T1, T3) and (T2, T4) are antagonistic: E_lambda[2] = -E_lambda[0] and
         # E_lambda[3] = -E_lambda[1], so the pair outputs follow T1's and T2's components
         e_tendon = error_to_tendons(e_x, e_y)
@@ -112,6 +119,7 @@ class OpenLoopController:
     pulley_radius_m: float
     disk_radius_m: float
     velocity_limit_rad_s: float
+    error_form: str = "rotation"
     board_mode: int = int(m.Mode.VELOCITY)
     zero: Vec4 = (0.0, 0.0, 0.0, 0.0)
 
@@ -120,7 +128,7 @@ class OpenLoopController:
         self.zero = state.motor_angle_rad
 
     def target_motor_angles(self, theta_d: float, phi_d: float) -> Vec4:
-        e_x, e_y = config_error(0.0, 0.0, theta_d, phi_d)
+        e_x, e_y = ERROR_FORMS[self.error_form](0.0, 0.0, theta_d, phi_d)
         e = error_to_tendons(e_x, e_y)
         k = self.cfg.k_lambda_m
         r = self.pulley_radius_m
@@ -144,6 +152,7 @@ class ConfigPiController:
 
     cfg: ConfigPiConfig
     velocity_limit_rad_s: float
+    error_form: str = "rotation"
     board_mode: int = int(m.Mode.VELOCITY)
     integral: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
 
@@ -151,7 +160,7 @@ class ConfigPiController:
         self.integral = [0.0, 0.0, 0.0, 0.0]
 
     def update(self, state: ArmState, theta_d: float, phi_d: float, dt_s: float) -> Vec4:
-        e_x, e_y = config_error(state.theta_rad, state.phi_rad, theta_d, phi_d)
+        e_x, e_y = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad, theta_d, phi_d)
         e = error_to_tendons(e_x, e_y)
         c = self.cfg
         vmax = self.velocity_limit_rad_s

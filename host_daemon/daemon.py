@@ -114,12 +114,13 @@ class Daemon:
     def _make_controller(self, name: str) -> Controller:
         c = self.cfg
         if name == "cascaded":
-            return CascadedController(c.cascaded, c.board.pretension_floor_nm)
+            return CascadedController(c.cascaded, c.board.pretension_floor_nm, c.loop.error_form)
         if name == "open_loop":
             return OpenLoopController(c.open_loop, c.arm.pulley_radius_m, c.arm.disk_radius_m,
-                                      c.board.velocity_limit_rad_s)
+                                      c.board.velocity_limit_rad_s, c.loop.error_form)
         if name == "config_pi":
-            return ConfigPiController(c.config_pi, c.board.velocity_limit_rad_s)
+            return ConfigPiController(c.config_pi, c.board.velocity_limit_rad_s,
+                                      c.loop.error_form)
         raise ValueError(f"unknown controller {name!r} (cascaded, open_loop, config_pi)")
 
     async def start(self) -> m.BoardInfo:
@@ -280,9 +281,10 @@ class Daemon:
                 self._init_since = st.time_s
             elif st.time_s - self._init_since >= ic.settle_s:
                 self.initialized = True
-                self.run_mode = "run"
-                self.controller.reset(st)
+                self.run_mode = "run"  # the cascaded loop carries on toward the target...
                 self.target_t0 = st.time_s
+                if self.controller_name != "cascaded":  # ...or hands over to a baseline
+                    self._spawn(self.set_run_mode("run"))
                 self.emit("initialized", {"after_s": round(st.time_s - self._init_t0, 3),
                                           "torque_nm": [round(x, 4) for x in st.torque_nm],
                                           "tilt_deg": round(tilt, 2)})
@@ -310,17 +312,22 @@ class Daemon:
                 board_mode = m.Mode.TORQUE
                 self._init_t0 = self.state.time_s
                 self._init_since = None
-            elif mode == "run":
+            changed = False
+            if mode == "run":
                 wanted = self._make_controller(self.controller_name)
                 if type(wanted) is not type(self.controller):
                     self.controller = wanted
+                    changed = True
                 board_mode = m.Mode(self.controller.board_mode)
                 self.target_t0 = self.state.time_s
             assert board_mode is not None
             if self.state.mode in (m.Mode.FAULT, m.Mode.ESTOP) and board_mode != m.Mode.IDLE:
                 await self.session.request(m.SetMode(mode=m.Mode.IDLE))
-            if self.state.mode != board_mode or mode in ("init", "run"):
+            if changed or mode == "init" or self.state.mode != board_mode:
+                # a new controller (or a new start) begins from the state there is; the same
+                # controller carrying on (init -> run) keeps its integral: no bump
                 self.controller.reset(self.state)
+            if self.state.mode != board_mode or mode == "init":
                 await self.session.request(m.SetMode(mode=board_mode))
             previous, self.run_mode = self.run_mode, mode
             self.emit("run_mode", {"from": previous, "to": mode})

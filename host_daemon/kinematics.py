@@ -462,6 +462,24 @@ def config_error(theta: float, phi: float, theta_d: float, phi_d: float) -> tupl
     return (std * math.cos(phi_d) - st * math.cos(phi), std * math.sin(phi_d) - st * math.sin(phi))
 
 
+def config_error_rotation(theta: float, phi: float, theta_d: float,
+                          phi_d: float) -> tuple[float, float]:
+    """The same error with the tilt's rotation vector ``v = theta [cos phi, sin phi]``.
+
+    ``config_error``'s projection ``sin theta`` stops growing at theta = 90 deg and falls
+    beyond it, so a loop on it loses its gain near 90 deg and, past it, pushes the wrong way
+    (the arm runs away to its joint stops on a 90 deg swing). The rotation vector agrees with
+    the projection to first order (sin theta ~ theta), is monotonic in theta over the whole
+    range, and keeps the same axes and signs, so `error_to_tendons` applies unchanged. The
+    controllers use it by default (`[loop] error_form` in the daemon's config).
+    """
+    return (theta_d * math.cos(phi_d) - theta * math.cos(phi),
+            theta_d * math.sin(phi_d) - theta * math.sin(phi))
+
+
+ERROR_FORMS = {"projection": config_error, "rotation": config_error_rotation}
+
+
 def error_to_tendons(e_x: float, e_y: float) -> tuple[float, float, float, float]:
     """eq. 20 with our geometry: ``E = [e_x, e_y, -e_x, -e_y]`` (T1..T4).
 

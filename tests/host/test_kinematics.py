@@ -279,3 +279,20 @@ def test_cardan_twist_matches_the_joint_product(theta: float, phi: float) -> Non
     th, ph = kin.config_from_attitudes_no_twist(qb, qe_off, cardan_segments=n)
     if theta <= 1.2:  # beyond ~1.5 rad the 3-step refinement is only good to ~1 deg
         assert th == pytest.approx(th0, abs=1e-3) and ph == pytest.approx(ph0, abs=1e-3)
+
+
+def test_rotation_error_form_is_zero_at_target_monotonic_and_signed_like_the_projection() -> None:
+    import math
+
+    from host_daemon.kinematics import config_error, config_error_rotation
+
+    for theta_d in (0.2, 1.0, 1.5):
+        assert config_error_rotation(theta_d, 0.7, theta_d, 0.7) == pytest.approx((0.0, 0.0))
+    # target bent toward +x_B: both forms ask T1 (e_x > 0) from a straight arm
+    assert config_error_rotation(0.0, 0.0, 0.5, 0.0)[0] > 0
+    assert config_error(0.0, 0.0, 0.5, 0.0)[0] > 0
+    # past 90 deg the projection's sign flips (the runaway), the rotation form's does not
+    target = math.radians(90)
+    for theta in (math.radians(100), math.radians(130)):
+        assert config_error(theta, 0.0, target, 0.0)[0] > 0  # wrong: asks for more bend
+        assert config_error_rotation(theta, 0.0, target, 0.0)[0] < 0  # right: asks for less

@@ -1,0 +1,237 @@
+"""`aecom`: the main job. Runs the paper's experiments end to end, board and daemon as
+separate processes talking over a pty, and writes results, figures and recordings.
+
+    aecom run                      # the default scenario (demo) into ./out
+    aecom run init --seeds 20      # Fig. 9, repeated over 20 seeds
+    aecom run paper --out results  # every experiment of ARCHITECTURE.md's table
+    aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
+    aecom list                     # the scenarios and groups
+    aecom replay out/demo/recording.mcap  # figures from a recording
+
+This launcher imports neither the board's code nor the daemon's loop: it starts
+`python -m sim_board.cli` (unless --port names a real board) and
+`python -m aecom.scenario_process` as child processes and reads their outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from aecom.scenarios import GROUPS, Scenario, all_scenarios
+from aecom.series import load_series, load_truth
+
+PAPER_ROWS_FILE = "summary.md"
+
+
+def expand(names: list[str]) -> list[Scenario]:
+    scenarios = all_scenarios()
+    out: list[Scenario] = []
+    for n in names:
+        if n in GROUPS:
+            out += [scenarios[x] for x in GROUPS[n]]
+        elif n in scenarios:
+            out.append(scenarios[n])
+        else:
+            known = ", ".join([*sorted(scenarios), *sorted(GROUPS)])
+            raise SystemExit(f"aecom: unknown scenario {n!r} (known: {known})")
+    return out
+
+
+def _start_board(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
+                 ) -> tuple[subprocess.Popen[str], str]:
+    cmd = [sys.executable, "-m", "sim_board.cli", "--clock",
+           "realtime" if args.realtime else "lockstep", "--seed", str(seed),
+           "--truth", str(out / "truth.jsonl"), *scenario.board_args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    url = proc.stdout.readline().strip()
+    if not url:
+        proc.wait(timeout=5)
+        raise SystemExit(f"aecom: the emulated board did not start ({' '.join(cmd)})")
+    return proc, url
+
+
+def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
+            ) -> dict[str, Any]:
+    """One run: board + scenario process, then the evaluation. Returns the result."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in ("truth.jsonl", "series.json", "result.json", "recording.mcap"):
+        (out / stale).unlink(missing_ok=True)
+    board: subprocess.Popen[str] | None = None
+    if args.port:
+        url = args.port
+    else:
+        board, url = _start_board(args, scenario, seed, out)
+    t0 = time.monotonic()
+    cmd = [sys.executable, "-m", "aecom.scenario_process", "--port", url, "--scenario",
+           scenario.name, "--out", str(out)]
+    if args.mqtt:
+        cmd += ["--mqtt", args.mqtt]
+    if board is not None:
+        cmd += ["--truth", str(out / "truth.jsonl")]
+    if args.config:
+        cmd += ["--config", str(args.config)]
+    status = "failed"
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            try:
+                ev = json.loads(line)
+            except json.JSONDecodeError:
+                print(f"    {line.rstrip()}")
+                continue
+            kind = ev.pop("event", "")
+            if kind == "done":
+                status = "ok"
+            if kind == "daemon":
+                kind = ev.pop("name", "daemon")
+            detail = ", ".join(f"{k}={v}" for k, v in ev.items()
+                               if k not in ("title", "link", "scenario"))
+            print(f"    [{time.monotonic() - t0:6.1f} s] {kind} {detail}", flush=True)
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        if board is not None:
+            board.terminate()
+            board.wait(timeout=20)
+    if proc.returncode != 0:
+        status = "failed"
+    series_path = out / "series.json"
+    if not series_path.exists():
+        return {"scenario": scenario.name, "seed": seed, "status": "failed"}
+    series = load_series(series_path)
+    truth = load_truth(out / "truth.jsonl")
+    metrics = scenario.evaluate(series, truth) if len(series.get("t_s", [])) else {}
+    result = {"scenario": scenario.name, "title": scenario.title, "paper": scenario.paper,
+              "seed": seed, "status": status, "wall_s": round(time.monotonic() - t0, 1),
+              "board_s": round(float(series["t_s"][-1] - series["t_s"][0]), 2)
+              if len(series["t_s"]) else 0.0,
+              "ground_truth": truth is not None, "metrics": metrics}
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    if len(series["t_s"]):
+        from aecom.plots import run_figure
+
+        run_figure(series, truth, f"{scenario.name}: {scenario.title}", out / "run.png")
+    return result
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "n/a" if math.isnan(v) else f"{v:g}"
+    return str(v)
+
+
+def summary_table(results: list[dict[str, Any]]) -> str:
+    scenarios = all_scenarios()
+    lines = ["| scenario | paper | metric | ours | paper reports |",
+             "| --- | --- | --- | ---: | --- |"]
+    by_name: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        by_name.setdefault(r["scenario"], []).append(r)
+    for name, runs in by_name.items():
+        sc = scenarios[name]
+        if runs[0]["status"] != "ok" and not runs[0].get("metrics"):
+            lines.append(f"| {name} | {sc.paper} | run | failed | |")
+            continue
+        for key, label, paper in sc.summary:
+            values = [r["metrics"].get(key) for r in runs if key in r.get("metrics", {})]
+            if not values:
+                continue
+            if len(values) == 1:
+                ours = _fmt(values[0])
+            else:
+                nums = [v for v in values if isinstance(v, int | float) and not math.isnan(v)]
+                ours = (f"mean {sum(nums) / len(nums):.3g}, max {max(nums):.3g} over "
+                        f"{len(values)} runs ({len(nums)} converged)") if nums else "n/a"
+            lines.append(f"| {name} | {sc.paper} | {label} | {ours} | {paper} |")
+    return "\n".join(lines)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    scenarios = expand(args.scenario or ["demo"])
+    out_root = Path(args.out)
+    results: list[dict[str, Any]] = []
+    for sc in scenarios:
+        seeds = list(range(args.seed, args.seed + args.seeds))
+        for seed in seeds:
+            where = out_root / sc.name / (f"seed{seed}" if len(seeds) > 1 else "")
+            print(f"== {sc.name} (seed {seed}): {sc.title} [{sc.paper}]", flush=True)
+            results.append(run_one(args, sc, seed, where))
+    table = summary_table(results)
+    extra = []
+    loads = [r["metrics"] for r in results if r["scenario"].startswith("load_")]
+    if len(loads) > 1:
+        from aecom.plots import load_sweep_figure
+
+        extra.append(f"load sweep figure: {load_sweep_figure(loads, out_root / 'load_sweep.png')}")
+    inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in results
+             if r["scenario"] == "init"]
+    if len(inits) > 1:
+        from aecom.plots import init_repeatability_figure
+
+        extra.append("initialization figure: "
+                     f"{init_repeatability_figure(inits, out_root / 'init_seeds.png')}")
+    (out_root / PAPER_ROWS_FILE).write_text(table + "\n")
+    (out_root / "results.json").write_text(json.dumps(results, indent=1))
+    print()
+    print(table)
+    for line in extra:
+        print(line)
+    print(f"\nresults, figures and recordings in {out_root}/ "
+          f"(summary: {out_root / PAPER_ROWS_FILE})")
+    return 0 if all(r["status"] == "ok" for r in results) else 1
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    for name, sc in all_scenarios().items():
+        print(f"{name:20s} {sc.paper:24s} {sc.title}")
+    for g, members in GROUPS.items():
+        print(f"{g:20s} {'group':24s} {', '.join(members)}")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from aecom import replay
+
+    return int(replay.main([str(args.file), "--out", str(args.out)]) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="aecom", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run scenarios (default: demo)")
+    r.add_argument("scenario", nargs="*", help="scenario or group names (aecom list)")
+    r.add_argument("--out", default="out", help="output folder (default ./out)")
+    r.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
+    r.add_argument("--seeds", type=int, default=1, help="runs per scenario (default 1)")
+    r.add_argument("--port", help="a real board's port: no emulated board is started")
+    r.add_argument("--mqtt", help="also publish to this broker")
+    r.add_argument("--config", type=Path, help="daemon config TOML")
+    r.add_argument("--realtime", action="store_true",
+                   help="run the emulated board in real time instead of lockstep")
+    r.set_defaults(func=cmd_run)
+    sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
+    rp = sub.add_parser("replay", help="figures from a recording")
+    rp.add_argument("file", type=Path)
+    rp.add_argument("--out", type=Path, default=Path("."))
+    rp.set_defaults(func=cmd_replay)
+    args = ap.parse_args(argv)
+    if getattr(args, "seeds", 1) < 1:
+        ap.error("--seeds must be >= 1")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

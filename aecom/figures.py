@@ -1,0 +1,178 @@
+"""The paper's figures from a loaded recording (`aecom.replay.load_recording`), as PNG files.
+
+Each function takes the arrays and an output path and returns the path. They draw on their own
+`matplotlib.figure.Figure` with the Agg canvas, so they never touch pyplot's global state or
+need a display.
+
+- `plot_configuration`: theta and phi against their targets (Fig. 10, 12), and the eq. 17-19
+  error; the ground truth's theta and phi when the recording has it.
+- `plot_torques`: the four tendon torques (Fig. 9), slack onsets marked (the board's slack
+  bits; the truth's slack tendons too when present).
+- `plot_ee_position`: the EE position in B from the IMU model (eq. 9-13) against the ground
+  truth, and the error norm with its RMSE (Fig. 13, 14).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+Arrays = dict[str, np.ndarray]
+TENDON_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+
+
+def _new(rows: int, height: float = 2.4) -> tuple[Figure, list[Axes]]:
+    fig = Figure(figsize=(8.0, 0.6 + height * rows), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
+    for ax in axes[1:]:
+        ax.sharex(axes[0])
+    return fig, axes
+
+
+def _save(fig: Figure, out: str | os.PathLike[str]) -> Path:
+    p = Path(out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p)
+    return p
+
+
+def _has(rec: Arrays, *keys: str) -> bool:
+    return all(k in rec and len(rec[k]) > 0 for k in keys)
+
+
+def _no_data(ax: Axes, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what} in this recording", ha="center", va="center",
+            transform=ax.transAxes)
+
+
+def plot_configuration(rec: Arrays, out: str | os.PathLike[str]) -> Path:
+    """theta, phi (deg) and their targets vs time; the e_x, e_y error below."""
+    fig, (a_th, a_ph, a_e) = _new(3)
+    if _has(rec, "controller.t"):
+        t = rec["controller.t"]
+        deg = np.degrees
+        a_th.plot(t, deg(rec["controller.theta"]), label="θ (IMU, eq. 9-11)")
+        a_th.plot(t, deg(rec["controller.theta_d"]), "--", label="θ_d")
+        a_ph.plot(t, deg(rec["controller.phi"]), label="φ (IMU)")
+        a_ph.plot(t, deg(rec["controller.phi_d"]), "--", label="φ_d")
+        if _has(rec, "truth.t"):
+            a_th.plot(rec["truth.t"], deg(rec["truth.theta"]), ":", color="k", label="θ truth")
+            a_ph.plot(rec["truth.t"], deg(rec["truth.phi"]), ":", color="k", label="φ truth")
+        a_e.plot(t, rec["controller.e_x"], label="e_x (T1/T3)")
+        a_e.plot(t, rec["controller.e_y"], label="e_y (T2/T4)")
+        a_e.axhline(0.0, color="0.6", lw=0.8)
+        for ax in (a_th, a_ph, a_e):
+            ax.legend(loc="upper right", fontsize="small")
+            ax.grid(True, alpha=0.3)
+    else:
+        _no_data(a_th, "controller state")
+    a_th.set_ylabel("θ [deg]")
+    a_ph.set_ylabel("φ [deg]")
+    a_e.set_ylabel("error (eq. 17-19)")
+    a_e.set_xlabel("board time [s]")
+    a_th.set_title("configuration vs target")
+    return _save(fig, out)
+
+
+def slack_onsets(slack: np.ndarray) -> list[np.ndarray]:
+    """Per tendon, the sample indices where its slack bit rises."""
+    s = np.asarray(slack, dtype=bool).reshape(len(slack), -1)
+    prev = np.vstack([np.zeros((1, s.shape[1]), dtype=bool), s[:-1]])
+    return [np.flatnonzero(s[:, i] & ~prev[:, i]) for i in range(s.shape[1])]
+
+
+def plot_torques(rec: Arrays, out: str | os.PathLike[str]) -> Path:
+    """The four tendon torques vs time, slack onsets marked (x on the board's bits, v on the
+    truth's slack tendons), and the tensions of the ground truth below when present."""
+    truth = _has(rec, "truth.t", "truth.tension_n")
+    fig, axes = _new(2 if truth else 1, 3.0)
+    ax = axes[0]
+    if _has(rec, "tendons.t"):
+        t = rec["tendons.t"]
+        tq = rec["tendons.torque_nm"]
+        n_slack = 0
+        for i in range(tq.shape[1]):
+            ax.plot(t, tq[:, i] * 1e3, color=TENDON_COLORS[i], label=f"T{i + 1}")
+        for i, idx in enumerate(slack_onsets(rec["tendons.slack"])):
+            n_slack += len(idx)
+            ax.plot(t[idx], tq[idx, i] * 1e3, "x", color=TENDON_COLORS[i], ms=8, mew=2)
+        ax.set_title(f"tendon torques ({n_slack} slack onsets marked x)")
+        ax.legend(loc="upper right", fontsize="small", ncol=4)
+        ax.grid(True, alpha=0.3)
+    else:
+        _no_data(ax, "tendon state")
+    ax.set_ylabel("torque [mN·m]")
+    if truth:
+        a2 = axes[1]
+        tt = rec["truth.t"]
+        ten = rec["truth.tension_n"]
+        for i in range(ten.shape[1]):
+            a2.plot(tt, ten[:, i], color=TENDON_COLORS[i], label=f"T{i + 1} truth")
+        if "truth.slack" in rec:
+            for i, idx in enumerate(slack_onsets(rec["truth.slack"])):
+                a2.plot(tt[idx], ten[idx, i], "v", color=TENDON_COLORS[i], ms=7)
+        a2.set_ylabel("tension (truth) [N]")
+        a2.legend(loc="upper right", fontsize="small", ncol=4)
+        a2.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("board time [s]")
+    return _save(fig, out)
+
+
+def ee_error(rec: Arrays) -> tuple[np.ndarray, np.ndarray] | None:
+    """(truth times, |p_est - p_truth| in m) with the estimate interpolated to the truth's
+    times, or None without both."""
+    if not (_has(rec, "ee_pose.t", "truth.t") and "truth.ee_pos_b_m" in rec):
+        return None
+    t_e, p_e = rec["ee_pose.t"], rec["ee_pose.position"]
+    t_g, p_g = rec["truth.t"], rec["truth.ee_pos_b_m"]
+    keep = (t_g >= t_e[0]) & (t_g <= t_e[-1])
+    if not keep.any():
+        return None
+    t_g, p_g = t_g[keep], p_g[keep]
+    est = np.column_stack([np.interp(t_g, t_e, p_e[:, k]) for k in range(3)])
+    return t_g, np.linalg.norm(est - p_g, axis=1)
+
+
+def plot_ee_position(rec: Arrays, out: str | os.PathLike[str]) -> Path:
+    """EE position in B (mm): the IMU model (eq. 9-13) against the ground truth, and the
+    error norm with its RMSE."""
+    fig, axes = _new(4, 2.0)
+    if _has(rec, "ee_pose.t"):
+        t, p = rec["ee_pose.t"], rec["ee_pose.position"]
+        for k, name in enumerate("xyz"):
+            axes[k].plot(t, p[:, k] * 1e3, label=f"{name} IMU model")
+            if _has(rec, "truth.t"):
+                axes[k].plot(rec["truth.t"], rec["truth.ee_pos_b_m"][:, k] * 1e3, ":",
+                             color="k", label=f"{name} truth")
+            axes[k].set_ylabel(f"{name}_B [mm]")
+            axes[k].legend(loc="upper right", fontsize="small")
+            axes[k].grid(True, alpha=0.3)
+        err = ee_error(rec)
+        if err is not None:
+            rmse = math.sqrt(float(np.mean(err[1] ** 2)))
+            axes[3].plot(err[0], err[1] * 1e3, color="tab:red")
+            axes[3].set_title(f"position error, RMSE {rmse * 1e3:.1f} mm", fontsize="medium")
+            axes[3].grid(True, alpha=0.3)
+        else:
+            _no_data(axes[3], "ground truth")
+    else:
+        _no_data(axes[0], "EE pose")
+    axes[3].set_ylabel("|error| [mm]")
+    axes[3].set_xlabel("board time [s]")
+    axes[0].set_title("end-effector position in B")
+    return _save(fig, out)
+
+
+def make_figures(rec: Arrays, out_dir: str | os.PathLike[str]) -> list[Path]:
+    """All figures into out_dir: configuration.png, torques.png, ee_position.png."""
+    d = Path(out_dir)
+    return [plot_configuration(rec, d / "configuration.png"),
+            plot_torques(rec, d / "torques.png"),
+            plot_ee_position(rec, d / "ee_position.png")]

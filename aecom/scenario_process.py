@@ -1,0 +1,103 @@
+"""The daemon side of a scenario run, in its own process: a `Daemon` on the board's port,
+driven by the scenario's steps; progress as JSON lines on stdout; the series (and an MCAP
+recording when available) in the output folder.
+
+    python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--mqtt URL]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from aecom.scenarios import RunContext, all_scenarios
+from aecom.series import SeriesRecorder
+from host_daemon.config import load_config
+from host_daemon.daemon import Daemon
+from host_daemon.logs import configure_logging
+
+
+def emit(kind: str, payload: dict[str, Any]) -> None:
+    print(json.dumps({"event": kind, **payload}), flush=True)
+
+
+async def run(args: argparse.Namespace) -> int:
+    scenario = all_scenarios()[args.scenario]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = configure_logging("json", "info") if args.verbose else _QuietLogger()
+    daemon = Daemon(args.port, load_config(args.config), logger=log,
+                    controller=scenario.controller)
+    series = SeriesRecorder(daemon)
+    series.attach()
+    recorder: Any = None
+    mqtt_task: asyncio.Task[Any] | None = None
+    await daemon.start()
+    try:
+        with contextlib.suppress(ImportError):
+            from aecom.recording import Recorder
+
+            recorder = Recorder(out / "recording.mcap")
+            recorder.attach(daemon)
+        if args.mqtt:
+            from host_daemon.integration import attach_mqtt
+
+            mqtt_task = attach_mqtt(daemon, args.mqtt, commands=False, log=log)
+        daemon.event_listeners.append(
+            lambda name, payload: emit("daemon", {"name": name, **payload})
+            if name in ("initialized", "board_fault", "init_timeout", "session_reset",
+                        "session_lost", "resumed_after_hold") else None)
+
+        def set_phase(phase: str) -> None:
+            series.phase = phase
+
+        ctx = RunContext(progress=emit, params=scenario.params, set_phase=set_phase)
+        emit("start", {"scenario": scenario.name, "title": scenario.title})
+        await scenario.steps(daemon, ctx)
+        emit("done", {"board_s": round(daemon.state.time_s, 2), "cycles": daemon.stats.cycles,
+                      "slack_events": daemon.stats.slack_events,
+                      "link": daemon.session.counters()})
+    except (TimeoutError, RuntimeError) as e:
+        emit("failed", {"error": str(e)})
+        return 1
+    finally:
+        series.save(out / "series.json")
+        if recorder is not None:
+            if args.truth and Path(args.truth).exists():
+                # what the board has written so far (its last lines may still be buffered)
+                recorder.add_truth_file(Path(args.truth))
+            recorder.close()
+        if mqtt_task is not None:
+            mqtt_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await mqtt_task
+        await daemon.stop()
+    return 0
+
+
+class _QuietLogger:
+    def __getattr__(self, name: str) -> Any:
+        return lambda *a, **k: None
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--port", required=True)
+    ap.add_argument("--scenario", required=True, choices=sorted(all_scenarios()))
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--config", type=Path)
+    ap.add_argument("--mqtt")
+    ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
+    ap.add_argument("--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    return asyncio.run(run(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

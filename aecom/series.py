@@ -1,0 +1,120 @@
+"""What a scenario run keeps: a time series of the daemon's view, and the board's ground
+truth (when the board is emulated) aligned to it. Host-side: the truth comes from the file the
+emulated board writes (the paper's VICON), never from the board's code."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from host_daemon.control import ArmState
+from host_daemon.daemon import Daemon
+from host_daemon.kinematics import config_from_tendon_lengths, forward_kinematics
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class SeriesRecorder:
+    """Samples the daemon's state at `rate_hz` (board time) into lists."""
+
+    daemon: Daemon
+    rate_hz: float = 50.0
+    rows: dict[str, list[Any]] = field(default_factory=dict)
+    #: motor angles of the straight, pretensioned arm (set when initialization converges);
+    #: the tendon-length model (eq. 3) measures from them
+    tendon_zero: tuple[float, float, float, float] | None = None
+    _next_t: float = -math.inf
+    phase: str = ""
+
+    def attach(self) -> None:
+        self.daemon.state_listeners.append(self.sample)
+        self.daemon.event_listeners.append(self._on_event)
+
+    def _on_event(self, name: str, payload: dict[str, Any]) -> None:
+        if name == "initialized":
+            self.tendon_zero = self.daemon.state.motor_angle_rad
+
+    def sample(self, st: ArmState) -> None:
+        if st.time_s < self._next_t:
+            return
+        self._next_t = st.time_s + 1.0 / self.rate_hz
+        d = self.daemon
+        if d.run_mode == "run":
+            theta_d, phi_d = d.target.at(st.time_s - d.target_t0)
+        elif d.run_mode == "init":
+            theta_d, phi_d = 0.0, 0.0
+        else:
+            theta_d, phi_d = math.nan, math.nan
+        length = d.cfg.arm.length_m
+        tm = (math.nan, math.nan, math.nan)
+        if self.tendon_zero is not None:
+            dl = [d.cfg.arm.pulley_radius_m * (st.motor_angle_rad[i] - self.tendon_zero[i])
+                  for i in range(4)]
+            t_theta, t_phi = config_from_tendon_lengths(dl, d.cfg.arm.disk_radius_m)
+            tm = forward_kinematics(t_theta, t_phi, length)
+        row = {
+            "t_s": st.time_s, "theta_rad": st.theta_rad, "phi_rad": st.phi_rad,
+            "theta_d_rad": theta_d, "phi_d_rad": phi_d,
+            "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
+            "slack": [bool(st.status_flags & (1 << i)) for i in range(4)],
+            "board_mode": st.mode, "run_mode": d.run_mode, "phase": self.phase,
+            "ee_pos_imu_m": list(st.ee_pos_b_m), "ee_pos_tendon_m": list(tm),
+            "ee_roll_rad": st.ee_roll_rad, "ee_pitch_rad": st.ee_pitch_rad,
+        }
+        for k, v in row.items():
+            self.rows.setdefault(k, []).append(v)
+
+    def save(self, path: Path) -> None:
+        path.write_text(json.dumps(self.rows))
+
+
+def load_series(path: Path) -> dict[str, FloatArray]:
+    raw = json.loads(path.read_text())
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        out[k] = np.asarray(v) if k not in ("run_mode", "phase") else np.asarray(v, dtype=object)
+    return out
+
+
+def load_truth(path: Path) -> dict[str, FloatArray] | None:
+    """The emulated board's truth file (JSON lines), or None (a real board has none)."""
+    if not path.exists():
+        return None
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if not rows:
+        return None
+    return {k: np.asarray([r[k] for r in rows], dtype=float)
+            for k in ("t_s", "theta_rad", "phi_rad", "ee_pos_b_m", "tension_n", "payload_kg")}
+
+
+def truth_at(truth: dict[str, FloatArray], t: FloatArray, key: str) -> FloatArray:
+    """Truth `key` interpolated at times `t` (column-wise for vectors)."""
+    tt = truth["t_s"]
+    v = truth[key]
+    if v.ndim == 1:
+        out: FloatArray = np.interp(t, tt, v)
+        return out
+    cols: FloatArray = np.stack([np.interp(t, tt, v[:, j]) for j in range(v.shape[1])], axis=1)
+    return cols
+
+
+def wrap_angle(a: FloatArray) -> FloatArray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def tracking_error_deg(series: dict[str, FloatArray], mask: NDArray[np.bool_]) -> FloatArray:
+    """Angle between the actual and desired EE normals (deg): the tracking error that does
+    not depend on phi being ill-defined near theta = 0."""
+    th, ph = series["theta_rad"][mask], series["phi_rad"][mask]
+    thd, phd = series["theta_d_rad"][mask], series["phi_d_rad"][mask]
+    n = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=1)
+    nd = np.stack([np.sin(thd) * np.cos(phd), np.sin(thd) * np.sin(phd), np.cos(thd)], axis=1)
+    err: FloatArray = np.degrees(np.arccos(np.clip(np.sum(n * nd, axis=1), -1.0, 1.0)))
+    return err
