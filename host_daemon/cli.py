@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import math
 import signal
 import sys
@@ -53,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(mqtt://[user:pass@]host[:port] or mqtts://)")
     ap.add_argument("--mqtt-commands", action="store_true",
                     help="accept commands over MQTT (default: read-only)")
+    ap.add_argument("--stats-json", type=Path, metavar="FILE",
+                    help="write the loop's statistics (cycles, missed deadlines, round trips, "
+                         "compute time, link counters) here at exit")
     ap.add_argument("--log-format", choices=("console", "json"), default="console")
     ap.add_argument("--log-level", default="info")
     return ap
@@ -104,6 +108,14 @@ async def run(args: argparse.Namespace, log: Any) -> int:
                 await bridge_task
         await daemon.stop()
     log.info("stopped", cycles=daemon.stats.cycles, counters=daemon.session.counters())
+    if args.stats_json:
+        stats = daemon.stats.summary()
+        timer = daemon._timer
+        stats["timer"] = ({"cycles": timer.stats.cycles, "missed": timer.stats.missed}
+                          if timer is not None else None)
+        stats["rate_hz"] = daemon.rate_hz
+        stats["link"] = daemon.session.counters()
+        args.stats_json.write_text(json.dumps(stats, indent=1))
     return 0
 
 

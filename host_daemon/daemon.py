@@ -52,14 +52,34 @@ class CycleStats:
     #: host compute per cycle (estimation is per telemetry and counted separately), us
     compute_us: list[float] = field(default_factory=list)
     estimate_us: list[float] = field(default_factory=list)
+    #: the board's own measurement of telemetry-out to command-in, per telemetry frame, us
+    round_trip_us: list[int] = field(default_factory=list)
     slack_events: int = 0
     watchdog_holds: int = 0
 
-    def keep_last(self, n: int = 20000) -> None:
-        if len(self.compute_us) > 2 * n:
-            del self.compute_us[:-n]
-        if len(self.estimate_us) > 2 * n:
-            del self.estimate_us[:-n]
+    def keep_last(self, n: int = 100_000) -> None:
+        for samples in (self.compute_us, self.estimate_us, self.round_trip_us):
+            if len(samples) > 2 * n:
+                del samples[:-n]
+
+    def summary(self) -> dict[str, Any]:
+        def pct(xs: list[float] | list[int], q: float) -> float | None:
+            if not xs:
+                return None
+            ys = sorted(xs)
+            return float(ys[min(len(ys) - 1, int(q * len(ys)))])
+
+        return {
+            "cycles": self.cycles, "sent": self.sent, "slack_events": self.slack_events,
+            "watchdog_holds": self.watchdog_holds,
+            "compute_us": {"p50": pct(self.compute_us, 0.5), "p99": pct(self.compute_us, 0.99)},
+            "estimate_us": {"p50": pct(self.estimate_us, 0.5),
+                            "p99": pct(self.estimate_us, 0.99)},
+            "round_trip_us": {"n": len(self.round_trip_us),
+                              "p50": pct(self.round_trip_us, 0.5),
+                              "p99": pct(self.round_trip_us, 0.99),
+                              "p999": pct(self.round_trip_us, 0.999)},
+        }
 
 
 class Daemon:
@@ -193,11 +213,14 @@ class Daemon:
         st.ee_roll_rad, st.ee_pitch_rad = roll, pitch
         st.telemetry_seq = seq
         st.samples += 1
+        if t.round_trip_us:
+            self.stats.round_trip_us.append(t.round_trip_us)
         slack = t.status_flags & 0b1111
         if slack & ~self._last_slack:
             self.stats.slack_events += 1
         self._last_slack = slack
         self.stats.estimate_us.append((time.perf_counter() - t0) * 1e6)
+        self.stats.keep_last()
         for listener in self.state_listeners:
             listener(st)
         if self._telemetry_driven:

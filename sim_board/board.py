@@ -72,7 +72,12 @@ class SimHal:
 
     # Hal ---------------------------------------------------------------------------------------
     def now_us(self) -> int:
-        return self._board.time_us & U32
+        b = self._board
+        if b.wall_clock_tick_timer:
+            # real time: the board clock is the wall clock (a free-running timer), so a frame
+            # handled between ticks (the UART interrupt) is stamped when it arrived
+            return ((time.perf_counter_ns() - b.wall_start_ns) // 1000 + b.wall_offset_us) & U32
+        return b.time_us & U32
 
     def tick_timer_us(self) -> int:
         if self._board.wall_clock_tick_timer:
@@ -161,6 +166,8 @@ class EmulatedBoard:
         self.dt_s = self.period_us * 1e-6
         self.lockstep = lockstep
         self.wall_clock_tick_timer = wall_clock_tick_timer
+        self.wall_start_ns = time.perf_counter_ns()
+        self.wall_offset_us = 0
         #: the UAV's attitude profile; None keeps the base level and still (the fast path)
         self.base_motion = base_motion
         #: the UAV's attitude is sampled every 10 ms (its motion is far slower than that)

@@ -75,11 +75,12 @@ class BoardRunner:
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
             self._truth_file.write(json.dumps(truth_record(board)) + "\n")
 
-    def _take_input(self) -> None:
+    def _take_input(self) -> bool:
         self.port.poll()
         data = self.port.read()
         if data:
             self.board.feed_rx(data)
+        return bool(data)
 
     def run(self, duration_s: float | None = None) -> None:
         """Runs until `stop()` or until `duration_s` of board time has passed."""
@@ -100,6 +101,8 @@ class BoardRunner:
         period = board.dt_s
         fd = port.fileno()
         start = time.monotonic()
+        board.wall_start_ns = time.perf_counter_ns()
+        board.wall_offset_us = board.time_us
         deadline = start + period
         last_tx = start
         budget = 0.0
@@ -109,7 +112,8 @@ class BoardRunner:
             if timeout > 0:
                 fd = port.fileno()
                 select.select([fd], [], [], timeout)
-            self._take_input()
+            if self._take_input():
+                board.service_uart()  # the RX interrupt: commands are handled as they arrive
             now = time.monotonic()
             if now < deadline:
                 continue

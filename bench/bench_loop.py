@@ -1,0 +1,215 @@
+"""The closed loop in real time over a pty, beside its references, measured in this run.
+
+    make bench            (or: .venv/bin/python bench/bench_loop.py [--duration 60])
+
+For each loop rate (250, 500, 1000 Hz):
+- the closed loop: `aecom-board` (real time, 1 kHz tick, 921600 baud) and `aecom-daemon`
+  (initialization, then holding a bend) as two processes over a pty; cycles missed by the
+  daemon's timer, the round trip from a telemetry frame leaving the board to the setpoint it
+  causes arriving back (measured by the board, p50, p99, p99.9), CPU of each process;
+- the raw round trip of the same bytes through a pty with a trivial echo peer;
+- the best bare wake-up loop this machine allows: a timerfd read from the event loop at the
+  same deadlines, doing nothing.
+Then the bytes per loop cycle against the line rate. This machine's host stalls it for tens
+of milliseconds now and then, so absolute figures mislead; the ratios to the references,
+measured side by side, are the figures. Targets at 1 kHz: missed cycles <= 1.5 x the bare
+loop's; p99 round trip <= 3 x the raw echo's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import select
+import subprocess
+import sys
+import tempfile
+import time
+import tty
+from pathlib import Path
+from typing import Any
+
+from host_daemon.timing import PeriodicTimer
+from protocol import messages as m
+from protocol.framing import encode_frame
+
+RATES = (250, 500, 1000)
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def pct(xs: list[float], q: float) -> float:
+    ys = sorted(xs)
+    return ys[min(len(ys) - 1, int(q * len(ys)))] if ys else float("nan")
+
+
+def cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def bare_timer(rate: int, duration: float) -> dict[str, Any]:
+    lat: list[float] = []
+
+    async def main() -> PeriodicTimer:
+        timer = PeriodicTimer(1.0 / rate, lambda: lat.append(timer.stats.last_latency_s))
+        timer.start()
+        await asyncio.sleep(duration)
+        timer.stop()
+        return timer
+
+    timer = asyncio.run(main())
+    n = timer.stats.cycles + timer.stats.missed
+    return {"deadlines": n, "missed": timer.stats.missed,
+            "missed_pct": 100 * timer.stats.missed / max(1, n),
+            "wake_p50_us": pct(lat, 0.5) * 1e6, "wake_p99_us": pct(lat, 0.99) * 1e6}
+
+
+ECHO_PEER = r"""
+import os, select, sys
+fd = int(sys.argv[1])
+os.set_blocking(fd, False)
+while True:
+    select.select([fd], [], [])
+    try:
+        data = os.read(fd, 4096)
+    except BlockingIOError:
+        continue
+    except OSError:
+        break
+    if not data:
+        break
+    os.write(fd, data)
+"""
+
+
+def echo_rtt(rate: int, duration: float) -> dict[str, Any]:
+    """A setpoint-sized frame out and back through a pty, once per period."""
+    import serial
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    peer = subprocess.Popen([sys.executable, "-c", ECHO_PEER, str(master)], pass_fds=(master,))
+    port = serial.serial_for_url(os.ttyname(slave), baudrate=921600, timeout=0)
+    frame = encode_frame(m.TorqueSetpoint(telemetry_seq=1, tendon_torque=[300] * 4), 0)
+    rtts: list[float] = []
+    period = 1.0 / rate
+    end = time.monotonic() + duration
+    deadline = time.monotonic()
+    fd = port.fileno()
+    try:
+        while time.monotonic() < end:
+            deadline += period
+            wait = deadline - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            t0 = time.perf_counter()
+            port.write(frame)
+            got = 0
+            while got < len(frame):
+                r, _, _ = select.select([fd], [], [], 0.5)
+                if not r:
+                    break
+                got += len(port.read(len(frame) - got))
+            if got == len(frame):
+                rtts.append(time.perf_counter() - t0)
+    finally:
+        port.close()
+        peer.kill()
+        peer.wait()
+        os.close(master)
+    return {"n": len(rtts), "p50_us": pct(rtts, 0.5) * 1e6, "p99_us": pct(rtts, 0.99) * 1e6,
+            "p999_us": pct(rtts, 0.999) * 1e6}
+
+
+def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
+    board = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--baud", "921600"],
+                             stdout=subprocess.PIPE, text=True)
+    assert board.stdout is not None
+    url = board.stdout.readline().strip()
+    stats_path = tmp / f"stats_{rate}.json"
+    daemon = subprocess.Popen([sys.executable, "-m", "host_daemon.cli", "--port", url,
+                               "--rate", str(rate), "--init", "--target-theta-deg", "30",
+                               "--duration", str(duration), "--stats-json", str(stats_path),
+                               "--log-level", "warning"])
+    time.sleep(1.0)
+    b0, d0, t0 = cpu_s(board.pid), cpu_s(daemon.pid), time.monotonic()
+    b1 = d1 = 0.0
+    try:
+        while daemon.poll() is None:
+            time.sleep(0.5)
+            try:
+                b1, d1, t1 = cpu_s(board.pid), cpu_s(daemon.pid), time.monotonic()
+            except FileNotFoundError:
+                break
+        daemon.wait(timeout=duration + 30)
+    finally:
+        board.terminate()
+        board.wait(timeout=10)
+    stats = json.loads(stats_path.read_text())
+    wall = max(1e-9, t1 - t0)
+    timer = stats["timer"] or {"cycles": 0, "missed": 0}
+    n = timer["cycles"] + timer["missed"]
+    rt = stats["round_trip_us"]
+    return {"deadlines": n, "missed": timer["missed"],
+            "missed_pct": 100 * timer["missed"] / max(1, n),
+            "rtt_p50_us": rt["p50"], "rtt_p99_us": rt["p99"], "rtt_p999_us": rt["p999"],
+            "rtt_n": rt["n"], "cpu_board_pct": 100 * (b1 - b0) / wall,
+            "cpu_daemon_pct": 100 * (d1 - d0) / wall, "slack_events": stats["slack_events"],
+            "watchdog_holds": stats["watchdog_holds"],
+            "compute_p50_us": stats["compute_us"]["p50"],
+            "estimate_p50_us": stats["estimate_us"]["p50"], "link": stats["link"]}
+
+
+def line_table() -> list[str]:
+    tele = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
+    setp = m.TorqueSetpoint.PAYLOAD_SIZE + m.FRAME_OVERHEAD
+    rows = [f"bytes per loop cycle: {tele} (telemetry, board to host) + {setp} (setpoint, host "
+            f"to board); 8N1 = 10 bits a byte, the two directions in parallel"]
+    for baud in (921600, 2000000):
+        rows.append(f"  {baud:>8d} baud: highest loop rate {baud // (10 * tele):5d} Hz "
+                    f"(telemetry-bound)")
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
+    ap.add_argument("--rates", default=",".join(str(r) for r in RATES))
+    ap.add_argument("--json", type=Path, help="also write the figures here")
+    args = ap.parse_args()
+    rates = [int(r) for r in args.rates.split(",")]
+    results: dict[str, Any] = {}
+    print(f"== closed loop in real time over a pty (python bench/bench_loop.py --duration "
+          f"{args.duration:g}) ==")
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in rates:
+            loop = closed_loop(rate, args.duration, Path(tmp))
+            bare = bare_timer(rate, args.duration)
+            echo = echo_rtt(rate, min(args.duration, 20.0))
+            results[str(rate)] = {"loop": loop, "bare_timer": bare, "echo": echo}
+            print(f"{rate:5d} Hz  loop: missed {loop['missed']}/{loop['deadlines']} "
+                  f"({loop['missed_pct']:.2f} %), round trip p50/p99/p99.9 "
+                  f"{loop['rtt_p50_us']:.0f}/{loop['rtt_p99_us']:.0f}/{loop['rtt_p999_us']:.0f}"
+                  f" us, CPU board {loop['cpu_board_pct']:.0f} % daemon "
+                  f"{loop['cpu_daemon_pct']:.0f} %, slack events {loop['slack_events']}")
+            print(f"         bare timerfd loop: missed {bare['missed']}/{bare['deadlines']} "
+                  f"({bare['missed_pct']:.2f} %), wake-up p50/p99 {bare['wake_p50_us']:.0f}/"
+                  f"{bare['wake_p99_us']:.0f} us")
+            print(f"         raw pty echo: round trip p50/p99/p99.9 {echo['p50_us']:.0f}/"
+                  f"{echo['p99_us']:.0f}/{echo['p999_us']:.0f} us")
+            ratio_missed = loop["missed"] / max(1, bare["missed"])
+            ratio_rtt = loop["rtt_p99_us"] / max(1.0, echo["p99_us"])
+            print(f"         ratios: missed {ratio_missed:.2f} x the bare loop's "
+                  f"(target <= 1.5 at 1 kHz), p99 round trip {ratio_rtt:.2f} x the echo's "
+                  f"(target <= 3 at 1 kHz)")
+    for row in line_table():
+        print(row)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
