@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from sim_board.board import FAULT_KINDS, EmulatedBoard
+from sim_board.board import FAULT_KINDS
+from sim_board.defects import DEFECTS, make_board
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.uart import PtyUart, TcpUart, UartPort
@@ -74,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "second (default 50)")
     ap.add_argument("--fault", action="append", type=parse_fault, default=[],
                     metavar="KIND[:k=v,...][@T]", help="inject a fault (repeatable)")
+    ap.add_argument("--defect", action="append", choices=list(DEFECTS), default=[],
+                    metavar="NAME", help="a deliberately non-conforming board, to test "
+                    f"aecom-conformance (repeatable): {', '.join(DEFECTS)}")
     return ap
 
 
@@ -86,9 +90,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--payload-kg must be within 0 and 0.5")
     try:
         params = load_plant_params(args.params) if args.params else None
-        board = EmulatedBoard(params, seed=args.seed, tick_rate_hz=args.tick_rate,
-                              lockstep=args.clock == "lockstep",
-                              wall_clock_tick_timer=args.clock == "realtime")
+        board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
+                           lockstep=args.clock == "lockstep",
+                           wall_clock_tick_timer=args.clock == "realtime")
     except (ValueError, OSError) as e:
         ap.error(str(e))
     if args.payload_kg is not None:
