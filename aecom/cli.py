@@ -151,8 +151,10 @@ def summary_table(results: list[dict[str, Any]]) -> str:
                 ours = _fmt(values[0])
             else:
                 nums = [v for v in values if isinstance(v, int | float) and not math.isnan(v)]
+                missing = len(values) - len(nums)
                 ours = (f"mean {sum(nums) / len(nums):.3g}, max {max(nums):.3g} over "
-                        f"{len(values)} runs ({len(nums)} converged)") if nums else "n/a"
+                        f"{len(values)} runs" + (f" ({missing} without a value)" if missing
+                                                 else "")) if nums else "n/a"
             lines.append(f"| {name} | {sc.paper} | {label} | {ours} | {paper} |")
     return "\n".join(lines)
 
