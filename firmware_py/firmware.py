@@ -500,6 +500,14 @@ class Firmware:
                 elif v < prev - slew:
                     v = prev - slew
                     events |= _VELOCITY_SATURATED
+                # the hard bounds win over the slew ramp: a velocity limit just lowered by
+                # SET_PARAMETERS, the ceiling, and HOLD's never-wind-out apply at once
+                if v > vlim:
+                    v = vlim
+                elif v < -vlim:
+                    v = -vlim
+                if (v > 0 and torque[i] >= ceiling) or (v < 0 and mode == HOLD):
+                    v = 0
                 out[i] = v
         else:
             out[0] = out[1] = out[2] = out[3] = 0

@@ -28,7 +28,7 @@ from host_daemon.control import (
 )
 from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
 from host_daemon.kinematics import ee_pose_world, forward_kinematics
-from host_daemon.session import BoardSession, NackError
+from host_daemon.session import BoardSession, NackError, enum_name
 from host_daemon.timing import PeriodicTimer
 from host_daemon.trajectory import Hold, Target
 from protocol import messages as m
@@ -228,9 +228,9 @@ class Daemon:
 
     def _on_message(self, msg: Any) -> None:
         if isinstance(msg, m.FaultEvent):
-            self.emit("board_fault", {"code": m.FaultCode(msg.fault_code).name,
-                                      "mode_before": m.Mode(msg.mode_before).name,
-                                      "mode_after": m.Mode(msg.mode_after).name,
+            self.emit("board_fault", {"code": enum_name(m.FaultCode, msg.fault_code),
+                                      "mode_before": enum_name(m.Mode, msg.mode_before),
+                                      "mode_after": enum_name(m.Mode, msg.mode_after),
                                       "detail": msg.detail})
             if msg.fault_code == m.FaultCode.WATCHDOG:
                 self.stats.watchdog_holds += 1
@@ -248,7 +248,13 @@ class Daemon:
             self._spawn(self.set_run_mode("init"))
 
     def _spawn(self, coro: Awaitable[Any]) -> None:
-        self._tasks.append(asyncio.ensure_future(coro))
+        task = asyncio.ensure_future(coro)
+        self._tasks.append(task)
+        task.add_done_callback(self._forget_task)
+
+    def _forget_task(self, task: asyncio.Future[Any]) -> None:
+        with contextlib.suppress(ValueError):
+            self._tasks.remove(task)  # type: ignore[arg-type]
 
     async def _resume_after_hold(self) -> None:
         await asyncio.sleep(0)

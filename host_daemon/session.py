@@ -11,6 +11,7 @@ import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Any
 
 from host_daemon.transport import SerialTransport, TransportError
@@ -19,6 +20,16 @@ from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
 
 U32 = 0xFFFF_FFFF
+
+
+def enum_name(enum: type[IntEnum], value: int) -> str:
+    """The member name of `value`, or ``UNKNOWN(value)``: a board may send values this host
+    does not know (a newer minor version adds enum values; a fuzzer or a bad link sends any),
+    and naming one for a log must never raise."""
+    try:
+        return enum(value).name
+    except ValueError:
+        return f"UNKNOWN({value})"
 
 
 class SessionError(RuntimeError):
@@ -35,10 +46,7 @@ class NoAnswerError(SessionError):
 
 class NackError(SessionError):
     def __init__(self, nack: m.Nack, command: str) -> None:
-        try:
-            name = m.Error(nack.error).name
-        except ValueError:
-            name = str(nack.error)
+        name = enum_name(m.Error, nack.error)
         super().__init__(f"board refused {command}: {name} (detail {nack.detail})")
         self.nack = nack
 
@@ -226,7 +234,7 @@ class BoardSession:
                                          info.schema_hash)
                 raise VersionMismatchError(
                     f"board at {self.url} speaks {board}, this host speaks {HOST_VERSION}: "
-                    f"refusing to talk ({m.Error(reply.error).name})")
+                    f"refusing to talk ({enum_name(m.Error, reply.error)})")
             self.board_info = info
             self.stats.handshakes += 1
             self._last_board_time = None
@@ -236,7 +244,7 @@ class BoardSession:
                           board=describe_version(info.protocol_major, info.protocol_minor,
                                                  info.schema_hash),
                           board_id=f"0x{info.board_id:08X}", tick_rate_hz=info.tick_rate_hz,
-                          reset_cause=m.ResetCause(info.reset_cause).name)
+                          reset_cause=enum_name(m.ResetCause, info.reset_cause))
             if self.on_state is not None:
                 self.on_state("ready")
             return info

@@ -1,0 +1,752 @@
+"""Campaign rows for bad input and a bad broker: fuzz at the board, fuzz at the daemon, the MQTT
+broker killed and restarted under a running daemon, hostile MQTT commands.
+
+`fuzz_rows(quick)` returns one row per fault, {fault, level, lost, tracking_rms_deg,
+tracking_max_deg, recovery_s, outcome, notes}; `aecom/campaign.py` adds them to the campaign
+table. `lost` is True when the stack lost the arm or a process (an exception escaped, the board
+stopped answering, the daemon died, a limit was broken); `outcome` is "pass", "fail" or
+"skipped" (no mosquitto on this machine).
+
+Rooms: this module never imports `firmware_py` or `sim_board`. The board-side fuzz runs in a
+subprocess (`python -m sim_board.fuzz --frames N --json`); the broker rows start the emulated
+board as a process (`python -m sim_board.cli`) and reach it over its pty, as the daemon does.
+
+Integrity bound (both fuzzers): a candidate frame reaching the CRC check without having been
+sent intact passes CRC-16 with probability ~2^-16, so over `crc_trials` candidates the false
+accepts allowed are the Poisson tail lambda + 6 sqrt(lambda) + 3, lambda = crc_trials / 2^16.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter, deque
+from pathlib import Path
+from typing import Any, Protocol
+
+import aiomqtt
+
+from host_daemon.config import load_config
+from host_daemon.daemon import Daemon
+from host_daemon.integration import attach_mqtt
+from host_daemon.trajectory import Hold
+from protocol import messages as m
+from protocol.base import Message
+from protocol.framing import StreamDecoder, encode_frame
+
+FULL_FRAMES = 1_000_000
+QUICK_FRAMES = 100_000
+
+Row = dict[str, Any]
+
+
+class _NullLog:
+    """A logger that drops everything (the fuzz makes a lot of noise on purpose)."""
+
+    def __getattr__(self, name: str) -> Any:
+        return lambda *a, **k: None
+
+
+def poisson_bound(lam: float) -> float:
+    return lam + 6 * math.sqrt(lam) + 3
+
+
+# ---------------------------------------------------------------------------------------------
+# the daemon-side fuzz
+# ---------------------------------------------------------------------------------------------
+
+_TYPE_RANGE = {"B": (0, 0xFF), "b": (-0x80, 0x7F), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF),
+               "I": (0, 0xFFFF_FFFF), "i": (-0x8000_0000, 0x7FFF_FFFF)}
+
+
+def _wire_ranges(cls: type[Message]) -> list[tuple[int, int]]:
+    out: list[tuple[int, int]] = []
+    count = ""
+    for ch in cls.STRUCT.format.lstrip("<"):
+        if ch.isdigit():
+            count += ch
+        else:
+            out += [_TYPE_RANGE[ch]] * int(count or "1")
+            count = ""
+    return out
+
+
+_BOARD_TO_HOST = [c for c in sorted(m.MESSAGES_BY_ID.values(), key=lambda c: c.MSG_ID)
+                  if c.DIRECTION.name == "BOARD_TO_HOST"]
+_WIRE = {c: _wire_ranges(c) for c in _BOARD_TO_HOST}
+
+
+class _BoardStream:
+    """Board-to-host frames with random values: mostly telemetry (a moving board clock, extreme
+    torques, IMU counts at the int16 rails, random modes and flags), the other board ids with
+    in-range and out-of-range values (unknown enum values included), damaged and cut frames,
+    false headers, garbage."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = random.Random(seed)
+        self.seq = 0
+        self.board_us = 1_000_000
+        self.crafted = 0
+
+    def _value(self, lo: int, hi: int, wlo: int, whi: int, oor: bool) -> int:
+        rng = self.rng
+        if oor and (wlo < lo or whi > hi):
+            pool = ([wlo, lo - 1] if wlo < lo else []) + ([hi + 1, whi] if whi > hi else [])
+            return rng.choice(pool) if rng.random() < 0.5 else rng.randint(
+                *((wlo, lo - 1) if wlo < lo and (whi <= hi or rng.random() < 0.5)
+                  else (hi + 1, whi)))
+        if rng.random() < 0.3:
+            return rng.choice((lo, hi, lo if lo > 0 or hi < 0 else 0))
+        return rng.randint(lo, hi)
+
+    def message(self, cls: type[Message], oor: bool) -> Message:
+        rng = self.rng
+        values = [self._value(lo, hi, w[0], w[1], oor and rng.random() < 0.3)
+                  for lo, hi, w in zip(cls.VALUE_MIN, cls.VALUE_MAX, _WIRE[cls], strict=True)]
+        if cls is m.Telemetry:
+            r = rng.random()
+            self.board_us = (self.board_us + (rng.choice((4000, 4000, 1, 0, 499_999))
+                                              if r < 0.97 else rng.randrange(2**32))) & 0xFFFF_FFFF
+            values[0] = self.board_us
+            if rng.random() < 0.8:
+                values[25] = int(m.Mode.TORQUE)  # so the controller runs on it
+            if rng.random() < 0.3:  # the IMUs at rest, gravity along z: a plausible sample
+                values[13:25] = [0, 0, 8192, 0, 0, 0, 0, 0, 8192, 0, 0, 0]
+        return cls.from_values(values)
+
+    def chunk(self, n: int) -> tuple[bytes, list[bytes]]:
+        rng = self.rng
+        out = bytearray()
+        intact: list[bytes] = []
+        damaged: list[tuple[int, bytes]] = []
+        for k in range(n):
+            r = rng.random() if k < n - 1 else rng.random() * 0.6
+            cls = m.Telemetry if rng.random() < 0.6 else rng.choice(_BOARD_TO_HOST)
+            seq = self.seq
+            self.seq = (seq + 1) & 0xFF
+            if r < 0.6:
+                frame = encode_frame(self.message(cls, r >= 0.45), seq, check=False)
+                intact.append(frame)
+                out += frame
+            elif r < 0.8:
+                orig = encode_frame(self.message(cls, False), seq, check=False)
+                bad = bytearray(orig)
+                for _ in range(rng.randint(1, 6)):
+                    bit = rng.randrange(len(bad) * 8)
+                    bad[bit // 8] ^= 1 << (bit % 8)
+                if bytes(bad) == orig:
+                    bad[-1] ^= 1
+                damaged.append((len(out), orig))
+                out += bad
+            elif r < 0.88:
+                frame = encode_frame(self.message(cls, False), seq, check=False)
+                damaged.append((len(out), frame))
+                out += frame[:rng.randrange(1, len(frame))]
+            elif r < 0.95:
+                out += bytes((m.MAGIC, cls.PAYLOAD_SIZE, seq, cls.MSG_ID))
+                out += rng.randbytes(cls.PAYLOAD_SIZE + 2)
+            else:
+                out += rng.randbytes(rng.randint(1, 80))
+        for pos, frame in damaged:
+            if out[pos:pos + len(frame)] == frame:
+                intact.append(frame)
+        return bytes(out), intact
+
+
+def make_ready(daemon: Daemon) -> list[bytes]:
+    """The daemon as after a handshake on a board in TORQUE, writing into a list (as
+    bench/bench_host_cycle.py does); returns that list."""
+    sent: list[bytes] = []
+
+    class _Sink:
+        def write(self, data: bytes) -> None:
+            sent.append(data)
+            if len(sent) > 4096:
+                del sent[:2048]
+
+        def close(self) -> None:
+            pass
+
+    daemon._telemetry_driven = True
+    daemon.session._transport = _Sink()  # type: ignore[assignment]
+    daemon.session.ready = True
+    daemon.state.mode = m.Mode.TORQUE
+    daemon.run_mode = "run"
+    daemon.set_target(Hold(math.radians(30), 0.0))
+    return sent
+
+
+def _finite_state(d: Daemon) -> bool:
+    st = d.state
+    xs = [st.theta_rad, st.phi_rad, st.ee_roll_rad, st.ee_pitch_rad, *st.ee_pos_b_m,
+          *d.estimator.ee.q, *d.estimator.base.q, *d.estimator.ee.integral,
+          *d.estimator.base.integral]
+    return all(math.isfinite(float(x)) for x in xs)
+
+
+def _finite_controller(d: Daemon) -> bool:
+    for v in vars(d.controller).values():
+        items = v if isinstance(v, (list, tuple)) else [v]
+        for x in items:
+            if isinstance(x, float) and not math.isfinite(x):
+                return False
+    return True
+
+
+async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
+                          chunk: int = 20) -> dict[str, Any]:
+    """`frames` fuzz items (board-to-host ids) fed to `BoardSession._on_bytes` of a ready
+    daemon, `chunk` per call, yielding to the event loop between calls (so the tasks the
+    daemon spawns, e.g. the resume after a watchdog FAULT_EVENT, run too)."""
+    daemon = Daemon("loop://", load_config(), logger=_NullLog(), rate_hz=250,
+                    clock="telemetry")
+    sent = make_ready(daemon)
+    accepted: list[tuple[int, Message]] = []
+
+    class _Checking(StreamDecoder):
+        def feed(self, data: bytes | bytearray | memoryview) -> list[tuple[int, Message]]:
+            out = super().feed(data)
+            accepted.extend(out)
+            return out
+
+    dec = _Checking()
+    daemon.session.decoder = dec
+    stream = _BoardStream(seed)
+    recent: deque[Counter[bytes]] = deque(maxlen=3)
+    exceptions = 0
+    first: str | None = None
+    non_finite_est = non_finite_cmd = 0
+    not_intact = 0
+    telemetry = 0
+    resets_rearmed = 0
+    max_chunk = 0.0
+    n_sent0 = daemon.stats.sent
+    t_start = time.perf_counter()
+    done = 0
+    feed = daemon.session._on_bytes
+    while done < frames:
+        n = min(chunk, frames - done)
+        data, intact = stream.chunk(n)
+        done += n
+        recent.append(Counter(intact))
+        t0 = time.perf_counter()
+        try:
+            feed(data)
+        except Exception as e:  # the fuzz reports every exception
+            exceptions += 1
+            if first is None:
+                first = f"{type(e).__name__}: {e}"
+        max_chunk = max(max_chunk, time.perf_counter() - t0)
+        for s, msg in accepted:
+            if isinstance(msg, m.Telemetry):
+                telemetry += 1
+            frame = encode_frame(msg, s, check=False)
+            for c in recent:
+                if c[frame] > 0:
+                    c[frame] -= 1
+                    break
+            else:
+                not_intact += 1
+        accepted.clear()
+        if not _finite_state(daemon):
+            non_finite_est += 1
+        if not _finite_controller(daemon):
+            non_finite_cmd += 1
+        if not daemon.session.ready:  # a detected board reset: re-arm, as a handshake would
+            resets_rearmed += 1
+            daemon.session.ready = True
+        daemon._tasks = [t for t in daemon._tasks if not t.done()]
+        if done % (chunk * 50) == 0:
+            await asyncio.sleep(0)
+    elapsed = time.perf_counter() - t_start
+    for t in daemon._tasks:
+        t.cancel()
+    for t in daemon._tasks:
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await t
+    trials = dec.stats.bad_crc + not_intact
+    bound = poisson_bound(trials / 2**16)
+    report: dict[str, Any] = {
+        "frames": frames, "seed": seed, "elapsed_s": round(elapsed, 3),
+        "frames_per_s": round(frames / elapsed) if elapsed > 0 else 0,
+        "exceptions": exceptions, "first_exception": first,
+        "non_finite_estimates": non_finite_est, "non_finite_commands": non_finite_cmd,
+        "telemetry_frames": telemetry, "cycles": daemon.stats.cycles,
+        "setpoints_sent": daemon.stats.sent - n_sent0, "frames_written": len(sent),
+        "resets_detected": daemon.session.stats.resets_detected,
+        "resets_rearmed": resets_rearmed, "nacks": daemon.session.stats.nacks,
+        "fault_events": daemon.session.stats.fault_events,
+        "accepted_not_intact": not_intact, "crc_trials": trials, "crc_bound": round(bound, 2),
+        "max_chunk_s": round(max_chunk, 6), "decoder": dec.stats.as_dict(),
+        "last_state": {"theta_deg": math.degrees(daemon.state.theta_rad),
+                       "phi_deg": math.degrees(daemon.state.phi_rad)},
+    }
+    report["ok"] = (exceptions == 0 and non_finite_est == 0 and non_finite_cmd == 0
+                    and not_intact <= bound)
+    return report
+
+
+def run_board_fuzz_subprocess(frames: int, seed: int = 1,
+                              timeout_s: float = 900.0) -> dict[str, Any]:
+    """`python -m sim_board.fuzz --frames N --json` (the board's code stays in its room)."""
+    proc = subprocess.run([sys.executable, "-m", "sim_board.fuzz", "--frames", str(frames),
+                           "--seed", str(seed), "--json"], capture_output=True, text=True,
+                          timeout=timeout_s)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+    if not lines:
+        return {"frames": frames, "ok": False, "exceptions": 1,
+                "first_exception": f"exit {proc.returncode}: {proc.stderr[-500:]}"}
+    out: dict[str, Any] = json.loads(lines[-1])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the broker rows
+# ---------------------------------------------------------------------------------------------
+
+
+class BrokerLike(Protocol):
+    port: int
+
+    @property
+    def url(self) -> str: ...
+    def start(self) -> None: ...
+    def kill(self) -> None: ...
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def find_mosquitto() -> str | None:
+    return shutil.which("mosquitto") or next(
+        (p for p in ("/usr/sbin/mosquitto", "/usr/bin/mosquitto") if os.access(p, os.X_OK)),
+        None)
+
+
+class Mosquitto:
+    """A mosquitto on a free loopback port, started and killed by its PID."""
+
+    def __init__(self, tmp: Path, users: dict[str, str] | None = None) -> None:
+        self.tmp = tmp
+        self.users = users or {}
+        self.port = _free_port()
+        self.proc: subprocess.Popen[bytes] | None = None
+        exe = find_mosquitto()
+        if exe is None:
+            raise FileNotFoundError("mosquitto is not installed")
+        self.exe = exe
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://127.0.0.1:{self.port}"
+
+    def start(self) -> None:
+        lines = [f"listener {self.port} 127.0.0.1", "persistence false"]
+        if os.geteuid() == 0:
+            lines.append("user root")
+        if self.users:
+            pw = shutil.which("mosquitto_passwd") or "/usr/bin/mosquitto_passwd"
+            pwfile = self.tmp / "passwd"
+            for i, (u, p) in enumerate(self.users.items()):
+                subprocess.run([pw, "-b", *(["-c"] if i == 0 else []), str(pwfile), u, p],
+                               check=True, capture_output=True)
+            lines += ["allow_anonymous false", f"password_file {pwfile}"]
+        else:
+            lines.append("allow_anonymous true")
+        conf = self.tmp / "mosquitto.conf"
+        conf.write_text("\n".join(lines) + "\n")
+        self.proc = subprocess.Popen([self.exe, "-c", str(conf)], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
+                    return
+            except OSError:
+                time.sleep(0.02)
+        raise RuntimeError("mosquitto did not start")
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=3)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+def _start_board(*args: str) -> tuple[subprocess.Popen[str], str]:
+    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert proc.stdout is not None
+    url = proc.stdout.readline().strip()
+    if not url:
+        proc.kill()
+        raise RuntimeError("the emulated board printed no port")
+    return proc, url
+
+
+def _stop_board(proc: subprocess.Popen[str]) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def _p50(xs: list[int]) -> float:
+    return float(sorted(xs)[len(xs) // 2]) if xs else math.nan
+
+
+class _StateWatcher:
+    """Subscribes to `<base>/state`, reconnecting whenever the broker goes away; keeps the
+    arrival time of every state message."""
+
+    def __init__(self, port: int, topic: str, **kw: Any) -> None:
+        self.port, self.topic, self.kw = port, topic, kw
+        self.times: list[float] = []
+        self.task: asyncio.Task[None] | None = None
+
+    async def _run(self) -> None:
+        while True:
+            try:
+                async with aiomqtt.Client("127.0.0.1", self.port, timeout=2, **self.kw) as c:
+                    await c.subscribe(self.topic, qos=0)
+                    async for _ in c.messages:
+                        self.times.append(time.monotonic())
+            except aiomqtt.MqttError:
+                await asyncio.sleep(0.1)
+
+    def __enter__(self) -> _StateWatcher:
+        self.task = asyncio.create_task(self._run())
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.task is not None:
+            self.task.cancel()
+
+
+async def _wait(pred: Any, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        await asyncio.sleep(0.02)
+    return bool(pred())
+
+
+async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
+                            down_s: float = 5.0, after_s: float = 5.0) -> dict[str, Any]:
+    """The daemon runs the cascaded loop on a real-time emulated board (pty, wall-clock timer)
+    with MQTT attached; the broker is SIGKILLed for `down_s` and restarted. Compares the loop's
+    missed cycles and the board-measured round trip with the broker up and down, and measures
+    how long after the restart a state reaches a subscriber again."""
+    proc, url = _start_board("--clock", "realtime", "--seed", "5")
+    daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
+    mqtt_task: asyncio.Task[None] | None = None
+    try:
+        info = await daemon.start()
+        await daemon.set_run_mode("run")
+        daemon.set_target(Hold(math.radians(20), 0.0))
+        mqtt_task = attach_mqtt(daemon, broker.url, commands=False, log=_NullLog())
+        bridge = daemon.mqtt_bridge
+        topic = f"aecom/{info.board_id:08x}/state"
+        with _StateWatcher(broker.port, topic) as watcher:
+            await _wait(lambda: bridge.connected and len(watcher.times) > 2, 10.0)
+            timer = daemon._timer
+            assert timer is not None
+            track: list[float] = []
+
+            async def phase(seconds: float) -> dict[str, Any]:
+                missed0, cycles0 = timer.stats.missed, timer.stats.cycles
+                rtt0 = len(daemon.stats.round_trip_us)
+                end = time.monotonic() + seconds
+                err: list[float] = []
+                while time.monotonic() < end:
+                    await asyncio.sleep(0.02)
+                    err.append(math.degrees(daemon.state.theta_rad) - 20.0)
+                track[:] = err
+                rtts = daemon.stats.round_trip_us[rtt0:]
+                return {"missed": timer.stats.missed - missed0,
+                        "cycles": timer.stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
+                        "err": err}
+
+            up = await phase(up_s)
+            dropped0 = bridge.stats.dropped
+            broker.kill()
+            t_kill = time.monotonic()
+            down = await phase(down_s)
+            dropped_outage = bridge.stats.dropped - dropped0
+            n_before = len(watcher.times)
+            broker.start()
+            t_restart = time.monotonic()
+            resumed = await _wait(lambda: len(watcher.times) > n_before and bridge.connected,
+                                  max(after_s, 15.0))
+            recovery = (min(t for t in watcher.times[n_before:]) - t_restart) if resumed \
+                else None
+            after = await phase(after_s)
+            err = down["err"]
+            return {
+                "up_s": up_s, "down_s": round(t_restart - t_kill, 3),
+                "missed_up": up["missed"], "missed_down": down["missed"],
+                "missed_after": after["missed"], "cycles_up": up["cycles"],
+                "cycles_down": down["cycles"], "rtt_p50_up_us": up["rtt_p50_us"],
+                "rtt_p50_down_us": down["rtt_p50_us"],
+                "dropped_during_outage": dropped_outage, "dropped_total": bridge.stats.dropped,
+                "published": bridge.stats.published, "reconnects": bridge.stats.reconnects,
+                "telemetry_resumed": resumed,
+                "recovery_s": None if recovery is None else round(recovery, 3),
+                "watchdog_holds": daemon.stats.watchdog_holds,
+                "daemon_alive": daemon.session.ready and proc.poll() is None,
+                "tracking_rms_down_deg": round(math.sqrt(sum(e * e for e in err) / len(err)), 3)
+                if err else None,
+                "tracking_max_down_deg": round(max(abs(e) for e in err), 3) if err else None,
+            }
+    finally:
+        if mqtt_task is not None:
+            mqtt_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await mqtt_task
+        await daemon.stop()
+        _stop_board(proc)
+
+
+async def _refused(port: int, **kw: Any) -> bool:
+    try:
+        async with aiomqtt.Client("127.0.0.1", port, timeout=3, **kw):
+            return False
+    except aiomqtt.MqttError:
+        return True
+
+
+async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: str,
+                               *, operator: tuple[str, str] | None = None) -> dict[str, Any]:
+    """A daemon with commands on, behind a broker with authentication: anonymous and
+    wrong-password clients are refused; an authenticated client's malformed, oversized,
+    out-of-range, non-finite, duplicate-key, unknown-kind and retained commands are all
+    refused and change nothing; one valid command is accepted."""
+    proc, url = _start_board("--clock", "realtime", "--seed", "6")
+    daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
+    mqtt_task: asyncio.Task[None] | None = None
+    user, pw = operator or ("daemon", daemon_password)
+    try:
+        info = await daemon.start()
+        base = f"aecom/{info.board_id:08x}"
+        authed = f"mqtt://daemon:{daemon_password}@127.0.0.1:{broker.port}"
+        anonymous = await _refused(broker.port)
+        bad_pw = await _refused(broker.port, username=user, password=pw + "-wrong")
+        before = daemon.target
+        hostile: list[tuple[str, bytes]] = [
+            ("target", b"{not json"),
+            ("target", b"\xff\xfe\x00"),
+            ("target", b'{"config": {"theta_deg": 30, "phi_deg": 0}, "x": "' + b"a" * 5000
+             + b'"}'),
+            ("target", json.dumps({"config": {"theta_deg": 120, "phi_deg": 0}}).encode()),
+            ("target", json.dumps({"config": {"theta_deg": -5, "phi_deg": 500}}).encode()),
+            ("target", b'{"config": {"theta_deg": NaN, "phi_deg": 0}}'),
+            ("target", b'{"config": {"theta_deg": 1e400, "phi_deg": 0}}'),
+            ("mode", b'{"mode": "run", "mode": "estop"}'),
+            ("mode", json.dumps({"mode": "selfdestruct"}).encode()),
+            ("gains", json.dumps({"k_cp": -1}).encode()),
+            ("gains", json.dumps({}).encode()),
+            ("uav_pose", json.dumps({"position_m": {"x": 1, "y": 2, "z": 3},
+                                     "quat_wxyz": [0, 0, 0, 0]}).encode()),
+            ("launch_missiles", b"{}"),
+            ("target", b"[" * 10000 + b"]" * 10000),
+        ]
+        valid = ("target", json.dumps({"config": {"theta_deg": 10, "phi_deg": 0}}).encode())
+        results: list[dict[str, Any]] = []
+        async with aiomqtt.Client("127.0.0.1", broker.port, username=user, password=pw,
+                                  timeout=5) as c:
+            await c.subscribe(f"{base}/command/+/result", qos=1)
+
+            async def collect() -> None:
+                async for msg in c.messages:
+                    payload = msg.payload if isinstance(msg.payload, bytes) else b"{}"
+                    r = json.loads(payload)
+                    r["topic"] = str(msg.topic)
+                    results.append(r)
+
+            collector = asyncio.create_task(collect())
+            # a retained command waiting on the broker before the daemon subscribes: it
+            # arrives flagged retained and must never be acted on (nor on any reconnect)
+            await c.publish(f"{base}/command/mode", json.dumps({"mode": "estop"}).encode(),
+                            qos=1, retain=True)
+            mqtt_task = attach_mqtt(daemon, authed, commands=True, log=_NullLog())
+            bridge = daemon.mqtt_bridge
+            if not await _wait(lambda: bridge.connected, 10.0):
+                return {"error": "the daemon could not connect with its credentials"}
+            await _wait(lambda: len(results) >= 1, 5.0)
+            # clear the retained command (an empty retained payload deletes it; the bridge
+            # refuses the empty live delivery too, which is not counted below)
+            await c.publish(f"{base}/command/mode", b"", qos=1, retain=True)
+            await _wait(lambda: len(results) >= 2, 5.0)
+            n0 = len(results)
+            for kind, payload in hostile:
+                await c.publish(f"{base}/command/{kind}", payload, qos=1)
+            got_all = await _wait(lambda: len(results) >= n0 + len(hostile), 10.0)
+            unchanged = daemon.target is before and daemon.run_mode != "estop"
+            n_hostile = len(results)
+            await c.publish(f"{base}/command/{valid[0]}", valid[1], qos=1)
+            await _wait(lambda: len(results) > n_hostile, 10.0)
+            collector.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await collector
+        hostile_results = results[:1] + results[n0:n_hostile]
+        n_sent = len(hostile) + 1
+        return {
+            "anonymous_refused": anonymous, "bad_password_refused": bad_pw,
+            "hostile_sent": n_sent, "all_answered": got_all,
+            "hostile_refused": sum(not r.get("ok") for r in hostile_results),
+            "hostile_accepted": sum(bool(r.get("ok")) for r in hostile_results),
+            "valid_accepted": sum(bool(r.get("ok")) for r in results[n_hostile:]),
+            "target_unchanged": unchanged,
+            "accepted_hostile": [r for r in hostile_results if r.get("ok")],
+            "commands_rejected": bridge.stats.commands_rejected,
+            "commands_accepted": bridge.stats.commands_accepted,
+        }
+    finally:
+        if mqtt_task is not None:
+            mqtt_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await mqtt_task
+        await daemon.stop()
+        _stop_board(proc)
+
+
+# ---------------------------------------------------------------------------------------------
+# rows
+# ---------------------------------------------------------------------------------------------
+
+
+def _row(fault: str, level: str, *, lost: bool, outcome: str, notes: str,
+         recovery_s: float | None = None, rms: float | None = None,
+         mx: float | None = None) -> Row:
+    return {"fault": fault, "level": level, "lost": lost, "tracking_rms_deg": rms,
+            "tracking_max_deg": mx, "recovery_s": recovery_s, "outcome": outcome,
+            "notes": notes}
+
+
+def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | None,
+                      broker: dict[str, Any] | None, hostile: dict[str, Any] | None) -> list[Row]:
+    rows: list[Row] = []
+    if board is not None:
+        ok = bool(board.get("ok"))
+        rows.append(_row(
+            "fuzz at the board", f"{board.get('frames', 0):,} frames", lost=not ok,
+            outcome="pass" if ok else "fail",
+            notes=(f"{board.get('frames_per_s', 0):,} frames/s; exceptions "
+                   f"{board.get('exceptions')}; PING answered after: {board.get('final_pong')}; "
+                   f"false accepts {board.get('accepted_not_intact')} <= bound "
+                   f"{board.get('crc_bound')} (Poisson, lambda = "
+                   f"{board.get('crc_trials', 0)}/2^16); velocity limit broken "
+                   f"{board.get('velocity_limit_violations')}x; longest chunk "
+                   f"{board.get('max_chunk_s', 0) * 1e3:.2f} ms"
+                   + (f"; first exception: {board['first_exception']}"
+                      if board.get("first_exception") else ""))))
+    if daemon is not None:
+        ok = bool(daemon.get("ok"))
+        rows.append(_row(
+            "fuzz at the daemon", f"{daemon.get('frames', 0):,} frames", lost=not ok,
+            outcome="pass" if ok else "fail",
+            notes=(f"{daemon.get('frames_per_s', 0):,} frames/s; exceptions "
+                   f"{daemon.get('exceptions')}; non-finite estimates "
+                   f"{daemon.get('non_finite_estimates')}, controller "
+                   f"{daemon.get('non_finite_commands')}; false accepts "
+                   f"{daemon.get('accepted_not_intact')} <= bound {daemon.get('crc_bound')}; "
+                   f"longest chunk {daemon.get('max_chunk_s', 0) * 1e3:.2f} ms"
+                   + (f"; first exception: {daemon['first_exception']}"
+                      if daemon.get("first_exception") else ""))))
+    if broker is None:
+        rows.append(_row("MQTT broker killed and restarted", "-", lost=False,
+                         outcome="skipped", notes="mosquitto not available"))
+    else:
+        margin = 2 * broker.get("down_s", 0) + 5
+        ok = (broker.get("missed_down", 1e9) <= broker.get("missed_up", 0) + margin
+              and bool(broker.get("telemetry_resumed")) and broker.get("daemon_alive", False)
+              and broker.get("dropped_during_outage", 0) > 0)
+        rows.append(_row(
+            "MQTT broker killed and restarted", f"{broker.get('down_s')} s down",
+            lost=not broker.get("daemon_alive", False), outcome="pass" if ok else "fail",
+            recovery_s=broker.get("recovery_s"), rms=broker.get("tracking_rms_down_deg"),
+            mx=broker.get("tracking_max_down_deg"),
+            notes=(f"missed cycles up {broker.get('missed_up')} / down "
+                   f"{broker.get('missed_down')} (margin {margin:g}); round trip p50 up "
+                   f"{broker.get('rtt_p50_up_us')} us / down {broker.get('rtt_p50_down_us')} us; "
+                   f"dropped {broker.get('dropped_during_outage')} while down; reconnects "
+                   f"{broker.get('reconnects')}; watchdog holds {broker.get('watchdog_holds')}; "
+                   "recovery = restart to first state at a subscriber")))
+    if hostile is None:
+        rows.append(_row("hostile MQTT commands", "-", lost=False, outcome="skipped",
+                         notes="mosquitto not available"))
+    else:
+        ok = (bool(hostile.get("anonymous_refused")) and bool(hostile.get("bad_password_refused"))
+              and hostile.get("hostile_refused") == hostile.get("hostile_sent")
+              and hostile.get("valid_accepted") == 1 and bool(hostile.get("target_unchanged")))
+        rows.append(_row(
+            "hostile MQTT commands", f"{hostile.get('hostile_sent')} commands", lost=not ok,
+            outcome="pass" if ok else "fail",
+            notes=(f"anonymous refused {hostile.get('anonymous_refused')}, wrong password "
+                   f"refused {hostile.get('bad_password_refused')}; malformed/oversized/"
+                   f"out-of-range/non-finite/duplicate/unknown/retained refused "
+                   f"{hostile.get('hostile_refused')}/{hostile.get('hostile_sent')}; valid "
+                   f"accepted {hostile.get('valid_accepted')}; target unchanged "
+                   f"{hostile.get('target_unchanged')}")))
+    return rows
+
+
+def fuzz_rows(quick: bool) -> list[Row]:
+    """The four campaign rows (10^6 fuzz frames each side, 10^5 if `quick`)."""
+    frames = QUICK_FRAMES if quick else FULL_FRAMES
+    board = run_board_fuzz_subprocess(frames)
+    daemon = asyncio.run(run_daemon_fuzz(frames))
+    broker_r: dict[str, Any] | None = None
+    hostile_r: dict[str, Any] | None = None
+    if find_mosquitto() is not None:
+        with tempfile.TemporaryDirectory(prefix="aecom-mqtt-") as d:
+            tmp = Path(d)
+            (tmp / "a").mkdir()
+            (tmp / "b").mkdir()
+            b1 = Mosquitto(tmp / "a")
+            b1.start()
+            try:
+                span = 3.0 if quick else 5.0
+                broker_r = asyncio.run(broker_outage_run(tmp, b1, up_s=span, down_s=span,
+                                                         after_s=span))
+            finally:
+                b1.stop()
+            users = {"daemon": "campaign-daemon-pw", "operator": "campaign-operator-pw"}
+            b2 = Mosquitto(tmp / "b", users)
+            b2.start()
+            try:
+                hostile_r = asyncio.run(hostile_commands_run(
+                    tmp, b2, users["daemon"], operator=("operator", users["operator"])))
+            finally:
+                b2.stop()
+    return rows_from_results(board, daemon, broker_r, hostile_r)
+
+
+if __name__ == "__main__":
+    for r in fuzz_rows(quick="--quick" in sys.argv):
+        print(json.dumps(r))
