@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import math
 import time
 from collections.abc import Awaitable, Callable
@@ -118,6 +119,10 @@ class Daemon:
         self._telemetry_driven = False
         self._tasks: list[asyncio.Task[Any]] = []
         self._last_slack = 0
+        #: the SET_MODE that takes the board out of a watchdog HOLD (one at a time)
+        self._resuming: asyncio.Task[None] | None = None
+        self._resume_sent_s = -math.inf
+        self._arrival_phases: list[float] = []
         #: listeners: called with every new ArmState (recorders, MQTT, tests)
         self.state_listeners: list[Callable[[ArmState], None]] = []
         self.event_listeners: list[Callable[[str, dict[str, Any]], None]] = []
@@ -152,6 +157,10 @@ class Daemon:
         if self._telemetry_driven and self.state.samples:
             self.cycle()  # answer the telemetry that arrived during the handshake
         if not self._telemetry_driven:
+            # the loop allocates little but often: keep the cyclic collector from walking the
+            # start-up objects (frozen) and from running every few hundred allocations
+            gc.freeze()
+            gc.set_threshold(50_000, 20, 100)
             self._timer = PeriodicTimer(1.0 / self.rate_hz, self.cycle)
             self._timer.start()
         self._tasks.append(asyncio.create_task(self.session.maintain(), name="session"))
@@ -179,8 +188,35 @@ class Daemon:
     # estimation (per telemetry frame)
     # ------------------------------------------------------------------------------------------
 
+    #: the wall-clock cycle runs this long after (95 % of) the telemetry frames arrive
+    PHASE_MARGIN_S = 100e-6
+
+    def _lock_phase(self, rx_time: float) -> None:
+        """Phase-locks the wall-clock loop to the board's telemetry: the deadlines fall just
+        after the frames arrive, so a setpoint answers the newest sample (a loop whose phase
+        is left to chance answers up to a whole period late)."""
+        timer = self._timer
+        if timer is None:
+            return
+        phases = self._arrival_phases
+        phases.append(timer.phase_of(rx_time))
+        if len(phases) >= max(20, round(self.rate_hz)):  # about once a second
+            period = timer.period_s
+            # the 95th percentile of the arrival phase (unwrapped around the median), so the
+            # deadline falls after nearly every frame, not after half of them
+            ref = phases[0]
+            rel = sorted((p - ref + period / 2) % period - period / 2 for p in phases)
+            median = ref + rel[len(rel) // 2]
+            rel = sorted((p - median + period / 2) % period - period / 2 for p in phases)
+            late = median + rel[min(len(rel) - 1, int(0.95 * len(rel)))]
+            error = (late + self.PHASE_MARGIN_S + period / 2) % period - period / 2
+            if abs(error) > 50e-6:
+                timer.shift_phase(error)
+            phases.clear()
+
     def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
         t0 = time.perf_counter()
+        self._lock_phase(rx_time)
         last = self._last_board_us
         self._last_board_us = t.board_time_us
         if last is None:
@@ -223,6 +259,8 @@ class Daemon:
         self.stats.keep_last()
         for listener in self.state_listeners:
             listener(st)
+        if t.mode == m.Mode.HOLD and self.run_mode in ("run", "init"):
+            self._resume_if_held()
         if self._telemetry_driven:
             self.cycle()
 
@@ -235,7 +273,7 @@ class Daemon:
             if msg.fault_code == m.FaultCode.WATCHDOG:
                 self.stats.watchdog_holds += 1
                 if self.run_mode in ("run", "init"):
-                    self._spawn(self._resume_after_hold())
+                    self._resume_if_held()
 
     def _on_session_state(self, what: str) -> None:
         self.emit("session_" + what, {})
@@ -255,6 +293,22 @@ class Daemon:
     def _forget_task(self, task: asyncio.Future[Any]) -> None:
         with contextlib.suppress(ValueError):
             self._tasks.remove(task)  # type: ignore[arg-type]
+
+    def _resume_if_held(self) -> None:
+        """Resumes from a watchdog HOLD while running. The board says HOLD once with
+        FAULT_EVENT WATCHDOG, but a stall or a lossy link eats that frame as easily as the
+        commands whose absence caused it, so telemetry showing HOLD resumes too: one SET_MODE
+        in flight at a time, and not again within 50 ms of board time (the telemetry already
+        on its way still shows HOLD)."""
+        if self._resuming is not None and not self._resuming.done():
+            return
+        if self.state.time_s - self._resume_sent_s < 0.05:
+            return
+        self._resume_sent_s = self.state.time_s
+        task = asyncio.ensure_future(self._resume_after_hold())
+        self._resuming = task
+        self._tasks.append(task)
+        task.add_done_callback(self._forget_task)
 
     async def _resume_after_hold(self) -> None:
         await asyncio.sleep(0)

@@ -83,18 +83,38 @@ class PeriodicTimer:
             fd = _LIBC.timerfd_create(_CLOCK_MONOTONIC, _TFD_NONBLOCK | _TFD_CLOEXEC)
             if fd < 0:
                 raise OSError(ctypes.get_errno(), "timerfd_create failed")
-            spec = _Itimerspec()
-            spec.it_value.tv_sec = int(self._start)
-            spec.it_value.tv_nsec = int((self._start % 1.0) * 1e9)
-            spec.it_interval.tv_sec = int(self.period_s)
-            spec.it_interval.tv_nsec = int((self.period_s % 1.0) * 1e9)
-            if _LIBC.timerfd_settime(fd, _TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:
-                os.close(fd)
-                raise OSError(ctypes.get_errno(), "timerfd_settime failed")
             self._fd = fd
+            self._arm()
             self._loop.add_reader(fd, self._on_timerfd)
         else:
             self._schedule()
+
+    def _arm(self) -> None:
+        """(Re)programs the timerfd: first expiry at deadline k, then every period."""
+        assert _LIBC is not None and self._fd is not None
+        first = self._deadline(self._k)
+        spec = _Itimerspec()
+        spec.it_value.tv_sec = int(first)
+        spec.it_value.tv_nsec = int((first % 1.0) * 1e9)
+        spec.it_interval.tv_sec = int(self.period_s)
+        spec.it_interval.tv_nsec = int((self.period_s % 1.0) * 1e9)
+        if _LIBC.timerfd_settime(self._fd, _TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:
+            raise OSError(ctypes.get_errno(), "timerfd_settime failed")
+
+    def shift_phase(self, delta_s: float) -> None:
+        """Moves every future deadline by delta_s (|delta| < one period): phase-locks the loop
+        to an outside clock (the board's telemetry) without a burst or a skipped count."""
+        delta_s = (delta_s + self.period_s / 2) % self.period_s - self.period_s / 2
+        self._start += delta_s
+        if self._fd is not None:
+            self._arm()
+        elif self._handle is not None:
+            self._handle.cancel()
+            self._schedule()
+
+    def phase_of(self, t: float) -> float:
+        """Where monotonic time t falls within the timer's period, in [0, period)."""
+        return (t - self._start) % self.period_s
 
     def _deadline(self, k: int) -> float:
         return self._start + k * self.period_s

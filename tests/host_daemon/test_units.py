@@ -124,3 +124,20 @@ def test_config_file_errors_name_the_key(tmp_path: Path) -> None:
     good = tmp_path / "g.toml"
     good.write_text("[loop]\nrate_hz = 500\n")
     assert load_config(good).loop.rate_hz == 500
+
+
+async def test_timer_phase_shift_moves_deadlines_without_counting_misses() -> None:
+    calls: list[float] = []
+    timer = PeriodicTimer(0.01, lambda: calls.append(time.monotonic()))
+    timer.start()
+    await asyncio.sleep(0.035)
+    t_shift = time.monotonic()
+    timer.shift_phase(0.004)
+    await asyncio.sleep(0.05)
+    timer.stop()
+    assert timer.stats.missed == 0
+    after = [c for c in calls if c > t_shift + 0.011]
+    phases = [timer.phase_of(c) for c in after]
+    # every wake-up after the shift sits just after the new deadlines (phase ~ 0 + latency)
+    assert phases and all(p < 0.005 for p in phases), phases
+    assert timer.phase_of(timer._start + 0.0123) == pytest.approx(0.0023)
