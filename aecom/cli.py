@@ -7,6 +7,7 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
     aecom list                     # the scenarios and groups
     aecom replay out/demo/recording.mcap  # figures from a recording
+    aecom campaign --quick         # the fault campaign (docs/campaign.md)
 
 This launcher imports neither the board's code nor the daemon's loop: it starts
 `python -m sim_board.cli` (unless --port names a real board) and
@@ -208,7 +209,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return int(replay.main([str(args.file), "--out", str(args.out)]) or 0)
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from aecom import campaign
+
+    return int(campaign.main(args.campaign_args))
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["campaign"]:  # its own parser (and its own --help)
+        from aecom import campaign
+
+        return int(campaign.main(argv[1:]))
     ap = argparse.ArgumentParser(prog="aecom", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -228,6 +240,12 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("file", type=Path)
     rp.add_argument("--out", type=Path, default=Path("."))
     rp.set_defaults(func=cmd_replay)
+    cp = sub.add_parser("campaign", add_help=False,
+                        help="the fault campaign: every link and board fault at its levels, "
+                             "one table (aecom campaign --help)")
+    cp.add_argument("campaign_args", nargs=argparse.REMAINDER,
+                    help="[--out DIR] [--quick] [--update-docs] ...")
+    cp.set_defaults(func=cmd_campaign)
     args = ap.parse_args(argv)
     if getattr(args, "seeds", 1) < 1:
         ap.error("--seeds must be >= 1")

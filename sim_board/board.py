@@ -37,6 +37,9 @@ class LinkFaults:
     delay_s: float = 0.0
     #: a stall: no byte crosses until this board time (s)
     stall_until_s: float = -1.0
+    #: an unplug (a pulled USB cable): the runner closes the port until this board time (s)
+    #: and opens a new one at the same path; no byte crosses meanwhile (it is also a stall)
+    unplug_until_s: float = -1.0
 
     def validate(self) -> None:
         for name in ("drop", "corrupt"):
@@ -335,8 +338,9 @@ class EmulatedBoard:
 
     # fault injection -----------------------------------------------------------------------
     def inject(self, kind: str, **args: float) -> None:
-        """Applies one fault now. Kinds: drop, corrupt, delay, stall_link, reset, stuck_torque,
-        noisy_torque, stuck_imu, snap, motor_stall, fault_line, disturbance, payload."""
+        """Applies one fault now. Kinds: drop, corrupt, delay, stall_link, unplug, reset,
+        stuck_torque, noisy_torque, stuck_imu, snap, motor_stall, fault_line, disturbance,
+        payload."""
         channel = int(args.get("channel", 0))
         if kind in ("drop", "corrupt"):
             setattr(self.link_faults, kind, float(args.get("p", 0.01)))
@@ -344,6 +348,12 @@ class EmulatedBoard:
             self.link_faults.delay_s = float(args.get("s", 0.01))
         elif kind == "stall_link":
             self.link_faults.stall_until_s = self.time_s + float(args.get("s", 0.2))
+        elif kind == "unplug":
+            # the port itself disappears (sim_board.runner closes it and opens a new one at
+            # the same --link path when the time is up); in-process it is a stall of s
+            until = self.time_s + float(args.get("s", 2.0))
+            self.link_faults.unplug_until_s = until
+            self.link_faults.stall_until_s = max(self.link_faults.stall_until_s, until)
         elif kind == "reset":
             self.reset(int(args.get("cause", m.ResetCause.BROWNOUT)))
         elif kind == "stuck_torque":
@@ -372,5 +382,6 @@ class EmulatedBoard:
         self.link_faults.validate()
 
 
-FAULT_KINDS = ("drop", "corrupt", "delay", "stall_link", "reset", "stuck_torque", "noisy_torque",
-               "stuck_imu", "snap", "motor_stall", "fault_line", "disturbance", "payload")
+FAULT_KINDS = ("drop", "corrupt", "delay", "stall_link", "unplug", "reset", "stuck_torque",
+               "noisy_torque", "stuck_imu", "snap", "motor_stall", "fault_line", "disturbance",
+               "payload")

@@ -7,15 +7,26 @@
 
 The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
 socket://HOST:PORT); --port-file writes it to a file as well. Faults are KIND[:k=v,...][@T]:
-KIND one of drop, corrupt (p), delay (s), stall_link (s), reset (cause), stuck_torque
-(channel, count), noisy_torque (channel, amplitude), stuck_imu (base=0|1), snap (channel),
-motor_stall (channel, on), fault_line (on), disturbance (s, n), payload (kg); T in board
-seconds (default 0).
+KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset (cause),
+stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu (base=0|1), snap
+(channel), motor_stall (channel, on), fault_line (on), disturbance (s, n), payload (kg); T in
+board seconds (default 0). drop and corrupt are per byte, both directions; p=0 ends them.
+
+unplug:s=S pulls the cable for S board seconds: the pty (master and slave) closes, so the
+host's end hangs up (its reads fail: EOF or EIO, a SerialException in pyserial, as when a
+USB CDC-ACM port disappears) and the --link path goes; the board keeps running
+(its watchdog puts it in HOLD; in lockstep it runs free meanwhile); then a new pty appears at
+the same --link path (give --link, since the new pty has a new /dev/pts/N) or a new server at
+the same TCP address. Each unplug and replug is a JSON line on stderr; when the board stops
+it prints its own counters there as one line `BOARD_STATS {json}` (link damage, the
+firmware decoder's rejections summed over resets, resets, unplugs).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
+import json
 import signal
 import sys
 from pathlib import Path
@@ -118,12 +129,17 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    # the tick loop allocates little but often: keep the cyclic collector from walking the
+    # start-up objects (frozen) and from running every few hundred allocations
+    gc.freeze()
+    gc.set_threshold(50_000, 20, 100)
     try:
         runner.run(args.duration)
     finally:
         port.close()
     print(f"board stopped at t = {board.time_s:.3f} s after {board.ticks} ticks, "
           f"{runner.missed_deadlines} missed deadlines", file=sys.stderr)
+    print("BOARD_STATS " + json.dumps(runner.final_stats()), file=sys.stderr, flush=True)
     return 0
 
 

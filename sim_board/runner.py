@@ -10,13 +10,25 @@
   TELEMETRY frame (a command naming its sequence number), so a run with the real daemon is
   deterministic for a seed and as fast as both sides allow. If no answer comes within
   `lockstep_timeout_s` of wall time the board advances to its next telemetry anyway, so a
-  board without a host still lives (slowly).
+  board without a host (or behind a lossy link that ate the telemetry or its answer) still
+  lives (slowly); it does not wait again until it has sent that next telemetry.
+
+The `unplug` fault (a pulled USB cable) is carried out here: the port (pty master and slave,
+or the TCP server and its connection) is closed, so the host's end hangs up and its reads
+fail (EOF or EIO on a pty, which pyserial raises as SerialException), the
+board keeps ticking with nothing crossing (its watchdog puts it in HOLD; in lockstep it runs
+free, as no host can answer), and when the time is up a new port appears at the same `--link`
+path (or TCP address). Each unplug and replug is one JSON line on stderr, and when the run
+ends `final_stats()` (the board's own counters: link damage, the firmware decoder's
+rejections summed over resets) is printed there too, so a host can check that every loss was
+counted on both sides.
 """
 
 from __future__ import annotations
 
 import json
 import select
+import sys
 import time
 from pathlib import Path
 from typing import IO, Any
@@ -63,19 +75,66 @@ class BoardRunner:
         self.faults = sorted(scheduled_faults or [], key=lambda f: f[0])
         self.missed_deadlines = 0
         self.stopped = False
+        #: the port is closed by an `unplug` fault (until board time unplug_until_s)
+        self.unplugged = False
+        self.unplugs = 0
+        #: lockstep: the telemetry whose answer the board gave up waiting for
+        self._abandoned: tuple[object, int | None] | None = None
+        #: decoder counters of firmware instances that a reset replaced
+        self._fw = board.firmware
+        self._decoder_before: dict[str, int] = {}
 
     def stop(self) -> None:
         self.stopped = True
 
     def _after_tick(self) -> None:
         board = self.board
+        if board.firmware is not self._fw:  # a reset: keep what the old decoder counted
+            for k, v in self._fw.decoder.stats.as_dict().items():
+                self._decoder_before[k] = self._decoder_before.get(k, 0) + v
+            self._fw = board.firmware
         while self.faults and self.faults[0][0] <= board.time_s:
             _, kind, args = self.faults.pop(0)
             board.inject(kind, **args)
+        if board.link_faults.unplug_until_s > board.time_s:
+            if not self.unplugged:
+                self._unplug()
+        elif self.unplugged:
+            self._replug()
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
             self._truth_file.write(json.dumps(truth_record(board)) + "\n")
 
+    def _event(self, name: str, **fields: Any) -> None:
+        print(json.dumps({"event": name, "t_s": round(self.board.time_s, 6),
+                          "wall_time": time.time(), "monotonic": time.monotonic(), **fields}),
+              file=sys.stderr, flush=True)
+
+    def _unplug(self) -> None:
+        self.port.unplug()
+        self.unplugged = True
+        self.unplugs += 1
+        self._event("unplug", until_s=round(self.board.link_faults.unplug_until_s, 6))
+
+    def _replug(self) -> None:
+        self.port.replug()
+        self.unplugged = False
+        self._event("replug", url=self.port.url)
+
+    def final_stats(self) -> dict[str, Any]:
+        """The board's own counters at the end of the run (for `BOARD_STATS` on stderr)."""
+        board = self.board
+        decoder = dict(self._decoder_before)
+        for k, v in board.firmware.decoder.stats.as_dict().items():
+            decoder[k] = decoder.get(k, 0) + v
+        return {"t_s": round(board.time_s, 6), "ticks": board.ticks, "resets": board.resets,
+                "missed_deadlines": self.missed_deadlines, "unplugs": self.unplugs,
+                "link_stats": dict(board.link_stats), "decoder": decoder,
+                "port_dropped_tx_bytes": int(getattr(self.port, "dropped_tx_bytes", 0)),
+                "mode": board.firmware.mode}
+
     def _take_input(self) -> bool:
+        if self.unplugged:
+            return False
         self.port.poll()
         data = self.port.read()
         if data:
@@ -99,7 +158,6 @@ class BoardRunner:
     def _run_realtime(self, duration_s: float | None) -> None:
         board, port = self.board, self.port
         period = board.dt_s
-        fd = port.fileno()
         start = time.monotonic()
         board.wall_start_ns = time.perf_counter_ns()
         board.wall_offset_us = board.time_us
@@ -110,8 +168,10 @@ class BoardRunner:
         while not self._done(duration_s):
             timeout = deadline - time.monotonic()
             if timeout > 0:
-                fd = port.fileno()
-                select.select([fd], [], [], timeout)
+                if self.unplugged:
+                    time.sleep(timeout)
+                else:
+                    select.select([port.fileno()], [], [], timeout)
             if self._take_input():
                 board.service_uart()  # the RX interrupt: commands are handled as they arrive
             now = time.monotonic()
@@ -128,7 +188,7 @@ class BoardRunner:
             budget = min(max_budget, budget + (now - last_tx) * self.bytes_per_s)
             last_tx = now
             out = board.take_tx(int(budget))
-            if out:
+            if out and not self.unplugged:
                 budget -= port.write(out)
 
     def _run_unpaced(self, duration_s: float | None) -> None:
@@ -138,21 +198,28 @@ class BoardRunner:
         while not self._done(duration_s):
             self._take_input()
             fw = board.firmware
-            if lockstep and fw.reply_pending:
+            if not fw.reply_pending:
+                self._abandoned = None
+            if lockstep and fw.reply_pending and not self.unplugged \
+                    and self._abandoned != (fw, fw.last_telemetry_seq):
                 board.service_uart()
                 out = board.take_tx()  # answers to commands go out while the clock waits
                 if out:
                     port.write(out)
-                if board.firmware.reply_pending:
+                fw = board.firmware
+                if fw.reply_pending:
                     now = time.monotonic()
                     if waited_since is None:
                         waited_since = now
-                    if now - waited_since < self.lockstep_timeout_s:
-                        select.select([port.fileno()], [], [], 0.05)
+                    left = self.lockstep_timeout_s - (now - waited_since)
+                    if left > 0:
+                        select.select([port.fileno()], [], [], min(0.05, left))
                         continue
+                    # no answer: advance to the next telemetry without waiting again
+                    self._abandoned = (fw, fw.last_telemetry_seq)
             waited_since = None
             board.step(1)
             self._after_tick()
             out = board.take_tx()
-            if out:
+            if out and not self.unplugged:
                 port.write(out)

@@ -26,6 +26,8 @@ class UartPort(Protocol):
     def write(self, data: bytes) -> int: ...
     def poll(self) -> None: ...
     def close(self) -> None: ...
+    def unplug(self) -> None: ...
+    def replug(self) -> None: ...
 
 
 class PtyUart:
@@ -36,6 +38,11 @@ class PtyUart:
     """
 
     def __init__(self, link_path: str | None = None) -> None:
+        self.link_path = link_path
+        self.dropped_tx_bytes = 0
+        self._open()
+
+    def _open(self) -> None:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave, termios.TCSANOW)
         attrs = termios.tcgetattr(self._slave)
@@ -43,13 +50,25 @@ class PtyUart:
         termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
-        self.link_path = link_path
+        link_path = self.link_path
         if link_path:
+            # atomically: a host polling the link never sees it missing while it is replaced
+            tmp = f"{link_path}.{os.getpid()}.tmp"
             with contextlib.suppress(FileNotFoundError):
-                os.unlink(link_path)
-            os.symlink(self.path, link_path)
+                os.unlink(tmp)
+            os.symlink(self.path, tmp)
+            os.replace(tmp, link_path)
         self.url = link_path or self.path
-        self.dropped_tx_bytes = 0
+
+    def unplug(self) -> None:
+        """The cable is pulled: both ends of the pty close, so the host's end hangs up (its
+        reads give EOF or EIO, which pyserial raises, as for a USB CDC-ACM device that
+        disappears) and the --link path goes away."""
+        self.close()
+
+    def replug(self) -> None:
+        """The cable is back: a new pty (a new /dev/pts/N) at the same --link path."""
+        self._open()
 
     def fileno(self) -> int:
         return self._master
@@ -81,8 +100,10 @@ class PtyUart:
 
     def close(self) -> None:
         for fd in (self._master, self._slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = -1  # never close a reused descriptor number later
         if self.link_path:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.link_path)
@@ -98,6 +119,16 @@ class TcpUart:
         self.url = f"socket://{self.host}:{self.port}"
         self._conn: socket.socket | None = None
         self.dropped_tx_bytes = 0
+
+    def unplug(self) -> None:
+        """The link is cut: the connection and the server close (connects are refused)."""
+        self.close()
+        self._conn = None
+
+    def replug(self) -> None:
+        """The link is back: a new server at the same address."""
+        self._server = socket.create_server((self.host, self.port))
+        self._server.setblocking(False)
 
     def fileno(self) -> int:
         return self._conn.fileno() if self._conn is not None else self._server.fileno()
