@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done
+	@echo; $(VENV)/bin/aecom campaign --out out/campaign
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

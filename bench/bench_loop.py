@@ -49,6 +49,22 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+#: the emulated board stands for a separate MCU: on a 2-core machine the board process gets
+#: one core and the host side (daemon, bare loop, echo client) the other, so the emulation
+#: does not steal the host's CPU (on a real robot the board is its own chip)
+BOARD_CPU = 0
+HOST_CPU = 1
+
+
+def pin(pid: int, cpu: int) -> None:
+    """Pins a process to one CPU where the machine has it (best effort)."""
+    try:
+        if cpu < (os.cpu_count() or 1):
+            os.sched_setaffinity(pid, {cpu})
+    except (AttributeError, OSError):
+        pass
+
+
 def bare_timer(rate: int, duration: float) -> dict[str, Any]:
     lat: list[float] = []
 
@@ -91,6 +107,7 @@ def echo_rtt(rate: int, duration: float) -> dict[str, Any]:
     master, slave = os.openpty()
     tty.setraw(slave)
     peer = subprocess.Popen([sys.executable, "-c", ECHO_PEER, str(master)], pass_fds=(master,))
+    pin(peer.pid, BOARD_CPU)
     port = serial.serial_for_url(os.ttyname(slave), baudrate=921600, timeout=0)
     frame = encode_frame(m.TorqueSetpoint(telemetry_seq=1, tendon_torque=[300] * 4), 0)
     rtts: list[float] = []
@@ -133,6 +150,8 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
                                "--rate", str(rate), "--init", "--target-theta-deg", "30",
                                "--duration", str(duration), "--stats-json", str(stats_path),
                                "--log-level", "warning"])
+    pin(board.pid, BOARD_CPU)
+    pin(daemon.pid, HOST_CPU)
     time.sleep(1.0)
     b0, d0, t0 = cpu_s(board.pid), cpu_s(daemon.pid), time.monotonic()
     b1 = d1 = 0.0
@@ -181,6 +200,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args()
     rates = [int(r) for r in args.rates.split(",")]
+    pin(os.getpid(), HOST_CPU)  # the bare loop and the echo client run here
     results: dict[str, Any] = {}
     print(f"== closed loop in real time over a pty (python bench/bench_loop.py --duration "
           f"{args.duration:g}) ==")

@@ -113,6 +113,7 @@ class Firmware:
         self.reply_pending = False
         # tick bookkeeping
         self.tick_count = 0
+        self._telemetry_index = 0
         self.missed_ticks = 0
         self._max_tick_us = 0
         self.last_tick_duration_us = 0
@@ -400,7 +401,10 @@ class Firmware:
         if self._last_start_us is not None:
             gap = (now - self._last_start_us) & U32
             if gap >= 2 * period:  # started late: the ticks in between never ran
-                self.missed_ticks += div_trunc(gap, period) - 1
+                skipped = div_trunc(gap, period) - 1
+                self.missed_ticks += skipped
+                # the tick count follows the board clock, so telemetry stays on its time grid
+                self.tick_count += skipped
                 self._events |= S.MISSED_TICK
         self._last_start_us = now
         self.tick_count += 1
@@ -411,7 +415,12 @@ class Firmware:
         # 2. sensors and calibration: torque = (adc - offset) * gain_q16, rounded, saturated
         adc = hal.read_torque_adc()
         enc = hal.read_encoders()
-        telemetry_tick = self.tick_count % self.telemetry_divider == 0
+        # one frame per telemetry period of the board clock, also when the tick of that
+        # period was skipped (then the first tick after it sends)
+        telemetry_index = div_trunc(self.tick_count, self.telemetry_divider)
+        telemetry_tick = telemetry_index != self._telemetry_index
+        if telemetry_tick:
+            self._telemetry_index = telemetry_index
         if telemetry_tick:
             # the IMUs are read over I2C for telemetry only (the host runs the filters)
             self.imu_ee = hal.read_imu_ee()

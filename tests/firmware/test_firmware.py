@@ -362,3 +362,16 @@ def test_a_hello_during_boot_is_not_followed_by_a_second_board_info() -> None:
                      protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH))
     msgs = run(fw, hal, c.BOOT_TICKS + 3)
     assert len(of(m.BoardInfo, msgs)) == 1 and fw.mode == M.IDLE and fw.session_open
+
+
+def test_telemetry_stays_on_the_board_clock_grid_across_skipped_ticks() -> None:
+    fw, hal = session()
+    while fw.tick_count % fw.telemetry_divider:
+        run(fw, hal, 1)
+    run(fw, hal, 1)
+    hal.t_us += 3000  # three ticks never ran, the next telemetry tick among them
+    msgs = run(fw, hal, 8)
+    times = [t.board_time_us for t in of(m.Telemetry, msgs)]
+    # the frame due in the skipped ticks goes out on the first tick after them (1 ms late),
+    # and the next ones are back on the 4 ms grid of the board clock (not shifted by the gap)
+    assert [b - a for a, b in itertools.pairwise(times)] == [3000, 4000]
