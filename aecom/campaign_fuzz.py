@@ -31,7 +31,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections import Counter, deque
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -43,7 +42,7 @@ from host_daemon.integration import attach_mqtt
 from host_daemon.trajectory import Hold
 from protocol import messages as m
 from protocol.base import Message
-from protocol.framing import StreamDecoder, encode_frame
+from protocol.framing import SentFrames, StreamDecoder, encode_frame
 
 FULL_FRAMES = 1_000_000
 QUICK_FRAMES = 100_000
@@ -223,7 +222,7 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
     dec = _Checking()
     daemon.session.decoder = dec
     stream = _BoardStream(seed)
-    recent: deque[Counter[bytes]] = deque(maxlen=3)
+    recent = SentFrames()
     exceptions = 0
     first: str | None = None
     non_finite_est = non_finite_cmd = 0
@@ -239,7 +238,7 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
         n = min(chunk, frames - done)
         data, intact = stream.chunk(n)
         done += n
-        recent.append(Counter(intact))
+        recent.sent(intact)
         t0 = time.perf_counter()
         try:
             feed(data)
@@ -251,12 +250,7 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
         for s, msg in accepted:
             if isinstance(msg, m.Telemetry):
                 telemetry += 1
-            frame = encode_frame(msg, s, check=False)
-            for c in recent:
-                if c[frame] > 0:
-                    c[frame] -= 1
-                    break
-            else:
+            if recent.claim(s, msg) is not None:
                 not_intact += 1
         accepted.clear()
         if not _finite_state(daemon):

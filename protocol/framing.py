@@ -11,7 +11,8 @@ never raises on input; after a false frame start it rescans from the byte after 
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
+from collections import Counter, deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 
 import crcmod.predefined
@@ -203,3 +204,28 @@ class StreamDecoder:
             stats.sequence_gaps += gaps
             stats.frames_lost += lost
         return out
+
+
+class SentFrames:
+    """What a fuzzer sent intact over its last few chunks, to tell real frames from false
+    accepts: a decoded frame that re-encodes to one sent intact was sent as such; any other is
+    corruption the header checks and the CRC let through."""
+
+    __slots__ = ("_recent",)
+
+    def __init__(self, window: int = 3) -> None:
+        self._recent: deque[Counter[bytes]] = deque(maxlen=window)
+
+    def sent(self, frames: Iterable[bytes]) -> None:
+        """Records one chunk's intact frames (call once per chunk, before decoding it)."""
+        self._recent.append(Counter(frames))
+
+    def claim(self, seq: int, msg: Message) -> bytes | None:
+        """Matches one decoded frame to a sent one: None if it was sent intact, else the
+        re-encoded frame (a false accept)."""
+        frame = encode_frame(msg, seq, check=False)
+        for chunk in self._recent:
+            if chunk[frame] > 0:
+                chunk[frame] -= 1
+                return None
+        return frame

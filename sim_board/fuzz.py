@@ -32,14 +32,14 @@ import math
 import random
 import sys
 import time
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from firmware_py.firmware import RESET_MAGIC
 from protocol import messages as m
 from protocol.base import Message
-from protocol.framing import StreamDecoder, encode_frame
+from protocol.framing import SentFrames, StreamDecoder, encode_frame
 
 _TYPE_RANGE = {"B": (0, 0xFF), "b": (-0x80, 0x7F), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF),
                "I": (0, 0xFFFF_FFFF), "i": (-0x8000_0000, 0x7FFF_FFFF)}
@@ -283,7 +283,7 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
     fw = board.firmware
     host = StreamDecoder()
     counts = FuzzStream()
-    recent: deque[Counter[bytes]] = deque(maxlen=3)
+    recent = SentFrames()
     accepted_n = not_intact = exceptions = 0
     first_exc: str | None = None
     pings = pongs = 0
@@ -301,7 +301,7 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
     def ping(tok: int) -> bool:
         nonlocal seq
         frame = encode_frame(m.Ping(token=tok), seq)
-        recent.append(Counter([frame]))
+        recent.sent([frame])
         board.feed_rx(idle + frame)
         seq = (seq + 1) & 0xFF
         got = False
@@ -318,7 +318,7 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
         n = min(chunk, frames - done)
         data, intact, seq = generate_chunk(rng, n, ALL_CLASSES, seq, counts)
         done += n
-        recent.append(Counter(intact))
+        recent.sent(intact)
         t0 = time.perf_counter()
         try:
             board.feed_rx(data)
@@ -341,15 +341,11 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
             vviol += 1
         for s, msg in accepted:
             accepted_n += 1
-            frame = encode_frame(msg, s, check=False)
-            for c in recent:
-                if c[frame] > 0:
-                    c[frame] -= 1
-                    break
-            else:
+            false_frame = recent.claim(s, msg)
+            if false_frame is not None:
                 not_intact += 1
                 if len(false_accepts) < 20:
-                    false_accepts.append(frame.hex())
+                    false_accepts.append(false_frame.hex())
         accepted.clear()
         if chunks % ping_every == 0:
             pings += 1

@@ -177,3 +177,18 @@ def test_fatigue_stream_with_corruption_stays_within_crc_bound() -> None:
     # an inserted or dropped byte can hide at most the following frame's start
     assert accepted_good >= (n_frames - n_corrupted) - n_corrupted * 0.05
     assert dec.stats.rejected > 0 and dec.stats.sequence_gaps > 0
+
+
+def test_sent_frames_tells_intact_frames_from_false_accepts() -> None:
+    from protocol.framing import SentFrames
+
+    sent = SentFrames(window=2)
+    good = m.Ping(token=1)
+    sent.sent([encode_frame(good, 4)])
+    assert sent.claim(4, good) is None          # sent intact
+    assert sent.claim(4, good) is not None      # only once
+    assert sent.claim(5, good) == encode_frame(good, 5)  # never sent: a false accept
+    sent.sent([])
+    sent.sent([])
+    sent.sent([encode_frame(good, 6)])
+    assert sent.claim(6, good) is None
