@@ -554,6 +554,10 @@ def _recovery(res: RunResult, fail: list[str], worse: list[str], end: float
                                 f"{RECONNECT_BOUND_S:g} s")
             if res.host.get("reconnects", 0) < 1:
                 fail.append("the daemon counted no reconnect")
+            if res.events_named("resuming_after_reconnect"):
+                res.notes.append("resumed where it was (the same boot held the arm)")
+            if res.events_named("reinitializing"):
+                worse.append("initialized again although the board did not restart")
     if c.kind in ("unplug", "stall"):
         t_hold = _first(res.truth, FAULT_AT_S, lambda r: r["mode"] == hold)
         if t_hold is None:

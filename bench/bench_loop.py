@@ -10,10 +10,12 @@ For each loop rate (250, 500, 1000 Hz):
 - the raw round trip of the same bytes through a pty with a trivial echo peer;
 - the best bare wake-up loop this machine allows: a timerfd read from the event loop at the
   same deadlines, doing nothing.
-Then the bytes per loop cycle against the line rate. This machine's host stalls it for tens
-of milliseconds now and then, so absolute figures mislead; the ratios to the references,
-measured side by side, are the figures. Targets at 1 kHz: missed cycles <= 1.5 x the bare
-loop's; p99 round trip <= 3 x the raw echo's.
+Then the bytes per loop cycle against the line rate: the highest loop rate 921600 and
+2000000 baud allow (one telemetry frame a cycle), computed from the frame size and measured
+(a board ticking faster than the line, asked for telemetry every tick). This machine's host
+stalls it for tens of milliseconds now and then, so absolute figures mislead; the ratios to
+the references, measured side by side, are the figures. Targets at 1 kHz: missed cycles
+<= 1.5 x the bare loop's; p99 round trip <= 3 x the raw echo's.
 """
 
 from __future__ import annotations
@@ -175,21 +177,76 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
             "missed_pct": 100 * timer["missed"] / max(1, n),
             "rtt_p50_us": rt["p50"], "rtt_p99_us": rt["p99"], "rtt_p999_us": rt["p999"],
             "rtt_n": rt["n"], "cpu_board_pct": 100 * (b1 - b0) / wall,
-            "cpu_daemon_pct": 100 * (d1 - d0) / wall, "slack_events": stats["slack_events"],
+            "cpu_daemon_pct": 100 * (d1 - d0) / wall,
+            "slack_events": stats["slack_events_after_init"],
             "watchdog_holds": stats["watchdog_holds"],
             "compute_p50_us": stats["compute_us"]["p50"],
             "estimate_p50_us": stats["estimate_us"]["p50"], "link": stats["link"]}
 
 
-def line_table() -> list[str]:
-    tele = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
-    setp = m.TorqueSetpoint.PAYLOAD_SIZE + m.FRAME_OVERHEAD
-    rows = [f"bytes per loop cycle: {tele} (telemetry, board to host) + {setp} (setpoint, host "
-            f"to board); 8N1 = 10 bits a byte, the two directions in parallel"]
-    for baud in (921600, 2000000):
-        rows.append(f"  {baud:>8d} baud: highest loop rate {baud // (10 * tele):5d} Hz "
-                    f"(telemetry-bound)")
-    return rows
+def line_capacity(baud: int, duration: float) -> dict[str, Any]:
+    """The telemetry rate the line carries, measured: the board is asked for the most the
+    protocol allows (1 kHz, one frame a tick); the frames that arrive per second are the
+    highest loop rate at this baud rate (one telemetry frame a cycle), bound by the line or
+    by the protocol, whichever is lower; the bytes per second they make are the line's use."""
+    import structlog
+
+    from host_daemon.config import load_config
+    from host_daemon.session import BoardSession
+
+    frame_bytes = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
+    computed_hz = baud / (10 * frame_bytes)
+    asked_hz = m.SetParameters.VALUE_MAX[m.SetParameters.FIELD_NAMES.index("telemetry_rate_hz")]
+    board = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--baud", str(baud),
+                              "--tick-rate", str(asked_hz)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert board.stdout is not None
+    url = board.stdout.readline().strip()
+    if not url:
+        raise RuntimeError(f"the board did not start: {board.communicate()[1]}")
+    pin(board.pid, BOARD_CPU)
+    tick_hz = asked_hz
+    arrivals: list[float] = []
+    overflows = [0]
+
+    async def main() -> None:
+        quiet = structlog.wrap_logger(structlog.PrintLogger(), wrapper_class=(
+            structlog.make_filtering_bound_logger(40)))  # errors only
+        session = BoardSession(url, baud, logger=quiet,
+                               parameters=load_config(None).board.set_parameters(tick_hz))
+
+        def on_telemetry(seq: int, t: m.Telemetry, rx_time: float) -> None:
+            arrivals.append(rx_time)
+            if t.status_flags & m.StatusFlag.TX_OVERFLOW:
+                overflows[0] += 1
+
+        session.on_telemetry = on_telemetry
+        await session.connect()
+        await asyncio.sleep(0.5)  # the board's queue fills to its steady state
+        arrivals.clear()
+        overflows[0] = 0
+        end = time.monotonic() + duration
+        while time.monotonic() < end:
+            session.send(m.Heartbeat(telemetry_seq=session.last_telemetry_seq))
+            await asyncio.sleep(0.02)
+        session.close()
+
+    try:
+        asyncio.run(main())
+    finally:
+        board.terminate()
+        _, err = board.communicate(timeout=10)
+    board_stats: dict[str, Any] = {}
+    for line in err.splitlines():
+        if line.startswith("BOARD_STATS "):
+            board_stats = json.loads(line.split(" ", 1)[1])
+    span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float("nan")
+    measured_hz = (len(arrivals) - 1) / span
+    return {"baud": baud, "frame_bytes": frame_bytes, "computed_hz": computed_hz,
+            "asked_hz": asked_hz, "measured_hz": measured_hz,
+            "line_use": measured_hz * frame_bytes * 10 / baud,
+            "tx_overflow_frames": overflows[0],
+            "board_missed_ticks": board_stats.get("missed_deadlines")}
 
 
 def main() -> None:
@@ -214,7 +271,7 @@ def main() -> None:
                   f"({loop['missed_pct']:.2f} %), round trip p50/p99/p99.9 "
                   f"{loop['rtt_p50_us']:.0f}/{loop['rtt_p99_us']:.0f}/{loop['rtt_p999_us']:.0f}"
                   f" us, CPU board {loop['cpu_board_pct']:.0f} % daemon "
-                  f"{loop['cpu_daemon_pct']:.0f} %, slack events {loop['slack_events']}")
+                  f"{loop['cpu_daemon_pct']:.0f} %, slack events after init {loop['slack_events']}")
             print(f"         bare timerfd loop: missed {bare['missed']}/{bare['deadlines']} "
                   f"({bare['missed_pct']:.2f} %), wake-up p50/p99 {bare['wake_p50_us']:.0f}/"
                   f"{bare['wake_p99_us']:.0f} us")
@@ -225,8 +282,21 @@ def main() -> None:
             print(f"         ratios: missed {ratio_missed:.2f} x the bare loop's "
                   f"(target <= 1.5 at 1 kHz), p99 round trip {ratio_rtt:.2f} x the echo's "
                   f"(target <= 3 at 1 kHz)")
-    for row in line_table():
-        print(row)
+    tele = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
+    setp = m.TorqueSetpoint.PAYLOAD_SIZE + m.FRAME_OVERHEAD
+    print(f"== bytes per loop cycle: {tele} (telemetry, board to host) + {setp} (setpoint, host "
+          f"to board), 8N1 = 10 bits a byte, the two directions in parallel; the highest loop "
+          f"rate is the telemetry the line carries ==")
+    results["line"] = {}
+    for baud in (460800, 921600, 2000000):
+        line = line_capacity(baud, min(args.duration, 5.0))
+        results["line"][str(baud)] = line
+        bound = "the line" if line["computed_hz"] < line["asked_hz"] else "the protocol's 1 kHz"
+        print(f"  {baud:>8d} baud: the line carries {line['computed_hz']:6.0f} telemetry "
+              f"frames/s (computed); asked for {line['asked_hz']}, measured "
+              f"{line['measured_hz']:6.0f} Hz ({bound} bounds it), {line['line_use']:.0%} of "
+              f"the line, {line['tx_overflow_frames']} frames flagged TX_OVERFLOW, "
+              f"{line['board_missed_ticks']} board ticks missed")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
 

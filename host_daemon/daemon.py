@@ -3,9 +3,15 @@
 Per telemetry frame: raw IMU counts -> both Mahony filters (eq. 5-8) -> configuration
 (eq. 9-11) -> FK (eq. 12) -> `ArmState`. Per control cycle: target (eq. 13 / trajectories)
 -> controller (eq. 20, 21 or 23) -> one TORQUE_SETPOINT or VELOCITY_COMMAND naming the
-telemetry it answers. The cycle runs on a timerfd at absolute deadlines (wall clock), or, when
-the board runs its clock in lockstep, once per telemetry frame (deterministic, faster than
-real time).
+telemetry it answers.
+
+On the wall clock the cycle runs once per period of a timerfd at absolute deadlines: as soon as
+the period's telemetry has been read (the answer is as fresh as the link allows), or, when no
+telemetry came, at the period's deadline on the last sample (the board's watchdog stays fed).
+The deadlines are phase-locked midway between telemetry arrivals, so the timer's wake-up
+stays out of the way of the telemetry it waits for. When the board runs its clock in
+lockstep, the cycle runs once per telemetry frame and there is no timer (deterministic,
+faster than real time).
 """
 
 from __future__ import annotations
@@ -50,12 +56,19 @@ def _raw16(x: float, scale: float) -> int:
 class CycleStats:
     cycles: int = 0
     sent: int = 0
+    #: wall clock: cycles run as their period's telemetry was read, and cycles run at a
+    #: deadline because no telemetry came in its period (on the last sample)
+    arrival_cycles: int = 0
+    deadline_cycles: int = 0
     #: host compute per cycle (estimation is per telemetry and counted separately), us
     compute_us: list[float] = field(default_factory=list)
     estimate_us: list[float] = field(default_factory=list)
     #: the board's own measurement of telemetry-out to command-in, per telemetry frame, us
     round_trip_us: list[int] = field(default_factory=list)
+    #: rising edges of a tendon's slack flag; from the board's start (its tendons start
+    #: slack, and their flags flicker while INIT takes them up) and after initialization
     slack_events: int = 0
+    slack_events_after_init: int = 0
     watchdog_holds: int = 0
 
     def keep_last(self, n: int = 100_000) -> None:
@@ -71,7 +84,9 @@ class CycleStats:
             return float(ys[min(len(ys) - 1, int(q * len(ys)))])
 
         return {
-            "cycles": self.cycles, "sent": self.sent, "slack_events": self.slack_events,
+            "cycles": self.cycles, "sent": self.sent, "arrival_cycles": self.arrival_cycles,
+            "deadline_cycles": self.deadline_cycles, "slack_events": self.slack_events,
+            "slack_events_after_init": self.slack_events_after_init,
             "watchdog_holds": self.watchdog_holds,
             "compute_us": {"p50": pct(self.compute_us, 0.5), "p99": pct(self.compute_us, 0.99)},
             "estimate_us": {"p50": pct(self.estimate_us, 0.5),
@@ -102,6 +117,7 @@ class Daemon:
         self.session.on_telemetry = self._on_telemetry
         self.session.on_message = self._on_message
         self.session.on_state = self._on_session_state
+        self.session.on_telemetry_read = self._on_telemetry_read
         self.estimator = ConfigEstimator(cfg.filter.k_p, cfg.filter.k_i)
         self.state = ArmState()
         self.controller_name = controller or cfg.loop.controller
@@ -117,6 +133,11 @@ class Daemon:
         self._board_time_s = 0.0
         self._timer: PeriodicTimer | None = None
         self._telemetry_driven = False
+        #: a cycle has run since the last deadline (the wall-clock loop runs one a period)
+        self._cycled_this_period = False
+        #: the next telemetry is the first after a reconnect (is it the same boot?)
+        self._check_after_reconnect = False
+        self._resets_seen = 0
         self._tasks: list[asyncio.Task[Any]] = []
         self._last_slack = 0
         #: the SET_MODE that takes the board out of a watchdog HOLD (one at a time)
@@ -161,7 +182,7 @@ class Daemon:
             # start-up objects (frozen) and from running every few hundred allocations
             gc.freeze()
             gc.set_threshold(50_000, 20, 100)
-            self._timer = PeriodicTimer(1.0 / self.rate_hz, self.cycle)
+            self._timer = PeriodicTimer(1.0 / self.rate_hz, self._on_deadline)
             self._timer.start()
         self._tasks.append(asyncio.create_task(self.session.maintain(), name="session"))
         self.emit("started", {"clock": "telemetry" if self._telemetry_driven else "wall",
@@ -188,13 +209,12 @@ class Daemon:
     # estimation (per telemetry frame)
     # ------------------------------------------------------------------------------------------
 
-    #: the wall-clock cycle runs this long after (95 % of) the telemetry frames arrive
-    PHASE_MARGIN_S = 100e-6
-
     def _lock_phase(self, rx_time: float) -> None:
-        """Phase-locks the wall-clock loop to the board's telemetry: the deadlines fall just
-        after the frames arrive, so a setpoint answers the newest sample (a loop whose phase
-        is left to chance answers up to a whole period late)."""
+        """Phase-locks the wall-clock deadlines to the board's telemetry: each deadline falls
+        midway between two arrivals (the median arrival phase plus half a period), so the
+        period's telemetry is read before its deadline and the timer's wake-up does not
+        compete with it. Telemetry that is not periodic at the loop rate (another rate, or
+        too jittery to tell) leaves the phase alone."""
         timer = self._timer
         if timer is None:
             return
@@ -202,23 +222,40 @@ class Daemon:
         phases.append(timer.phase_of(rx_time))
         if len(phases) >= max(20, round(self.rate_hz)):  # about once a second
             period = timer.period_s
-            # the 95th percentile of the arrival phase (unwrapped around the median), so the
-            # deadline falls after nearly every frame, not after half of them
             ref = phases[0]
             rel = sorted((p - ref + period / 2) % period - period / 2 for p in phases)
             median = ref + rel[len(rel) // 2]
             rel = sorted((p - median + period / 2) % period - period / 2 for p in phases)
-            late = median + rel[min(len(rel) - 1, int(0.95 * len(rel)))]
-            error = (late + self.PHASE_MARGIN_S + period / 2) % period - period / 2
-            if abs(error) > 50e-6:
-                timer.shift_phase(error)
+            spread = rel[(3 * len(rel)) // 4] - rel[len(rel) // 4]
             phases.clear()
+            if spread > period / 4:
+                return
+            error = (median + period / 2 + period / 2) % period - period / 2
+            if abs(error) > period / 10:
+                timer.shift_phase(error)
+
+    def _on_telemetry_read(self) -> None:
+        """Wall clock: the first telemetry read in a period runs that period's cycle."""
+        if self._timer is not None and not self._cycled_this_period:
+            self._cycled_this_period = True
+            self.stats.arrival_cycles += 1
+            self.cycle()
+
+    def _on_deadline(self) -> None:
+        """Wall clock: a period ended; if no telemetry ran its cycle, run it now on the last
+        sample (a lost or late frame must not starve the board's watchdog)."""
+        if not self._cycled_this_period:
+            self.stats.deadline_cycles += 1
+            self.cycle()
+        self._cycled_this_period = False
 
     def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
         t0 = time.perf_counter()
         self._lock_phase(rx_time)
         last = self._last_board_us
         self._last_board_us = t.board_time_us
+        if self._check_after_reconnect:
+            self._check_reconnected_board(t, last)
         if last is None:
             # state.time_s is the board's clock (unwrapped), so it lines up with the board's
             # own records (e.g. an emulated board's ground truth)
@@ -254,6 +291,8 @@ class Daemon:
         slack = t.status_flags & 0b1111
         if slack & ~self._last_slack:
             self.stats.slack_events += 1
+            if self.initialized:
+                self.stats.slack_events_after_init += 1
         self._last_slack = slack
         self.stats.estimate_us.append((time.perf_counter() - t0) * 1e6)
         self.stats.keep_last()
@@ -281,9 +320,34 @@ class Daemon:
             self.cycle()  # a lockstep board waits for an answer to its last telemetry
         again = self.session.stats.handshakes > 1
         if what == "ready" and again and self.run_mode in ("run", "init"):
-            # a reset or a reconnect: the board is IDLE with defaults; start over from INIT
-            self.initialized = False
-            self._spawn(self.set_run_mode("init"))
+            resets = self.session.stats.resets_detected
+            if resets == self._resets_seen and self.initialized:
+                # the port came back (a shaken cable, a USB re-enumeration): if the board
+                # did not restart meanwhile it still has its parameters and holds the arm
+                # (its watchdog); the first telemetry tells, and then the HOLD resumes
+                # where the loop was, without a new initialization
+                self._check_after_reconnect = True
+            else:
+                self._start_over("board_reset")
+        if what == "ready":
+            self._resets_seen = self.session.stats.resets_detected
+
+    def _start_over(self, why: str) -> None:
+        """A reset board is IDLE with its defaults: start over from INIT."""
+        self.emit("reinitializing", {"why": why})
+        self.initialized = False
+        self._spawn(self.set_run_mode("init"))
+
+    def _check_reconnected_board(self, t: m.Telemetry, last_board_us: int | None) -> None:
+        """The first telemetry after a reconnect: the same boot (its clock went on, and it
+        holds or still runs the controller's mode) resumes; anything else starts over."""
+        self._check_after_reconnect = False
+        went_on = last_board_us is not None and \
+            0 < ((t.board_time_us - last_board_us) & U32) < 0x8000_0000
+        if went_on and t.mode in (m.Mode.HOLD, self.controller.board_mode):
+            self.emit("resuming_after_reconnect", {"mode": enum_name(m.Mode, t.mode)})
+        else:
+            self._start_over("board_restarted_while_away")
 
     def _spawn(self, coro: Awaitable[Any]) -> None:
         task = asyncio.ensure_future(coro)

@@ -67,6 +67,9 @@ class SessionStats:
     handshakes: int = 0
     fault_events: int = 0
     port_losses: int = 0
+    #: bytes of frames to the board dropped whole because the OS buffer stayed full, summed
+    #: over the transports of earlier connections (the open one counts its own)
+    tx_dropped_bytes: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -97,6 +100,9 @@ class BoardSession:
         self.on_telemetry: Callable[[int, m.Telemetry, float], None] | None = None
         self.on_message: Callable[[Message], None] | None = None
         self.on_state: Callable[[str], None] | None = None
+        #: called once after a read whose bytes held telemetry, when every frame of it has
+        #: been handed on (so a reaction answers the newest sample, not the first of a burst)
+        self.on_telemetry_read: Callable[[], None] | None = None
         self._transport: SerialTransport | None = None
         self._pending: dict[tuple[int, int], asyncio.Future[Message]] = {}
         self._info_waiter: asyncio.Future[m.BoardInfo] | None = None
@@ -110,10 +116,12 @@ class BoardSession:
 
     def _on_bytes(self, data: bytes) -> None:
         now = time.monotonic()
+        telemetry = False
         for seq, msg in self.decoder.feed(data):
             if isinstance(msg, m.Telemetry):
                 self._check_reset_by_time(msg.board_time_us)
                 self.last_telemetry_seq = seq
+                telemetry = True
                 if self.on_telemetry is not None:
                     self.on_telemetry(seq, msg, now)
                 continue
@@ -136,6 +144,8 @@ class BoardSession:
                 self.stats.fault_events += 1
             if self.on_message is not None:
                 self.on_message(msg)
+        if telemetry and self.on_telemetry_read is not None:
+            self.on_telemetry_read()
 
     def _check_reset_by_time(self, board_time_us: int) -> None:
         last = self._last_board_time
@@ -204,9 +214,16 @@ class BoardSession:
     def _open(self) -> None:
         self._lost.clear()
         self.decoder.reset()
+        self._retire_transport()
         transport = SerialTransport(self.url, self.baud, self._on_bytes, self._on_lost)
         transport.open()
         self._transport = transport
+
+    def _retire_transport(self) -> None:
+        old, self._transport = self._transport, None
+        if old is not None:
+            old.close()
+            self.stats.tx_dropped_bytes += old.tx_dropped_bytes
 
     async def handshake(self) -> m.BoardInfo:
         """HELLO until the board answers; checks versions; applies the wanted parameters."""
@@ -321,13 +338,13 @@ class BoardSession:
         s = self.stats
         out.update(nacks=s.nacks, resets_detected=s.resets_detected, reconnects=s.reconnects,
                    handshakes=s.handshakes, fault_events=s.fault_events,
-                   port_losses=s.port_losses)
+                   port_losses=s.port_losses,
+                   tx_dropped_bytes=s.tx_dropped_bytes + (
+                       self._transport.tx_dropped_bytes if self._transport is not None else 0))
         return out
 
     def close(self) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        self._retire_transport()
         self.ready = False
 
     async def aclose(self) -> None:

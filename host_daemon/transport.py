@@ -11,11 +11,23 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import threading
 from collections.abc import Callable
 from typing import Any
 
 import serial
+import serial.serialposix
+import serial.urlhandler.protocol_socket
+
+#: port classes whose descriptor is non-blocking and carries the bytes themselves, so the
+#: event loop reads it with one `os.read` (pyserial's own read costs an ioctl and a select
+#: more per call); any other port with a descriptor is read through pyserial
+_DIRECT_FD_CLASSES = (serial.serialposix.Serial, serial.urlhandler.protocol_socket.Serial)
+_READ_CHUNK = 4096
+#: bytes a direct descriptor keeps for later when the OS buffer is full (a few frames); a
+#: frame that does not fit is dropped whole and counted, never cut
+_TX_BACKLOG_MAX = 1024
 
 
 class TransportError(ConnectionError):
@@ -63,8 +75,12 @@ class SerialTransport:
         self._fd: int | None = None
         self._thread: threading.Thread | None = None
         self._closing = False
+        self._direct = False
+        self._backlog = bytearray()
         self.bytes_in = 0
         self.bytes_out = 0
+        #: bytes not sent because the OS buffer stayed full (whole frames)
+        self.tx_dropped_bytes = 0
 
     @property
     def is_open(self) -> bool:
@@ -81,7 +97,10 @@ class SerialTransport:
             fd = None
         if fd is not None and fd >= 0:
             self._fd = fd
-            self._loop.add_reader(fd, self._on_readable)
+            direct = type(self._port) in _DIRECT_FD_CLASSES  # exactly these, no subclass
+            self._direct = direct
+            self._backlog.clear()
+            self._loop.add_reader(fd, self._on_readable_fd if direct else self._on_readable)
         else:
             self._thread = threading.Thread(target=self._reader_thread, daemon=True,
                                             name=f"serial-reader {self.url}")
@@ -99,6 +118,24 @@ class SerialTransport:
         if data:
             self.bytes_in += len(data)
             self._on_bytes(data)
+
+    def _on_readable_fd(self) -> None:
+        fd = self._fd
+        if fd is None:
+            return
+        try:
+            data = os.read(fd, _READ_CHUNK)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as e:  # EIO: the other end of a pty closed; the device went away
+            self._lost(e)
+            return
+        if not data:  # readable but empty: the device disconnected or the peer closed
+            self._lost(ConnectionError(f"{self.url}: the port closed (no data on a readable "
+                                       "descriptor)"))
+            return
+        self.bytes_in += len(data)
+        self._on_bytes(data)
 
     def _reader_thread(self) -> None:
         port = self._port
@@ -120,9 +157,14 @@ class SerialTransport:
         self._on_bytes(data)
 
     def write(self, data: bytes) -> None:
-        """Queues bytes on the port; a failure closes the transport and reports it lost."""
+        """Queues bytes on the port; a failure closes the transport and reports it lost.
+        Never blocks: what the OS cannot take now waits in a small backlog (sent when the
+        descriptor is writable), and a frame that does not fit there is dropped whole."""
         port = self._port
         if port is None:
+            return
+        if self._direct:
+            self._write_fd(data)
             return
         try:
             n = port.write(data)
@@ -132,6 +174,43 @@ class SerialTransport:
             self._lost(e)
             return
         self.bytes_out += n or 0
+
+    def _write_fd(self, data: bytes) -> None:
+        fd = self._fd
+        assert fd is not None and self._loop is not None
+        if self._backlog:  # keep the order: behind what waits already, or not at all
+            if len(self._backlog) + len(data) > _TX_BACKLOG_MAX:
+                self.tx_dropped_bytes += len(data)
+            else:
+                self._backlog += data
+            return
+        try:
+            n = os.write(fd, data)
+        except (BlockingIOError, InterruptedError):
+            n = 0
+        except OSError as e:
+            self._lost(e)
+            return
+        self.bytes_out += n
+        if n < len(data):
+            self._backlog += data[n:]
+            self._loop.add_writer(fd, self._flush_backlog)
+
+    def _flush_backlog(self) -> None:
+        fd = self._fd
+        if fd is None or self._loop is None:
+            return
+        try:
+            n = os.write(fd, self._backlog)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as e:
+            self._lost(e)
+            return
+        self.bytes_out += n
+        del self._backlog[:n]
+        if not self._backlog:
+            self._loop.remove_writer(fd)
 
     def _lost(self, exc: Exception | None) -> None:
         if self._port is None:
@@ -144,7 +223,10 @@ class SerialTransport:
         if self._fd is not None and self._loop is not None:
             with contextlib.suppress(Exception):
                 self._loop.remove_reader(self._fd)
+            with contextlib.suppress(Exception):
+                self._loop.remove_writer(self._fd)
         self._fd = None
+        self._backlog.clear()
         port, self._port = self._port, None
         if port is not None:
             with contextlib.suppress(Exception):

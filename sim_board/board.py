@@ -292,26 +292,36 @@ class EmulatedBoard:
 
     def step(self, n: int = 1) -> None:
         """n firmware ticks, each followed by one plant step of the tick period."""
-        plant = self.plant
-        hal = self.hal
-        dt = self.dt_s
         for _ in range(n):
-            if self._rx_delayed:
-                now = self.time_s
-                while self._rx_delayed and self._rx_delayed[0][0] <= now:
-                    hal.rx += self._rx_delayed.popleft()[1]
-            self.firmware.tick()
-            if hal.reset_requested:
-                self.reset(m.ResetCause.COMMAND)
-            v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
-            base = None
-            if self.base_motion is not None and self.ticks % self._base_every == 0:
-                base = self.base_motion.state(self.time_s)
-            if self.disturbance is not None:
-                self._apply_disturbance()
-            plant.step(dt, [x * 1e-3 for x in v], base)
-            self.time_us += self.period_us
-            self.ticks += 1
+            self.tick_firmware()
+            self.advance_plant()
+
+    def tick_firmware(self) -> None:
+        """The firmware's half of a tick (its frames are queued for the UART when it returns,
+        so a real-time runner can start sending them before the plant's half, as a UART's DMA
+        starts sending while the MCU goes on)."""
+        hal = self.hal
+        if self._rx_delayed:
+            now = self.time_s
+            while self._rx_delayed and self._rx_delayed[0][0] <= now:
+                hal.rx += self._rx_delayed.popleft()[1]
+        self.firmware.tick()
+        if hal.reset_requested:
+            self.reset(m.ResetCause.COMMAND)
+
+    def advance_plant(self) -> None:
+        """The world's half of a tick: the plant moves one tick period under the motors'
+        commands; the board clock advances."""
+        hal = self.hal
+        v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
+        base = None
+        if self.base_motion is not None and self.ticks % self._base_every == 0:
+            base = self.base_motion.state(self.time_s)
+        if self.disturbance is not None:
+            self._apply_disturbance()
+        self.plant.step(self.dt_s, [x * 1e-3 for x in v], base)
+        self.time_us += self.period_us
+        self.ticks += 1
 
     def skip(self, n_ticks: int) -> None:
         """Time passes for n ticks without the firmware running (a late timer interrupt in real

@@ -182,14 +182,17 @@ class BoardRunner:
                 self.missed_deadlines += late
                 board.skip(late)
                 deadline += late * period
-            board.step(1)
-            self._after_tick()
-            deadline += period
+            board.tick_firmware()
+            # the UART starts sending what the tick queued (its telemetry) before the plant's
+            # half of the tick, so the frame leaves when it is stamped, not a plant step later
             budget = min(max_budget, budget + (now - last_tx) * self.bytes_per_s)
             last_tx = now
             out = board.take_tx(int(budget))
             if out and not self.unplugged:
                 budget -= port.write(out)
+            board.advance_plant()
+            self._after_tick()
+            deadline += period
 
     def _run_unpaced(self, duration_s: float | None) -> None:
         board, port = self.board, self.port

@@ -151,7 +151,8 @@ def _max_error_after(res: RunResult, t0: float) -> float:
 async def test_unplugged_cable_holds_reconnects_and_resumes(tmp_path: Path) -> None:
     """Real time, unplug 2 s: HOLD within 100 ms + 10 ms of board time, the host's reads fail
     (port lost), the daemon has a session again within 1 s (wall) of the port returning,
-    re-initializes, and the board is back in TORQUE tracking within 2 deg within 6 s."""
+    sees the same boot holding the arm and resumes it where it was (no new initialization),
+    and the board is back in TORQUE tracking within 2 deg within 1.5 s."""
     res = await run_case(case("unplug", "2 s", end_s=FAULT_AT_S + 8.0), tmp_path)
     assert_clean(res)
     assert "port_lost" in res.warnings
@@ -164,7 +165,10 @@ async def test_unplugged_cable_holds_reconnects_and_resumes(tmp_path: Path) -> N
     assert during and all(mode == m.Mode.HOLD for mode in during)
     assert res.reconnect_wall_s is not None and res.reconnect_wall_s <= RECONNECT_BOUND_S
     assert res.host["reconnects"] == 1 and res.host["port_losses"] >= 1
-    assert res.recovery_s is not None and res.recovery_s <= 6.0, res.row()
+    assert res.recovery_s is not None and res.recovery_s <= 1.5, res.row()
+    assert len(res.events_named("resuming_after_reconnect")) == 1
+    assert len(res.events_named("initialized")) == 1  # resumed, not initialized again
+    assert not res.events_named("reinitializing")
     assert res.mode_at_end() == m.Mode.TORQUE
     assert res.slack_after_init == 0
     assert res.board["unplugs"] == 1 and res.board["link_stats"]["tx_dropped"] > 0

@@ -86,6 +86,33 @@ async def test_reconnects_when_the_port_disappears_and_comes_back(
         await daemon.stop()
 
 
+async def test_an_initialized_arm_behind_a_new_board_is_initialized_again(
+        tmp_path: Path, board_factory: list[BoardProcess], log: Any) -> None:
+    """The port comes back with another boot behind it (its clock restarted, IDLE): the first
+    telemetry tells, and the daemon starts over from INIT rather than resuming."""
+    link = str(tmp_path / "board-port")
+    first = start_board(tmp_path, "--link", link)
+    board_factory.append(first)
+    daemon = Daemon(link, load_config(), logger=log)
+    events: list[str] = []
+    daemon.event_listeners.append(lambda name, payload: events.append(name))
+    await daemon.start()
+    try:
+        await daemon.set_run_mode("init")
+        assert await daemon.wait_for(lambda: daemon.initialized, 20)
+        await asyncio.sleep(1.0)  # the new board's clock starts below this one's
+        first.stop()
+        assert await daemon.wait_for(lambda: not daemon.session.ready, 5)
+        second = start_board(tmp_path, "--link", link, name="truth2.jsonl")
+        board_factory.append(second)
+        assert await daemon.wait_for(lambda: "reinitializing" in events, 5)
+        assert "resuming_after_reconnect" not in events
+        assert await daemon.wait_for(lambda: daemon.initialized, 20)
+        assert daemon.state.mode == m.Mode.TORQUE
+    finally:
+        await daemon.stop()
+
+
 def fake_board(fd: int, schema_hash: int, stop: threading.Event) -> None:
     """A board built from another catalogue: answers HELLO with NACK + its BOARD_INFO."""
     enc, dec = FrameEncoder(), StreamDecoder()
