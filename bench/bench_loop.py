@@ -181,7 +181,9 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
             "slack_events": stats["slack_events_after_init"],
             "watchdog_holds": stats["watchdog_holds"],
             "compute_p50_us": stats["compute_us"]["p50"],
-            "estimate_p50_us": stats["estimate_us"]["p50"], "link": stats["link"]}
+            "estimate_p50_us": stats["estimate_us"]["p50"],
+            "answer_p50_us": stats["answer_us"]["p50"], "answer_p99_us": stats["answer_us"]["p99"],
+            "link": stats["link"]}
 
 
 def line_capacity(baud: int, duration: float) -> dict[str, Any]:
@@ -272,6 +274,8 @@ def main() -> None:
                   f"{loop['rtt_p50_us']:.0f}/{loop['rtt_p99_us']:.0f}/{loop['rtt_p999_us']:.0f}"
                   f" us, CPU board {loop['cpu_board_pct']:.0f} % daemon "
                   f"{loop['cpu_daemon_pct']:.0f} %, slack events after init {loop['slack_events']}")
+            print(f"         of the round trip, the daemon's read-to-answer p50/p99 "
+                  f"{loop['answer_p50_us'] or 0:.0f}/{loop['answer_p99_us'] or 0:.0f} us")
             print(f"         bare timerfd loop: missed {bare['missed']}/{bare['deadlines']} "
                   f"({bare['missed_pct']:.2f} %), wake-up p50/p99 {bare['wake_p50_us']:.0f}/"
                   f"{bare['wake_p99_us']:.0f} us")

@@ -567,7 +567,9 @@ class Firmware:
             self.missed_ticks & 0xFFFF))
         self._max_tick_us = 0
         seq = self._send(msg)
-        self._telemetry_sent_us[seq] = now
+        # the round trip starts when the frame goes to the UART (its board_time_us is the
+        # sample's time, the tick's start)
+        self._telemetry_sent_us[seq] = self.hal.now_us()
         self._telemetry_pending[seq] = True
         self.last_telemetry_seq = seq
         self.reply_pending = True

@@ -65,6 +65,9 @@ class CycleStats:
     estimate_us: list[float] = field(default_factory=list)
     #: the board's own measurement of telemetry-out to command-in, per telemetry frame, us
     round_trip_us: list[int] = field(default_factory=list)
+    #: wall clock: from the read that brought a period's telemetry to the write of its answer
+    #: (the host's share of the round trip), us
+    answer_us: list[float] = field(default_factory=list)
     #: rising edges of a tendon's slack flag; from the board's start (its tendons start
     #: slack, and their flags flicker while INIT takes them up) and after initialization
     slack_events: int = 0
@@ -72,7 +75,8 @@ class CycleStats:
     watchdog_holds: int = 0
 
     def keep_last(self, n: int = 100_000) -> None:
-        for samples in (self.compute_us, self.estimate_us, self.round_trip_us):
+        for samples in (self.compute_us, self.estimate_us, self.round_trip_us,
+                        self.answer_us):
             if len(samples) > 2 * n:
                 del samples[:-n]
 
@@ -91,6 +95,7 @@ class CycleStats:
             "compute_us": {"p50": pct(self.compute_us, 0.5), "p99": pct(self.compute_us, 0.99)},
             "estimate_us": {"p50": pct(self.estimate_us, 0.5),
                             "p99": pct(self.estimate_us, 0.99)},
+            "answer_us": {"p50": pct(self.answer_us, 0.5), "p99": pct(self.answer_us, 0.99)},
             "round_trip_us": {"n": len(self.round_trip_us),
                               "p50": pct(self.round_trip_us, 0.5),
                               "p99": pct(self.round_trip_us, 0.99),
@@ -138,6 +143,7 @@ class Daemon:
         #: the next telemetry is the first after a reconnect (is it the same boot?)
         self._check_after_reconnect = False
         self._resets_seen = 0
+        self._rx_time = 0.0
         self._tasks: list[asyncio.Task[Any]] = []
         self._last_slack = 0
         #: the SET_MODE that takes the board out of a watchdog HOLD (one at a time)
@@ -240,6 +246,7 @@ class Daemon:
             self._cycled_this_period = True
             self.stats.arrival_cycles += 1
             self.cycle()
+            self.stats.answer_us.append((time.monotonic() - self._rx_time) * 1e6)
 
     def _on_deadline(self) -> None:
         """Wall clock: a period ended; if no telemetry ran its cycle, run it now on the last
@@ -251,6 +258,7 @@ class Daemon:
 
     def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
         t0 = time.perf_counter()
+        self._rx_time = rx_time
         self._lock_phase(rx_time)
         last = self._last_board_us
         self._last_board_us = t.board_time_us
