@@ -634,7 +634,7 @@ async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: s
 # ---------------------------------------------------------------------------------------------
 
 
-def _row(fault: str, level: str, *, lost: bool, outcome: str, notes: str,
+def _row(fault: str, level: str, *, lost: str, outcome: str, notes: str,
          recovery_s: float | None = None, rms: float | None = None,
          mx: float | None = None) -> Row:
     return {"fault": fault, "level": level, "lost": lost, "tracking_rms_deg": rms,
@@ -648,7 +648,8 @@ def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | Non
     if board is not None:
         ok = bool(board.get("ok"))
         rows.append(_row(
-            "fuzz at the board", f"{board.get('frames', 0):,} frames", lost=not ok,
+            "fuzz at the board", f"{board.get('frames', 0):,} frames",
+            lost=f"{board.get('accepted_not_intact')} damaged frames accepted (the CRC's share)",
             outcome="pass" if ok else "fail",
             notes=(f"{board.get('frames_per_s', 0):,} frames/s; exceptions "
                    f"{board.get('exceptions')}; PING answered after: {board.get('final_pong')}; "
@@ -662,7 +663,8 @@ def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | Non
     if daemon is not None:
         ok = bool(daemon.get("ok"))
         rows.append(_row(
-            "fuzz at the daemon", f"{daemon.get('frames', 0):,} frames", lost=not ok,
+            "fuzz at the daemon", f"{daemon.get('frames', 0):,} frames",
+            lost=f"{daemon.get('accepted_not_intact')} damaged frames accepted (the CRC's share)",
             outcome="pass" if ok else "fail",
             notes=(f"{daemon.get('frames_per_s', 0):,} frames/s; exceptions "
                    f"{daemon.get('exceptions')}; non-finite estimates "
@@ -673,7 +675,7 @@ def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | Non
                    + (f"; first exception: {daemon['first_exception']}"
                       if daemon.get("first_exception") else ""))))
     if broker is None:
-        rows.append(_row("MQTT broker killed and restarted", "-", lost=False,
+        rows.append(_row("MQTT broker killed and restarted", "-", lost="-",
                          outcome="skipped", notes="mosquitto not available"))
     else:
         margin = 2 * broker.get("down_s", 0) + 5
@@ -682,7 +684,9 @@ def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | Non
               and broker.get("dropped_during_outage", 0) > 0)
         rows.append(_row(
             "MQTT broker killed and restarted", f"{broker.get('down_s')} s down",
-            lost=not broker.get("daemon_alive", False), outcome="pass" if ok else "fail",
+            lost=(f"{broker.get('dropped_during_outage')} telemetry messages dropped (counted) "
+                  "while the broker was down"),
+            outcome="pass" if ok else "fail",
             recovery_s=broker.get("recovery_s"), rms=broker.get("tracking_rms_down_deg"),
             mx=broker.get("tracking_max_down_deg"),
             notes=(f"missed cycles up {broker.get('missed_up')} / down "
@@ -692,14 +696,15 @@ def rows_from_results(board: dict[str, Any] | None, daemon: dict[str, Any] | Non
                    f"{broker.get('reconnects')}; watchdog holds {broker.get('watchdog_holds')}; "
                    "recovery = restart to first state at a subscriber")))
     if hostile is None:
-        rows.append(_row("hostile MQTT commands", "-", lost=False, outcome="skipped",
+        rows.append(_row("hostile MQTT commands", "-", lost="-", outcome="skipped",
                          notes="mosquitto not available"))
     else:
         ok = (bool(hostile.get("anonymous_refused")) and bool(hostile.get("bad_password_refused"))
               and hostile.get("hostile_refused") == hostile.get("hostile_sent")
               and hostile.get("valid_accepted") == 1 and bool(hostile.get("target_unchanged")))
         rows.append(_row(
-            "hostile MQTT commands", f"{hostile.get('hostile_sent')} commands", lost=not ok,
+            "hostile MQTT commands", f"{hostile.get('hostile_sent')} commands",
+            lost=f"{hostile.get('hostile_refused')}/{hostile.get('hostile_sent')} refused",
             outcome="pass" if ok else "fail",
             notes=(f"anonymous refused {hostile.get('anonymous_refused')}, wrong password "
                    f"refused {hostile.get('bad_password_refused')}; malformed/oversized/"

@@ -17,15 +17,14 @@ import time
 
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 from sim_board.board import EmulatedBoard
 
 SIM_SECONDS = 5.0
 
 
 def session(board: EmulatedBoard, enc: FrameEncoder) -> None:
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.step(3)
     board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.TORQUE)))
     board.step(1)

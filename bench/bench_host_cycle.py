@@ -20,6 +20,7 @@ from host_daemon.daemon import Daemon
 from host_daemon.trajectory import Hold
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 from sim_board.board import EmulatedBoard
 
 N_FRAMES = 4000
@@ -34,9 +35,7 @@ def recorded_frames() -> list[bytes]:
     """Telemetry frames at 1 kHz of a board holding a bend (one frame per chunk)."""
     board = EmulatedBoard(seed=1)
     enc = FrameEncoder()
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.step(3)
     board.feed_rx(enc.encode(m.SetParameters(
         inner_gain=24576, torque_ceiling=3500, pretension_floor=200, velocity_limit=8000,

@@ -374,8 +374,8 @@ class Daemon:
         on its way still shows HOLD)."""
         if self._resuming is not None and not self._resuming.done():
             return
-        if self.state.time_s - self._resume_sent_s < 0.05:
-            return
+        if 0.0 <= self.state.time_s - self._resume_sent_s < 0.05:
+            return  # (a board clock that went back, a reset, does not wait)
         self._resume_sent_s = self.state.time_s
         task = asyncio.ensure_future(self._resume_after_hold())
         self._resuming = task

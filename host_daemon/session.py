@@ -18,6 +18,7 @@ from host_daemon.transport import SerialTransport, TransportError
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 
 U32 = 0xFFFF_FFFF
 
@@ -228,8 +229,7 @@ class BoardSession:
     async def handshake(self) -> m.BoardInfo:
         """HELLO until the board answers; checks versions; applies the wanted parameters."""
         loop = asyncio.get_running_loop()
-        hello = m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                        protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH)
+        hello = own_hello()
         for attempt in range(self.handshake_attempts):
             self._info_waiter = loop.create_future()
             ack_fut: asyncio.Future[Message] = loop.create_future()

@@ -14,13 +14,13 @@ import random
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 
 
 def exchange() -> list[Message]:
     """A plausible start of a session, board and host frames interleaved as on a cable."""
     msgs: list[Message] = [
-        m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR, protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                schema_hash=m.SCHEMA_HASH),
+        own_hello(),
         m.BoardInfo(protocol_major=m.PROTOCOL_VERSION_MAJOR,
                     protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH,
                     firmware_version=0x000100, board_id=0xAEC0, capabilities=0b1111,

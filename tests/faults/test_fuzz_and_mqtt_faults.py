@@ -33,6 +33,7 @@ from host_daemon.session import BoardSession, VersionMismatchError, enum_name
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, encode_frame
+from protocol.handshake import own_hello
 from sim_board.fuzz import run_board_fuzz
 from tests.firmware.fakehal import FakeHal
 from tests.host_mqtt import conftest as mqtt_conftest
@@ -80,8 +81,7 @@ def test_board_survives_fuzzed_frames() -> None:
 
 
 def _hello() -> m.Hello:
-    return m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                   protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH)
+    return own_hello()
 
 
 def _session() -> tuple[Firmware, FakeHal]:

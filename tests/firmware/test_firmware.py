@@ -12,6 +12,7 @@ from firmware_py.fixedpoint import mul_shift_round_sat16
 from firmware_py.modes import ALLOWED_TRANSITIONS
 from protocol import messages as m
 from protocol.base import Message
+from protocol.handshake import own_hello
 from tests.firmware.fakehal import FakeHal
 
 M = m.Mode
@@ -36,8 +37,7 @@ def booted() -> tuple[Firmware, FakeHal]:
 
 def session() -> tuple[Firmware, FakeHal]:
     fw, hal = booted()
-    hal.send(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                     protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH))
+    hal.send(own_hello())
     run(fw, hal, 1)
     return fw, hal
 
@@ -358,8 +358,7 @@ def test_tx_overflow_is_reported() -> None:
 def test_a_hello_during_boot_is_not_followed_by_a_second_board_info() -> None:
     hal = FakeHal()
     fw = Firmware(hal)
-    hal.send(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                     protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH))
+    hal.send(own_hello())
     msgs = run(fw, hal, c.BOOT_TICKS + 3)
     assert len(of(m.BoardInfo, msgs)) == 1 and fw.mode == M.IDLE and fw.session_open
 

@@ -7,6 +7,7 @@ import itertools
 import os
 import socket
 import tty
+from collections.abc import Callable
 
 from host_daemon.transport import SerialTransport
 from protocol import messages as m
@@ -20,6 +21,23 @@ def _pty() -> tuple[int, str]:
     os.close(slave)
     os.set_blocking(master, False)
     return master, path
+
+
+def _open(url: str) -> tuple[SerialTransport, list[bytes], list[Exception | None]]:
+    """An open transport and what it hands on: the bytes read, the losses reported."""
+    got: list[bytes] = []
+    lost: list[Exception | None] = []
+    transport = SerialTransport(url, 921600, got.append, lost.append)
+    transport.open()
+    return transport, got, lost
+
+
+async def _until(done: Callable[[], object]) -> None:
+    """Lets the event loop run until done() (at most 0.5 s)."""
+    for _ in range(100):
+        if done():
+            return
+        await asyncio.sleep(0.005)
 
 
 def _drain(fd: int) -> bytes:
@@ -37,10 +55,7 @@ def _drain(fd: int) -> bytes:
 
 async def test_a_full_buffer_drops_whole_frames_and_never_blocks() -> None:
     master, path = _pty()
-    got: list[bytes] = []
-    lost: list[Exception | None] = []
-    transport = SerialTransport(path, 921600, got.append, lost.append)
-    transport.open()
+    transport, _got, lost = _open(path)
     try:
         assert transport._direct  # a pty is read and written through its descriptor
         frames = [encode_frame(m.TorqueSetpoint(telemetry_seq=k & 0xFF,
@@ -72,22 +87,13 @@ async def test_a_full_buffer_drops_whole_frames_and_never_blocks() -> None:
 
 async def test_the_other_end_closing_reports_the_port_lost() -> None:
     master, path = _pty()
-    got: list[bytes] = []
-    lost: list[Exception | None] = []
-    transport = SerialTransport(path, 921600, got.append, lost.append)
-    transport.open()
+    transport, got, lost = _open(path)
     try:
         os.write(master, b"\xa5hello")
-        for _ in range(100):
-            await asyncio.sleep(0.005)
-            if got:
-                break
+        await _until(lambda: got)
         assert b"".join(got) == b"\xa5hello"
         os.close(master)  # the cable is pulled: the slave reads EIO
-        for _ in range(100):
-            await asyncio.sleep(0.005)
-            if lost:
-                break
+        await _until(lambda: lost)
         assert len(lost) == 1 and not transport.is_open
     finally:
         transport.close()
@@ -96,26 +102,17 @@ async def test_the_other_end_closing_reports_the_port_lost() -> None:
 async def test_a_socket_peer_closing_reports_the_port_lost() -> None:
     server = socket.create_server(("127.0.0.1", 0))
     host, port = server.getsockname()[:2]
-    got: list[bytes] = []
-    lost: list[Exception | None] = []
-    transport = SerialTransport(f"socket://{host}:{port}", 921600, got.append, lost.append)
-    transport.open()
+    transport, got, lost = _open(f"socket://{host}:{port}")
     conn, _ = server.accept()
     try:
         assert transport._direct
         transport.write(b"to the board")
         assert conn.recv(100) == b"to the board"
         conn.sendall(b"from the board")
-        for _ in range(100):
-            await asyncio.sleep(0.005)
-            if got:
-                break
+        await _until(lambda: got)
         assert b"".join(got) == b"from the board"
         conn.close()  # EOF: readable and empty
-        for _ in range(100):
-            await asyncio.sleep(0.005)
-            if lost:
-                break
+        await _until(lambda: lost)
         assert len(lost) == 1 and not transport.is_open
     finally:
         transport.close()

@@ -9,6 +9,7 @@ import serial
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 
 
 class ScriptedHost:
@@ -53,8 +54,7 @@ class ScriptedHost:
         raise TimeoutError(f"no {kind.__name__} within {timeout_s} s")
 
     def handshake(self) -> m.BoardInfo:
-        self.send(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                          protocol_minor=m.PROTOCOL_VERSION_MINOR, schema_hash=m.SCHEMA_HASH))
+        self.send(own_hello())
         info = self.wait_for(m.BoardInfo)
         assert isinstance(info, m.BoardInfo)
         self.wait_for(m.Ack)

@@ -11,15 +11,14 @@ import pytest
 
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 from sim_board.board import EmulatedBoard
 from sim_board.cli import parse_fault
 from tests.sim.scripted_host import ScriptedHost
 
 
 def hello(enc: FrameEncoder) -> bytes:
-    return enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                              protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                              schema_hash=m.SCHEMA_HASH))
+    return enc.encode(own_hello())
 
 
 def torque_session(board: EmulatedBoard, ticks: int, torques: list[int],

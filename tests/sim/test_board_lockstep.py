@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import own_hello
 from sim_board.board import EmulatedBoard
 
 
@@ -12,9 +13,7 @@ def scripted_run(seed: int, ticks: int = 1500) -> tuple[bytes, list[float]]:
     board = EmulatedBoard(seed=seed, lockstep=True)
     enc, dec = FrameEncoder(), StreamDecoder()
     wire = bytearray()
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.TORQUE)))
     for _ in range(ticks):
         board.step()
@@ -38,9 +37,7 @@ def test_lockstep_runs_are_bit_for_bit_repeatable() -> None:
 def test_watchdog_fires_after_its_timeout_in_board_time() -> None:
     board = EmulatedBoard(seed=1)
     enc, dec = FrameEncoder(), StreamDecoder()
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.step(3)
     board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.TORQUE)))
     board.step(1)
@@ -62,9 +59,7 @@ def test_watchdog_fires_after_its_timeout_in_board_time() -> None:
 def test_reset_command_reboots_with_its_cause() -> None:
     board = EmulatedBoard(seed=1)
     enc, dec = FrameEncoder(), StreamDecoder()
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.step(3)
     board.feed_rx(enc.encode(m.Reset(magic=0x52535421)))
     board.step(5)
@@ -78,9 +73,7 @@ def test_reset_command_reboots_with_its_cause() -> None:
 def test_stuck_torque_sensor_sends_the_arm_to_fault() -> None:
     board = EmulatedBoard(seed=1)
     enc = FrameEncoder()
-    board.feed_rx(enc.encode(m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
-                                     protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                                     schema_hash=m.SCHEMA_HASH)))
+    board.feed_rx(enc.encode(own_hello()))
     board.step(3)
     board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.VELOCITY)))
     board.step(1)
