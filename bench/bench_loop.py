@@ -81,7 +81,9 @@ def bare_timer(rate: int, duration: float) -> dict[str, Any]:
     n = timer.stats.cycles + timer.stats.missed
     return {"deadlines": n, "missed": timer.stats.missed,
             "missed_pct": 100 * timer.stats.missed / max(1, n),
-            "wake_p50_us": pct(lat, 0.5) * 1e6, "wake_p99_us": pct(lat, 0.99) * 1e6}
+            "wake_p50_us": pct(lat, 0.5) * 1e6, "wake_p99_us": pct(lat, 0.99) * 1e6,
+            "late_wakeups_s": [[round(t - timer.started_at, 4), k]
+                               for t, k in timer.stats.late_wakeups]}
 
 
 ECHO_PEER = r"""
@@ -152,8 +154,13 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
                                "--rate", str(rate), "--init", "--target-theta-deg", "30",
                                "--duration", str(duration), "--stats-json", str(stats_path),
                                "--log-level", "warning"])
+    # the bare loop beside it, on the same core over the same seconds: a stall of the host
+    # (tens of ms, several times a minute here) then costs both the same cycles
+    beside = subprocess.Popen([sys.executable, __file__, "--bare-only", str(rate),
+                               "--duration", str(duration)], stdout=subprocess.PIPE, text=True)
     pin(board.pid, BOARD_CPU)
     pin(daemon.pid, HOST_CPU)
+    pin(beside.pid, HOST_CPU)
     time.sleep(1.0)
     b0, d0, t0 = cpu_s(board.pid), cpu_s(daemon.pid), time.monotonic()
     b1 = d1 = 0.0
@@ -168,6 +175,7 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
     finally:
         board.terminate()
         board.wait(timeout=10)
+    bare_beside = json.loads(beside.communicate(timeout=duration + 30)[0])
     stats = json.loads(stats_path.read_text())
     wall = max(1e-9, t1 - t0)
     timer = stats["timer"] or {"cycles": 0, "missed": 0}
@@ -183,7 +191,8 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
             "compute_p50_us": stats["compute_us"]["p50"],
             "estimate_p50_us": stats["estimate_us"]["p50"],
             "answer_p50_us": stats["answer_us"]["p50"], "answer_p99_us": stats["answer_us"]["p99"],
-            "link": stats["link"]}
+            "link": stats["link"], "bare_beside": bare_beside,
+            "late_wakeups_s": timer.get("late_wakeups_s", [])}
 
 
 def line_capacity(baud: int, duration: float) -> dict[str, Any]:
@@ -257,7 +266,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
     ap.add_argument("--rates", default=",".join(str(r) for r in RATES))
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("--bare-only", type=int, metavar="RATE", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.bare_only:  # the reference loop beside a closed loop (a child of this script)
+        print(json.dumps(bare_timer(args.bare_only, args.duration)))
+        return
     rates = [int(r) for r in args.rates.split(",")]
     pin(os.getpid(), HOST_CPU)  # the bare loop and the echo client run here
     results: dict[str, Any] = {}
@@ -274,18 +287,33 @@ def main() -> None:
                   f"{loop['rtt_p50_us']:.0f}/{loop['rtt_p99_us']:.0f}/{loop['rtt_p999_us']:.0f}"
                   f" us, CPU board {loop['cpu_board_pct']:.0f} % daemon "
                   f"{loop['cpu_daemon_pct']:.0f} %, slack events after init {loop['slack_events']}")
+            if loop["late_wakeups_s"]:
+                print("         the loop's late wake-ups (s after its start: cycles missed): "
+                      + ", ".join(f"{t:.2f}: {n}" for t, n in loop["late_wakeups_s"][:10]))
             print(f"         of the round trip, the daemon's read-to-answer p50/p99 "
                   f"{loop['answer_p50_us'] or 0:.0f}/{loop['answer_p99_us'] or 0:.0f} us")
-            print(f"         bare timerfd loop: missed {bare['missed']}/{bare['deadlines']} "
-                  f"({bare['missed_pct']:.2f} %), wake-up p50/p99 {bare['wake_p50_us']:.0f}/"
-                  f"{bare['wake_p99_us']:.0f} us")
+            side = loop["bare_beside"]
+            print(f"         bare timerfd loop beside it (same core, same seconds): missed "
+                  f"{side['missed']}/{side['deadlines']} ({side['missed_pct']:.2f} %), wake-up "
+                  f"p50/p99 {side['wake_p50_us']:.0f}/{side['wake_p99_us']:.0f} us")
+            if side["late_wakeups_s"]:
+                print("         its late wake-ups: "
+                      + ", ".join(f"{t:.2f}: {n}" for t, n in side["late_wakeups_s"][:10]))
+            print(f"         bare timerfd loop alone (after it): missed {bare['missed']}/"
+                  f"{bare['deadlines']} ({bare['missed_pct']:.2f} %), wake-up p50/p99 "
+                  f"{bare['wake_p50_us']:.0f}/{bare['wake_p99_us']:.0f} us")
             print(f"         raw pty echo: round trip p50/p99/p99.9 {echo['p50_us']:.0f}/"
                   f"{echo['p99_us']:.0f}/{echo['p999_us']:.0f} us")
-            ratio_missed = loop["missed"] / max(1, bare["missed"])
+            ratio_beside = loop["missed"] / max(1, side["missed"])
+            ratio_alone = loop["missed"] / max(1, bare["missed"])
             ratio_rtt = loop["rtt_p99_us"] / max(1.0, echo["p99_us"])
-            print(f"         ratios: missed {ratio_missed:.2f} x the bare loop's "
-                  f"(target <= 1.5 at 1 kHz), p99 round trip {ratio_rtt:.2f} x the echo's "
-                  f"(target <= 3 at 1 kHz)")
+            results[str(rate)]["ratios"] = {"missed_vs_beside": ratio_beside,
+                                            "missed_vs_alone": ratio_alone,
+                                            "rtt_p99_vs_echo": ratio_rtt}
+            print(f"         ratios: missed {ratio_beside:.2f} x the bare loop's beside it "
+                  f"({ratio_alone:.2f} x alone; target <= 1.5 at 1 kHz; with no miss in a "
+                  f"reference its count is taken as 1), p99 round trip {ratio_rtt:.2f} x the "
+                  f"echo's (target <= 3 at 1 kHz)")
     tele = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
     setp = m.TorqueSetpoint.PAYLOAD_SIZE + m.FRAME_OVERHEAD
     print(f"== bytes per loop cycle: {tele} (telemetry, board to host) + {setp} (setpoint, host "

@@ -111,7 +111,9 @@ async def run(args: argparse.Namespace, log: Any) -> int:
     if args.stats_json:
         stats = daemon.stats.summary()
         timer = daemon._timer
-        stats["timer"] = ({"cycles": timer.stats.cycles, "missed": timer.stats.missed}
+        stats["timer"] = ({"cycles": timer.stats.cycles, "missed": timer.stats.missed,
+                           "late_wakeups_s": [[round(t - timer.started_at, 4), n]
+                                              for t, n in timer.stats.late_wakeups]}
                           if timer is not None else None)
         stats["rate_hz"] = daemon.rate_hz
         stats["link"] = daemon.session.counters()

@@ -189,10 +189,11 @@ class Daemon:
             gc.freeze()
             gc.set_threshold(50_000, 20, 100)
             self._timer = PeriodicTimer(1.0 / self.rate_hz, self._on_deadline)
-            self._timer.start()
         self._tasks.append(asyncio.create_task(self.session.maintain(), name="session"))
         self.emit("started", {"clock": "telemetry" if self._telemetry_driven else "wall",
                               "rate_hz": self.rate_hz, "controller": self.controller_name})
+        if self._timer is not None:
+            self._timer.start()  # last: the start-up's own work does not make its first miss
         return info
 
     async def stop(self) -> None:

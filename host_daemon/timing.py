@@ -16,7 +16,7 @@ import ctypes.util
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 _CLOCK_MONOTONIC = 1
 _TFD_NONBLOCK = 0o4000
@@ -55,6 +55,8 @@ class TimerStats:
     missed: int = 0
     #: wake-up delay after the deadline of the last cycle, seconds
     last_latency_s: float = 0.0
+    #: (monotonic time, deadlines missed) of the first late wake-ups, to tell when they were
+    late_wakeups: list[tuple[float, int]] = field(default_factory=list)
 
 
 class PeriodicTimer:
@@ -72,11 +74,14 @@ class PeriodicTimer:
         self._handle: asyncio.TimerHandle | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._start = 0.0
+        #: monotonic time of start()
+        self.started_at = 0.0
         self._k = 0
 
     def start(self) -> None:
         self._loop = asyncio.get_running_loop()
-        self._start = time.monotonic() + self.period_s
+        self.started_at = time.monotonic()
+        self._start = self.started_at + self.period_s
         self._k = 0
         if self.use_timerfd:
             assert _LIBC is not None
@@ -144,6 +149,8 @@ class PeriodicTimer:
         st = self.stats
         st.cycles += 1
         st.missed += expirations - 1
+        if expirations > 1 and len(st.late_wakeups) < 1000:
+            st.late_wakeups.append((time.monotonic(), expirations - 1))
         st.last_latency_s = time.monotonic() - self._deadline(self._k - 1)
         self.callback()
 
