@@ -260,6 +260,19 @@ def line_capacity(baud: int, duration: float) -> dict[str, Any]:
             "board_missed_ticks": board_stats.get("missed_deadlines")}
 
 
+def print_bare(where: str, bare: dict[str, Any]) -> None:
+    print(f"         bare timerfd loop {where}: missed {bare['missed']}/{bare['deadlines']} "
+          f"({bare['missed_pct']:.2f} %), wake-up p50/p99 {bare['wake_p50_us']:.0f}/"
+          f"{bare['wake_p99_us']:.0f} us")
+
+
+def print_late_wakeups(whose: str, run: dict[str, Any]) -> None:
+    """When the late wake-ups fell (a host stall shows in every loop at once)."""
+    if run["late_wakeups_s"]:
+        print(f"         {whose} late wake-ups (s after its start: cycles missed): "
+              + ", ".join(f"{t:.2f}: {n}" for t, n in run["late_wakeups_s"][:10]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -287,21 +300,13 @@ def main() -> None:
                   f"{loop['rtt_p50_us']:.0f}/{loop['rtt_p99_us']:.0f}/{loop['rtt_p999_us']:.0f}"
                   f" us, CPU board {loop['cpu_board_pct']:.0f} % daemon "
                   f"{loop['cpu_daemon_pct']:.0f} %, slack events after init {loop['slack_events']}")
-            if loop["late_wakeups_s"]:
-                print("         the loop's late wake-ups (s after its start: cycles missed): "
-                      + ", ".join(f"{t:.2f}: {n}" for t, n in loop["late_wakeups_s"][:10]))
+            print_late_wakeups("the loop's", loop)
             print(f"         of the round trip, the daemon's read-to-answer p50/p99 "
                   f"{loop['answer_p50_us'] or 0:.0f}/{loop['answer_p99_us'] or 0:.0f} us")
             side = loop["bare_beside"]
-            print(f"         bare timerfd loop beside it (same core, same seconds): missed "
-                  f"{side['missed']}/{side['deadlines']} ({side['missed_pct']:.2f} %), wake-up "
-                  f"p50/p99 {side['wake_p50_us']:.0f}/{side['wake_p99_us']:.0f} us")
-            if side["late_wakeups_s"]:
-                print("         its late wake-ups: "
-                      + ", ".join(f"{t:.2f}: {n}" for t, n in side["late_wakeups_s"][:10]))
-            print(f"         bare timerfd loop alone (after it): missed {bare['missed']}/"
-                  f"{bare['deadlines']} ({bare['missed_pct']:.2f} %), wake-up p50/p99 "
-                  f"{bare['wake_p50_us']:.0f}/{bare['wake_p99_us']:.0f} us")
+            print_bare("beside it (same core, same seconds)", side)
+            print_late_wakeups("its", side)
+            print_bare("alone (after it)", bare)
             print(f"         raw pty echo: round trip p50/p99/p99.9 {echo['p50_us']:.0f}/"
                   f"{echo['p99_us']:.0f}/{echo['p999_us']:.0f} us")
             ratio_beside = loop["missed"] / max(1, side["missed"])
