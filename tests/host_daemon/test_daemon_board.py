@@ -177,3 +177,30 @@ def test_cli_reports_a_missing_port() -> None:
     proc = subprocess.run([sys.executable, "-m", "host_daemon.cli", "--port", "/dev/nope"],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2 and "no such port" in proc.stderr
+
+
+async def test_wall_clock_cycles_answer_telemetry_and_deadlines_cover_a_silent_link(
+        tmp_path: Path, board_factory: list[BoardProcess], log: Any) -> None:
+    """Real time at 250 Hz: each period's cycle runs as its telemetry is read (one answer
+    per telemetry frame, none twice); while the board's link is stalled (300 ms from board
+    second 2) no telemetry comes, and the deadlines run the cycles instead."""
+    board = start_board(tmp_path, "--fault", "stall_link:s=0.3@2.0")
+    board_factory.append(board)
+    daemon = Daemon(board.url, load_config(), logger=log, rate_hz=250, clock="wall")
+    await daemon.start()
+    try:
+        assert await daemon.wait_for(lambda: daemon.state.time_s > 1.5, 10)
+        before = (daemon.stats.arrival_cycles, daemon.stats.deadline_cycles,
+                  daemon.state.samples)
+        assert before[0] > 0.8 * daemon.stats.cycles
+        assert await daemon.wait_for(lambda: daemon.state.time_s > 3.0, 10)
+        arrival = daemon.stats.arrival_cycles - before[0]
+        deadline = daemon.stats.deadline_cycles - before[1]
+        samples = daemon.state.samples - before[2]
+        assert arrival <= samples  # one answer per telemetry frame at most
+        assert deadline >= 0.3 * 250 * 0.8  # the stall's periods were covered by deadlines
+        assert daemon.stats.cycles == daemon.stats.arrival_cycles + daemon.stats.deadline_cycles
+        assert daemon.stats.answer_us and sorted(daemon.stats.answer_us)[
+            len(daemon.stats.answer_us) // 2] < 4000  # answered within the period it came
+    finally:
+        await daemon.stop()
