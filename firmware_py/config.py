@@ -5,19 +5,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from protocol.messages import OVER_TENSION_MARGIN as OVER_TENSION_MARGIN
+from protocol.messages import PARAMETER_DEFAULTS
+
 FIRMWARE_VERSION = 0x00_01_00  # 0.1.0 as 0x00MMmmpp
 
-# Default parameters in force after boot (raw catalogue units; see PROTOCOL.md PARAMETERS).
-DEFAULT_INNER_GAIN_Q12 = 24576      # k_t,p = 60 (rad/s)/(N*m)  (24576 * 10 / 4096)
-DEFAULT_TORQUE_CEILING = 3500       # 0.35 N*m: 80 % of the 0.441 N*m stall torque
-DEFAULT_PRETENSION_FLOOR = 200      # 0.02 N*m: the slack-prevention floor
-DEFAULT_VELOCITY_LIMIT = 8000       # 8 rad/s, below the 20 g servo's no-load speed
-DEFAULT_SLEW_LIMIT = 2000           # 200 rad/s^2
-DEFAULT_TELEMETRY_RATE_HZ = 250     # the paper's 4 ms loop
-DEFAULT_WATCHDOG_TIMEOUT_MS = 100   # see PROTOCOL.md, section 4
+# Default parameters in force after boot (raw catalogue units): the catalogue's
+# [limits.parameters] defaults, generated into protocol.messages (PROTOCOL.md, "Hardware limits").
+DEFAULT_INNER_GAIN_Q12 = PARAMETER_DEFAULTS["inner_gain"]        # 60 (rad/s)/(N*m)
+DEFAULT_TORQUE_CEILING = PARAMETER_DEFAULTS["torque_ceiling"]    # 0.35 N*m
+DEFAULT_PRETENSION_FLOOR = PARAMETER_DEFAULTS["pretension_floor"]  # 0.02 N*m
+DEFAULT_VELOCITY_LIMIT = PARAMETER_DEFAULTS["velocity_limit"]    # 8 rad/s
+DEFAULT_SLEW_LIMIT = PARAMETER_DEFAULTS["slew_limit"]            # 200 rad/s^2
+DEFAULT_TELEMETRY_RATE_HZ = PARAMETER_DEFAULTS["telemetry_rate_hz"]  # the paper's 4 ms loop
+DEFAULT_WATCHDOG_TIMEOUT_MS = PARAMETER_DEFAULTS["watchdog_timeout_ms"]  # PROTOCOL.md sec. 4
 
 SLACK_THRESHOLD = 50                # 0.005 N*m: below this a tendon is reported slack
-OVER_TENSION_MARGIN = 500           # 0.05 N*m above the ceiling raises OVER_TENSION
 SENSOR_STUCK_TICKS = 200            # identical torque ADC readings for this many ticks: stuck
 IMU_STUCK_SAMPLES = 50              # identical IMU samples (read at the telemetry rate): stuck
 STALL_TICKS = 250                   # commanded but no encoder motion for this many ticks

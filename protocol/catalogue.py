@@ -107,6 +107,28 @@ class EnumSpec:
 
 
 @dataclass(frozen=True)
+class ParameterLimit:
+    """The hardware bounds and the boot default of one SET_PARAMETERS field (raw units)."""
+
+    name: str
+    default: int
+    min: int
+    max: int
+    doc: str
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A named constant of the board design (raw units), e.g. the over-tension trip."""
+
+    name: str
+    value: int
+    unit: str
+    scale: float
+    doc: str
+
+
+@dataclass(frozen=True)
 class Catalogue:
     """The whole catalogue, validated."""
 
@@ -120,6 +142,20 @@ class Catalogue:
     messages: tuple[MessageSpec, ...]
     enums: tuple[EnumSpec, ...]
     schema_hash: int
+    parameter_limits: tuple[ParameterLimit, ...] = ()
+    constants: tuple[Constant, ...] = ()
+
+    def limit(self, name: str) -> ParameterLimit:
+        for p in self.parameter_limits:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def constant(self, name: str) -> Constant:
+        for k in self.constants:
+            if k.name == name:
+                return k
+        raise KeyError(name)
 
     def message(self, name: str) -> MessageSpec:
         for m in self.messages:
@@ -190,9 +226,12 @@ def schema_hash_of(canonical: dict[str, Any]) -> int:
 
 
 def canonical_form(messages: tuple[MessageSpec, ...], enums: tuple[EnumSpec, ...],
-                   version_major: int, magic: int, crc_name: str) -> dict[str, Any]:
-    """What the schema hash covers: everything that changes bytes or their meaning, not the docs."""
-    return {
+                   version_major: int, magic: int, crc_name: str,
+                   parameter_limits: tuple[ParameterLimit, ...] = (),
+                   constants: tuple[Constant, ...] = ()) -> dict[str, Any]:
+    """What the schema hash covers: everything that changes bytes or their meaning, and the
+    board design's limits and defaults (both ends judge parameters by them); not the docs."""
+    out: dict[str, Any] = {
         "version_major": version_major,
         "magic": magic,
         "crc": crc_name,
@@ -210,6 +249,55 @@ def canonical_form(messages: tuple[MessageSpec, ...], enums: tuple[EnumSpec, ...
             for e in sorted(enums, key=lambda e: e.name)
         ],
     }
+    if parameter_limits or constants:
+        out["limits"] = {
+            "parameters": [[p.name, p.default, p.min, p.max]
+                           for p in sorted(parameter_limits, key=lambda p: p.name)],
+            "constants": [[k.name, k.value, k.unit, repr(k.scale)]
+                          for k in sorted(constants, key=lambda k: k.name)],
+        }
+    return out
+
+
+def _limits(raw: dict[str, Any], messages: tuple[MessageSpec, ...]
+            ) -> tuple[tuple[ParameterLimit, ...], tuple[Constant, ...]]:
+    """The `[limits]` tables, checked against SET_PARAMETERS' wire ranges."""
+    try:
+        set_params = next(m for m in messages if m.name == "SET_PARAMETERS")
+    except StopIteration:
+        return (), ()
+    fields = {f.name: f for f in set_params.fields}
+    params_raw = raw.get("parameters", {})
+    missing = set(fields) - set(params_raw)
+    if params_raw and missing:
+        raise CatalogueError(f"limits.parameters: no entry for {sorted(missing)}")
+    params = []
+    for name, p in params_raw.items():
+        f = fields.get(name)
+        if f is None:
+            raise CatalogueError(f"limits.parameters.{name}: SET_PARAMETERS has no such field")
+        unknown = set(p) - {"default", "min", "max", "doc"}
+        if unknown:
+            raise CatalogueError(f"limits.parameters.{name}: unknown keys {sorted(unknown)}")
+        lim = ParameterLimit(name, int(p["default"]), int(p["min"]), int(p["max"]),
+                             str(p.get("doc", "")))
+        if not f.min <= lim.min <= lim.default <= lim.max <= f.max:
+            raise CatalogueError(
+                f"limits.parameters.{name}: need wire min {f.min} <= min {lim.min} <= default "
+                f"{lim.default} <= max {lim.max} <= wire max {f.max}")
+        params.append(lim)
+    order = list(fields)
+    params.sort(key=lambda p: order.index(p.name))
+    consts = []
+    for name, k in raw.get("constants", {}).items():
+        unknown = set(k) - {"value", "unit", "scale", "doc"}
+        if unknown:
+            raise CatalogueError(f"limits.constants.{name}: unknown keys {sorted(unknown)}")
+        if not name.isidentifier() or not name.isupper():
+            raise CatalogueError(f"limits.constants.{name}: names are UPPER_CASE identifiers")
+        consts.append(Constant(name, int(k["value"]), str(k.get("unit", "")),
+                               float(k.get("scale", 1.0)), str(k.get("doc", ""))))
+    return tuple(params), tuple(consts)
 
 
 def load_catalogue(path: Path = CATALOGUE_PATH) -> Catalogue:
@@ -252,9 +340,12 @@ def load_catalogue(path: Path = CATALOGUE_PATH) -> Catalogue:
     major = int(proto["version_major"])
     magic = int(proto["magic"])
     crc_name = str(proto["crc"])
+    limits, constants = _limits(raw.get("limits", {}), msgs)
     return Catalogue(
         name=str(proto["name"]), version_major=major, version_minor=int(proto["version_minor"]),
         magic=magic, max_payload_size=max_payload, crc_name=crc_name,
         crc_check=int(proto["crc_check"]), messages=msgs, enums=ens,
-        schema_hash=schema_hash_of(canonical_form(msgs, ens, major, magic, crc_name)),
+        schema_hash=schema_hash_of(canonical_form(msgs, ens, major, magic, crc_name,
+                                                  limits, constants)),
+        parameter_limits=limits, constants=constants,
     )

@@ -161,10 +161,29 @@ def generate_messages_py(cat: Catalogue) -> str:
     out.append("}")
     out.append('"""Every message class by its id."""')
     out.append("")
+    out.append("PARAMETER_DEFAULTS: dict[str, int] = {")
+    for p in cat.parameter_limits:
+        out.append(f'    "{p.name}": {p.default},')
+    out.append("}")
+    out.append('"""SET_PARAMETERS / PARAMETERS field -> the board\'s value after boot (raw)."""')
+    out.append("")
+    out.append("PARAMETER_LIMITS: dict[str, tuple[int, int]] = {")
+    for p in cat.parameter_limits:
+        out.append(f'    "{p.name}": ({p.min}, {p.max}),')
+    out.append("}")
+    out.append('"""SET_PARAMETERS field -> (min, max) of this board design (raw); the board NACKs '
+               'OUT_OF_RANGE beyond them."""')
+    out.append("")
+    for k in cat.constants:
+        out.append(f"{k.name} = {k.value}")
+        out.append(f'"""{k.doc}"""')
+    out.append("")
     out.append("__all__ = [")
     names = ["MESSAGES_BY_ID", "SCHEMA_HASH", "MAGIC", "MAX_PAYLOAD_SIZE", "CRC_NAME",
              "CRC_CHECK", "HEADER_SIZE", "CRC_SIZE", "FRAME_OVERHEAD", "PROTOCOL_NAME",
-             "PROTOCOL_VERSION_MAJOR", "PROTOCOL_VERSION_MINOR"]
+             "PROTOCOL_VERSION_MAJOR", "PROTOCOL_VERSION_MINOR", "PARAMETER_DEFAULTS",
+             "PARAMETER_LIMITS"]
+    names += [k.name for k in cat.constants]
     names += [enum_class_name(e) for e in cat.enums] + [class_name(m.name) for m in cat.messages]
     out += [f'    "{n}",' for n in sorted(names)]
     out.append("]")
@@ -220,6 +239,29 @@ def generate_tables_md(cat: Catalogue) -> str:
             lines.append(f"| {offset} | `{f.name}` | {t} | {unit} | {scale} | {rng} | {phys} | "
                          f"{meaning} |")
             offset += f.size
+        lines.append("")
+    if cat.parameter_limits:
+        lines += ["### Hardware limits and defaults", "",
+                  "The parameters' bounds of this board design and their values after boot. "
+                  "`SET_PARAMETERS` outside them is answered `NACK OUT_OF_RANGE` with the "
+                  "field's index, even where the wire range allows the value.", "",
+                  "| field | default | min | max | physical default | physical range | why |",
+                  "| --- | ---: | ---: | ---: | --- | --- | --- |"]
+        sp = cat.message("SET_PARAMETERS")
+        for p in cat.parameter_limits:
+            f = next(x for x in sp.fields if x.name == p.name)
+            unit = f" {f.unit}" if f.unit else ""
+            lines.append(
+                f"| `{p.name}` | {p.default} | {p.min} | {p.max} | "
+                f"{_fmt_num(p.default * f.scale)}{unit} | {_fmt_num(p.min * f.scale)} … "
+                f"{_fmt_num(p.max * f.scale)}{unit} | {p.doc} |")
+        lines.append("")
+    if cat.constants:
+        lines += ["### Board constants", "",
+                  "| name | raw value | physical | meaning |", "| --- | ---: | --- | --- |"]
+        for k in cat.constants:
+            phys = f"{_fmt_num(k.value * k.scale)} {k.unit}" if k.unit else "-"
+            lines.append(f"| `{k.name}` | {k.value} | {phys} | {k.doc} |")
         lines.append("")
     for e in cat.enums:
         lines += [f"### {e.kind} {e.name}", "", e.doc, "",

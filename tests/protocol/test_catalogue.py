@@ -78,4 +78,27 @@ def test_enum_fields_default_to_their_table_range() -> None:
     cls = m.Telemetry
     i = cls.FIELD_NAMES.index("mode")
     value_index = sum(cls.FIELD_COUNTS[:i])
-    assert cls.VALUE_MAX[value_index] == max(m.Mode) == m.Mode.ESTOP
+    assert cls.VALUE_MAX[value_index] == max(m.Mode) == m.Mode.LOCKOUT
+
+
+def test_hardware_limits_cover_every_parameter_and_lie_inside_the_wire_range() -> None:
+    cat = load_catalogue()
+    sp = cat.message("SET_PARAMETERS")
+    assert [p.name for p in cat.parameter_limits] == [f.name for f in sp.fields]
+    for p, f in zip(cat.parameter_limits, sp.fields, strict=True):
+        assert f.min <= p.min <= p.default <= p.max <= f.max, p.name
+        assert m.PARAMETER_LIMITS[p.name] == (p.min, p.max)
+        assert m.PARAMETER_DEFAULTS[p.name] == p.default
+    assert m.OVER_TENSION_TRIP == cat.constant("OVER_TENSION_TRIP").value
+    # the trip is the largest ceiling plus the margin: a board at its limits never trips early
+    assert m.OVER_TENSION_TRIP == m.PARAMETER_LIMITS["torque_ceiling"][1] + m.OVER_TENSION_MARGIN
+
+
+def test_a_limit_outside_the_wire_range_is_refused(tmp_path: Path) -> None:
+    text = CATALOGUE_PATH.read_text().replace(
+        "[limits.parameters.watchdog_timeout_ms]\ndefault = 100\nmin = 10\nmax = 500",
+        "[limits.parameters.watchdog_timeout_ms]\ndefault = 100\nmin = 10\nmax = 20000")
+    bad = tmp_path / "catalogue.toml"
+    bad.write_text(text)
+    with pytest.raises(CatalogueError, match="watchdog_timeout_ms"):
+        load_catalogue(bad)
