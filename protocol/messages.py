@@ -16,7 +16,7 @@ from protocol.catalogue import Direction
 PROTOCOL_NAME = "aecom-serial"
 PROTOCOL_VERSION_MAJOR = 1
 PROTOCOL_VERSION_MINOR = 1
-SCHEMA_HASH = 0x9D44B54E
+SCHEMA_HASH = 0x5FA84FF4
 MAGIC = 0xA5
 MAX_PAYLOAD_SIZE = 128
 CRC_NAME = "crc-16-mcrf4xx"
@@ -903,6 +903,8 @@ OVER_TENSION_TRIP = 4000
 """0.40 N*m (80 N): a measured tendon torque above it stops the motors and raises OVER_TENSION whatever the parameters say (the ceiling's largest value plus the over-tension margin)."""
 OVER_TENSION_MARGIN = 500
 """A measured tendon torque above min(ceiling + margin, OVER_TENSION_TRIP) raises OVER_TENSION."""
+PONG_MIN_INTERVAL_US = 10000
+"""The board answers at most one PING per this interval of board time (100 PONGs/s); a PING inside it is dropped, counted and flagged PONG_DROPPED, so a PING flood cannot crowd telemetry off the line."""
 LOCKOUT_FAULTS = 3
 """This many faults (FAULT_EVENT codes other than WATCHDOG) within LOCKOUT_WINDOW_MS put the board in LOCKOUT."""
 LOCKOUT_WINDOW_MS = 60000
@@ -934,6 +936,7 @@ __all__ = [
     "OVER_TENSION_TRIP",
     "PARAMETER_DEFAULTS",
     "PARAMETER_LIMITS",
+    "PONG_MIN_INTERVAL_US",
     "PROTOCOL_NAME",
     "PROTOCOL_VERSION_MAJOR",
     "PROTOCOL_VERSION_MINOR",
