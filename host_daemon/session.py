@@ -45,6 +45,11 @@ class NoAnswerError(SessionError):
     """The board never answered the handshake."""
 
 
+class BoardChangedError(SessionError):
+    """Another board (another board_id) answered behind the same port, and the session was
+    told to treat that as fatal (`fatal_board_change`)."""
+
+
 class NackError(SessionError):
     def __init__(self, nack: m.Nack, command: str) -> None:
         name = enum_name(m.Error, nack.error)
@@ -59,6 +64,20 @@ def describe_version(major: int, minor: int, schema_hash: int) -> str:
 HOST_VERSION = describe_version(m.PROTOCOL_VERSION_MAJOR, m.PROTOCOL_VERSION_MINOR,
                                 m.SCHEMA_HASH)
 
+#: the largest forward step between two telemetry sequence numbers still taken as the same
+#: stream (frames lost in between); a lower number than the last that is not such a step is
+#: the board's frame counter restarting (PROTOCOL.md section 4.5)
+SEQ_CONTINUATION_MAX = 32
+
+
+def version_mismatch(info: m.BoardInfo) -> str | None:
+    """Why this host refuses `info`'s board (another major or schema hash), or None."""
+    if info.protocol_major == m.PROTOCOL_VERSION_MAJOR and info.schema_hash == m.SCHEMA_HASH:
+        return None
+    board = describe_version(info.protocol_major, info.protocol_minor, info.schema_hash)
+    what = "major version" if info.protocol_major != m.PROTOCOL_VERSION_MAJOR else "schema hash"
+    return f"board speaks {board}, this host speaks {HOST_VERSION} ({what} differs)"
+
 
 @dataclass
 class SessionStats:
@@ -71,6 +90,11 @@ class SessionStats:
     #: bytes of frames to the board dropped whole because the OS buffer stayed full, summed
     #: over the transports of earlier connections (the open one counts its own)
     tx_dropped_bytes: int = 0
+    #: telemetry whose board_time_us went backwards while its sequence continued (not a
+    #: reset, PROTOCOL.md section 4.5): logged and counted, the session goes on
+    clock_anomalies: int = 0
+    #: handshakes answered by another board_id than the session's first board
+    board_changes: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -80,7 +104,8 @@ class BoardSession:
     def __init__(self, url: str, baud: int = 921600, *, logger: Any,
                  parameters: m.SetParameters | None = None,
                  handshake_timeout_s: float = 0.5, handshake_attempts: int = 4,
-                 reconnect_max_backoff_s: float = 0.5) -> None:
+                 reconnect_max_backoff_s: float = 0.5,
+                 fatal_board_change: bool = False) -> None:
         self.url = url
         self.baud = baud
         self.log = logger
@@ -88,6 +113,13 @@ class BoardSession:
         self.handshake_timeout_s = handshake_timeout_s
         self.handshake_attempts = handshake_attempts
         self.reconnect_max_backoff_s = reconnect_max_backoff_s
+        #: a handshake answered by another board_id ends the session (BoardChangedError)
+        #: instead of starting a new one
+        self.fatal_board_change = fatal_board_change
+        #: the board_id of the board this session talks to (set at the first handshake)
+        self.board_id: int | None = None
+        #: why the session cannot go on (a foreign BOARD_INFO mid-session); maintain() raises it
+        self.fatal: SessionError | None = None
         self.encoder = FrameEncoder()
         self.decoder = StreamDecoder()
         self.stats = SessionStats()
@@ -110,6 +142,7 @@ class BoardSession:
         self._lost = asyncio.Event()
         self._reset = asyncio.Event()
         self._last_board_time: int | None = None
+        self._last_tele_seq: int | None = None
 
     # ------------------------------------------------------------------------------------------
     # bytes in, frames out
@@ -120,7 +153,7 @@ class BoardSession:
         telemetry = False
         for seq, msg in self.decoder.feed(data):
             if isinstance(msg, m.Telemetry):
-                self._check_reset_by_time(msg.board_time_us)
+                self._check_reset(seq, msg.board_time_us)
                 self.last_telemetry_seq = seq
                 telemetry = True
                 if self.on_telemetry is not None:
@@ -129,6 +162,10 @@ class BoardSession:
             if isinstance(msg, (m.Ack, m.Nack)):
                 if isinstance(msg, m.Nack):
                     self.stats.nacks += 1
+                    if msg.error == m.Error.NO_SESSION and self.ready:
+                        # the board's session is closed: it restarted and its BOARD_INFO
+                        # was lost (or came when its sequence looked like a continuation)
+                        self._board_reset("NACK NO_SESSION")
                 fut = self._pending.pop((msg.command_id, msg.command_seq), None)
                 if fut is not None and not fut.done():
                     fut.set_result(msg)
@@ -136,9 +173,14 @@ class BoardSession:
                 waiter = self._info_waiter
                 if waiter is not None and not waiter.done():
                     waiter.set_result(msg)
-                elif self.ready:
-                    self._board_reset("unsolicited BOARD_INFO")
-                self.board_info = msg
+                else:
+                    why = version_mismatch(msg)
+                    if why is not None:
+                        self._fail(VersionMismatchError(
+                            f"unsolicited BOARD_INFO from {self.url}: {why}: refusing to talk"))
+                    elif self.ready:
+                        self._board_reset("unsolicited BOARD_INFO")
+                    self.board_info = msg
             elif isinstance(msg, m.Parameters):
                 self.parameters = msg
             elif isinstance(msg, m.FaultEvent):
@@ -148,14 +190,33 @@ class BoardSession:
         if telemetry and self.on_telemetry_read is not None:
             self.on_telemetry_read()
 
-    def _check_reset_by_time(self, board_time_us: int) -> None:
-        last = self._last_board_time
-        self._last_board_time = board_time_us
-        if last is None or not self.ready:
+    def _check_reset(self, seq: int, board_time_us: int) -> None:
+        """PROTOCOL.md section 4.5: a reset is the board's sequence restarting (a lower
+        number than the last that is no continuation) with board_time_us going backwards.
+        A backward clock on a continuing sequence is a clock anomaly: logged, counted."""
+        last, last_seq = self._last_board_time, self._last_tele_seq
+        self._last_board_time, self._last_tele_seq = board_time_us, seq
+        if last is None or last_seq is None or not self.ready:
             return
         back = (last - board_time_us) & U32
-        if 0 < back < 0x8000_0000:  # went backwards (a forward wrap would look like ~2^32)
-            self._board_reset("board clock went backwards")
+        if not 0 < back < 0x8000_0000:  # forward (a forward wrap would look like ~2^32)
+            return
+        restarted = seq < last_seq and ((seq - last_seq) & 0xFF) > SEQ_CONTINUATION_MAX
+        if restarted:
+            self._board_reset("sequence restarted and board clock went backwards")
+        else:
+            self.stats.clock_anomalies += 1
+            self.log.warning("board_clock_anomaly", url=self.url, back_us=back,
+                             seq=seq, last_seq=last_seq,
+                             anomalies=self.stats.clock_anomalies)
+
+    def _fail(self, error: SessionError) -> None:
+        """The session cannot go on: maintain() raises `error`."""
+        if self.fatal is None:
+            self.fatal = error
+            self.ready = False
+            self.log.error("session_failed", url=self.url, error=str(error))
+            self._reset.set()
 
     def _board_reset(self, why: str) -> None:
         if not self.ready:
@@ -191,6 +252,22 @@ class BoardSession:
             self._transport.write(frame)
             self.last_send_s = time.monotonic()
         return seq
+
+    def send_request(self, msg: Message) -> asyncio.Future[Message]:
+        """Sends a command now (synchronously, ahead of anything not yet written) and returns
+        the future of its ACK or NACK."""
+        fut: asyncio.Future[Message] = asyncio.get_running_loop().create_future()
+        seq = self.encoder.seq
+        self._pending[(msg.MSG_ID, seq)] = fut
+        key = (msg.MSG_ID, seq)
+
+        def forget(f: asyncio.Future[Message]) -> None:
+            if self._pending.get(key) is f:
+                del self._pending[key]
+
+        fut.add_done_callback(forget)
+        self.send(msg)
+        return fut
 
     async def request(self, msg: Message, timeout_s: float = 0.5) -> m.Ack:
         """Sends a command and waits for its ACK; raises NackError or TimeoutError."""
@@ -246,15 +323,20 @@ class BoardSession:
             finally:
                 self._info_waiter = None
                 self._pending.pop((m.Hello.MSG_ID, seq), None)
-            if isinstance(reply, m.Nack):
+            why = version_mismatch(info)
+            if isinstance(reply, m.Nack) or why is not None:
                 board = describe_version(info.protocol_major, info.protocol_minor,
                                          info.schema_hash)
+                said = (f" ({enum_name(m.Error, reply.error)})" if isinstance(reply, m.Nack)
+                        else " (it ACKed our HELLO anyway)")
                 raise VersionMismatchError(
                     f"board at {self.url} speaks {board}, this host speaks {HOST_VERSION}: "
-                    f"refusing to talk ({enum_name(m.Error, reply.error)})")
+                    f"refusing to talk{said}")
+            self._check_board_id(info)
             self.board_info = info
             self.stats.handshakes += 1
             self._last_board_time = None
+            self._last_tele_seq = None
             self.ready = True
             await self._apply_parameters()
             self.log.info("session_ready", url=self.url,
@@ -268,6 +350,28 @@ class BoardSession:
         raise NoAnswerError(
             f"no answer to HELLO from {self.url} after {self.handshake_attempts} tries of "
             f"{self.handshake_timeout_s} s: is it an AeCoM board, powered, at {self.baud} baud?")
+
+    def _check_board_id(self, info: m.BoardInfo) -> None:
+        """The first board's id is the session's; another id behind the same port is a
+        new board: logged `board_changed` (a new session), or fatal when so configured."""
+        old = self.board_id
+        if old is None:
+            self.board_id = info.board_id
+            return
+        if info.board_id == old:
+            return
+        self.stats.board_changes += 1
+        self.log.warning("board_changed", url=self.url, old_board_id=f"0x{old:08X}",
+                         new_board_id=f"0x{info.board_id:08X}",
+                         fatal=self.fatal_board_change)
+        if self.fatal_board_change:
+            raise BoardChangedError(
+                f"another board answered at {self.url}: board_id 0x{info.board_id:08X}, "
+                f"this session's board is 0x{old:08X}")
+        self.board_id = info.board_id
+        self.parameters = None  # a new board: send the parameters again
+        if self.on_state is not None:
+            self.on_state("board_changed")
 
     async def _apply_parameters(self) -> None:
         want = self.parameters_wanted
@@ -303,6 +407,8 @@ class BoardSession:
             finally:
                 lost.cancel()
                 reset.cancel()
+            if self.fatal is not None:
+                raise self.fatal
             if self._reset.is_set() and not self._lost.is_set():
                 self._reset.clear()
                 try:
@@ -316,6 +422,8 @@ class BoardSession:
             self._reset.clear()
             while True:
                 await asyncio.sleep(backoff)
+                if self.fatal is not None:
+                    raise self.fatal
                 try:
                     self._open()
                     await self.handshake()
@@ -338,7 +446,8 @@ class BoardSession:
         s = self.stats
         out.update(nacks=s.nacks, resets_detected=s.resets_detected, reconnects=s.reconnects,
                    handshakes=s.handshakes, fault_events=s.fault_events,
-                   port_losses=s.port_losses,
+                   port_losses=s.port_losses, clock_anomalies=s.clock_anomalies,
+                   board_changes=s.board_changes,
                    tx_dropped_bytes=s.tx_dropped_bytes + (
                        self._transport.tx_dropped_bytes if self._transport is not None else 0))
         return out
