@@ -73,6 +73,9 @@ class Mode(StrEnum):
     RUN = "run"
     HOLD = "hold"
     ESTOP = "estop"
+    CLEAR_FAULT = "clear_fault"
+    """The operator's explicit clear of a FAULT or ESTOP latch (SET_MODE IDLE on the wire);
+    nothing else ever clears it."""
 
 
 class ControllerKind(StrEnum):
@@ -176,7 +179,13 @@ MODE_SCHEMA: Final[dict[str, Any]] = {
     "$schema": _DRAFT,
     "$id": "urn:aecom:host:command:mode",
     "title": "mode",
-    "description": "Request a mode change of the daemon (and through it, the board).",
+    "description": (
+        "Request a mode change of the daemon (and through it, the board). estop goes to "
+        "ESTOP at once from any mode, ahead of every queued command. A board in FAULT or "
+        "ESTOP stays there until clear_fault (idle, init, run and hold are refused); "
+        "clear_fault is refused while a fault's cause persists; LOCKOUT refuses everything "
+        "but estop until the board is power-cycled."
+    ),
     "type": "object",
     "properties": {"mode": {"enum": [m.value for m in Mode]}},
     "required": ["mode"],

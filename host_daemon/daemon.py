@@ -682,7 +682,18 @@ class Daemon:
         fut = self.session.send_request(m.SetMode(mode=m.Mode.ESTOP))
         previous, self.run_mode = self.run_mode, "estop"
         self.emit("run_mode", {"from": previous, "to": "estop", "source": source})
+        fut.add_done_callback(self._estop_answered)
         return fut
+
+    def _estop_answered(self, fut: asyncio.Future[Any]) -> None:
+        if fut.cancelled():
+            return
+        exc = fut.exception()
+        reply = None if exc is not None else fut.result()
+        if exc is not None:
+            self.emit("estop_not_acknowledged", {"error": str(exc)})
+        elif isinstance(reply, m.Nack):
+            self.emit("estop_not_acknowledged", {"error": enum_name(m.Error, reply.error)})
 
     def latched(self) -> bool:
         """The board's last telemetry shows FAULT, ESTOP or LOCKOUT."""
@@ -713,6 +724,8 @@ class Daemon:
             st = self.state
             if st.mode in LATCHED_MODES:
                 raise BoardLatchedError(latched_message(st.mode, st.fault_flags, mode))
+            if self.run_mode == "estop":  # commanded; the board's telemetry may lag behind
+                raise BoardLatchedError(latched_message(m.Mode.ESTOP, st.fault_flags, mode))
             board_mode = {"idle": m.Mode.IDLE, "hold": m.Mode.HOLD}.get(mode)
             if mode == "init":
                 # initialization always runs the cascaded loop toward a level EE
@@ -752,7 +765,7 @@ class Daemon:
         st = self.state
         if st.mode == m.Mode.LOCKOUT:
             raise BoardLatchedError(latched_message(st.mode, st.fault_flags, "clear_fault"))
-        if st.mode not in LATCHED_MODES:
+        if st.mode not in LATCHED_MODES and self.run_mode != "estop":
             self.emit("clear_fault", {"needed": False, "mode": enum_name(m.Mode, st.mode)})
             return
         try:

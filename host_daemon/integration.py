@@ -30,9 +30,10 @@ from host_daemon.control import (
     ConfigPiController,
     OpenLoopController,
 )
-from host_daemon.daemon import Daemon
+from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.kinematics import inverse_kinematics
 from host_daemon.mqtt import MqttBridge, MqttSettings
+from host_daemon.session import NackError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
 
 
@@ -93,7 +94,14 @@ def target_of(daemon: Daemon, cmd: Command) -> Target:
 async def apply_command(daemon: Daemon, cmd: Command) -> None:
     """Acts on one validated command; CommandError refuses it with a reason."""
     if isinstance(cmd, ModeCommand):
-        await daemon.set_run_mode(str(cmd.mode))
+        try:
+            await daemon.set_run_mode(str(cmd.mode))
+        except BoardLatchedError as e:
+            raise CommandError("mode", str(e)) from None
+        except NackError as e:
+            raise CommandError("mode", str(e)) from None
+        except TimeoutError:
+            raise CommandError("mode", f"{cmd.mode}: the board did not answer") from None
     elif isinstance(cmd, ControllerCommand):
         await daemon.set_controller(str(cmd.controller))
     elif isinstance(cmd, GainsCommand):
@@ -124,13 +132,18 @@ def apply_gains(daemon: Daemon, cmd: GainsCommand) -> None:
     daemon.emit("gains", {k: v for k, v in dataclasses.asdict(cmd).items() if v is not None})
 
 
-def attach_mqtt(daemon: Daemon, url: str, *, commands: bool, log: Any,
+def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log: Any,
                 **settings: Any) -> asyncio.Task[None]:
-    """Starts the bridge for `daemon`; returns its task (cancel it to stop)."""
+    """Starts the bridge for `daemon` (a URL, or settings already checked); returns its task
+    (cancel it to stop). An estop command reaches `Daemon.estop_now` as it is read."""
     info = daemon.session.board_info
     board_id = f"{info.board_id:08x}" if info is not None else "board0"
-    s = MqttSettings.from_url(url, board_id=board_id, commands_enabled=commands, **settings)
-    bridge = MqttBridge(s, log)
+    if isinstance(url, MqttSettings):
+        s = dataclasses.replace(url, board_id=board_id, commands_enabled=commands, **settings)
+    else:
+        s = MqttSettings.from_url(url, board_id=board_id, commands_enabled=commands,
+                                  **settings)
+    bridge = MqttBridge(s, log, on_estop=lambda: daemon.estop_now("mqtt"))
     period = 1.0 / s.state_rate_hz
     last = [-math.inf]
 

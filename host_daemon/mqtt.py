@@ -30,7 +30,10 @@ import contextlib
 import inspect
 import json
 import math
+import socket
 import ssl
+import time
+from collections import deque
 from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Final, Protocol
@@ -39,8 +42,9 @@ from urllib.parse import unquote, urlsplit
 import aiomqtt
 import structlog
 from aiomqtt.exceptions import MqttConnectError
+from paho.mqtt.subscribeoptions import SubscribeOptions
 
-from host_daemon.commands import Command, CommandError, parse_command
+from host_daemon.commands import Command, CommandError, Mode, ModeCommand, parse_command
 
 __all__ = [
     "BACKOFF_INITIAL_S",
@@ -62,9 +66,16 @@ _STATE_QOS: Final = 0
 
 CommandHandler = Callable[[Command], Awaitable[None] | None]
 """Called once per valid command, in arrival order; may be sync or async and should
-return promptly (commands are handled one at a time). Raising refuses the command: a
-:class:`CommandError` sends its message back, any other exception is logged and
-reported as an internal error."""
+return promptly (commands are handled one at a time, from a bounded queue). Raising
+refuses the command: a :class:`CommandError` sends its message back, any other exception
+is logged and reported as an internal error."""
+
+EstopHandler = Callable[[], object]
+"""Called synchronously in the receive loop the moment an estop command is read, ahead of
+every queued command (it must send SET_MODE ESTOP to the board right away)."""
+
+#: user properties (MQTT v5) a publisher may set to name itself for the rate limit
+_CLIENT_ID_PROPERTIES: Final = ("client_id", "client-id", "clientid")
 
 
 class LoggerLike(Protocol):
@@ -116,6 +127,14 @@ class MqttSettings:
     queue_size: int = 256
     keepalive: int = 10
     """Seconds; the broker declares the daemon dead (will: "offline") after 1.5x this."""
+    command_queue_size: int = 32
+    """Bound of the incoming command queue; a command that finds it full is dropped,
+    counted (``stats.commands_dropped``) and answered with an error."""
+    command_rate_per_s: float = 20.0
+    """Per-client command rate limit (token bucket refilled at this rate, ``command_burst``
+    deep). The client is the MQTT v5 user property ``client_id`` when the publisher sets
+    one, else the command topic (a global limit per topic). Estops are never limited."""
+    command_burst: int = 40
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -151,6 +170,10 @@ class MqttSettings:
             raise MqttConfigError(f"queue_size {self.queue_size} must be >= 1")
         if not 1 <= self.keepalive <= 65535:
             raise MqttConfigError(f"keepalive {self.keepalive} s is outside 1..65535")
+        if self.command_queue_size < 1 or self.command_burst < 1:
+            raise MqttConfigError("command_queue_size and command_burst must be >= 1")
+        if not (math.isfinite(self.command_rate_per_s) and self.command_rate_per_s > 0):
+            raise MqttConfigError(f"command_rate_per_s {self.command_rate_per_s} must be > 0")
 
     @classmethod
     def from_url(cls, url: str, **kw: Any) -> MqttSettings:
@@ -265,6 +288,14 @@ class MqttStats:
     commands_accepted: int = 0
     commands_rejected: int = 0
     states_offered: int = 0
+    commands_dropped: int = 0
+    """Commands dropped unexecuted: the command queue was full, or an estop superseded them."""
+    commands_rate_limited: int = 0
+    """Commands refused by the per-client rate limit (never parsed)."""
+    estops: int = 0
+    """Estop commands acted on at arrival (ahead of the queue)."""
+    tls_mismatches: int = 0
+    """Connection failures diagnosed as plain MQTT against a TLS port or the reverse."""
     last_error: str | None = None
     """The most recent connection error, for status displays."""
 
@@ -317,6 +348,7 @@ class MqttBridge:
         logger: LoggerLike | None = None,
         *,
         on_command: CommandHandler | None = None,
+        on_estop: EstopHandler | None = None,
     ) -> None:
         self.settings = settings
         self.stats = MqttStats()
@@ -331,6 +363,12 @@ class MqttBridge:
         self._running = False
         self._queue_full_logged = False
         self._command_prefix = settings.command_topic("")
+        self._on_estop = on_estop
+        self._commands: deque[Command] = deque()
+        self._commands_ready = asyncio.Event()
+        #: rate limit: client -> (tokens, last refill time), and when it last got a reply
+        self._buckets: dict[str, tuple[float, float]] = {}
+        self._limited_replied: dict[str, float] = {}
 
     # ------------------------------------------------------------------ control-loop API
 
@@ -382,13 +420,15 @@ class MqttBridge:
             raise ValueError("commands_enabled needs an on_command handler")
         self._running = True
         sampler = asyncio.create_task(self._sample_states(), name="mqtt-state-sampler")
+        worker = asyncio.create_task(self._command_worker(), name="mqtt-commands")
         try:
             await self._connection_loop()
         finally:
             self._running = False
-            sampler.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await sampler
+            for task in (sampler, worker):
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
             self._set_disconnected()
 
     async def _connection_loop(self) -> None:
@@ -406,7 +446,10 @@ class MqttBridge:
                 password=s.password,
                 identifier=s.identifier,
                 will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True),
-                clean_session=True,
+                # MQTT v5: its subscription option "retain as published" keeps the retain
+                # flag on live delivery, so a retained command is refused then too
+                protocol=aiomqtt.ProtocolVersion.V5,
+                clean_start=True,
                 keepalive=s.keepalive,
                 timeout=max(5.0, float(s.keepalive)),
                 tls_params=s.tls_parameters(),
@@ -438,6 +481,8 @@ class MqttBridge:
                     self._log.debug("mqtt.retry_refused", reason=str(exc), delay_s=delay)
             except aiomqtt.MqttError as exc:
                 self.stats.last_error = str(exc) or type(exc).__name__
+                if not was_up and failing != "unreachable":
+                    await self._diagnose_tls(exc)
                 if was_up:
                     self._log.warning(
                         "mqtt.disconnected", url=s.display_url, error=self.stats.last_error
@@ -465,7 +510,9 @@ class MqttBridge:
         try:
             await client.publish(s.availability_topic, b"online", qos=1, retain=True)
             if s.commands_enabled:
-                await client.subscribe(s.command_topic("+"), qos=1)
+                await client.subscribe(
+                    s.command_topic("+"), options=SubscribeOptions(qos=1, retainAsPublished=True)
+                )
             self._connected = True
             self._queue_full_logged = False
             self._log.info(
@@ -542,6 +589,8 @@ class MqttBridge:
 
     async def _receive_loop(self, client: aiomqtt.Client) -> None:
         # Iterated even with commands disabled: it is how a lost connection shows up.
+        # Never awaits a publish or a command's execution: replies go to the send queue,
+        # commands to the bounded command queue, estops straight to on_estop.
         async for message in client.messages:
             topic = str(message.topic)
             if not topic.startswith(self._command_prefix):
@@ -551,22 +600,125 @@ class MqttBridge:
                 continue
             payload = message.payload
             raw = payload if isinstance(payload, bytes) else str(payload or "").encode()
-            ok, error = await self._handle_command(kind, raw, retained=message.retain)
-            reply: dict[str, Any] = {"ok": True} if ok else {"ok": False, "error": error}
-            await client.publish(self.settings.result_topic(kind), encode_json(reply), qos=1)
+            self._on_command_message(kind, raw, bool(message.retain),
+                                     _client_of(message, kind))
 
-    async def _handle_command(self, kind: str, raw: bytes, *, retained: bool) -> tuple[bool, str]:
+    def _reply(self, kind: str, ok: bool, error: str = "") -> None:
+        reply: dict[str, Any] = {"ok": True} if ok else {"ok": False, "error": error}
+        self._enqueue(_Outgoing(self.settings.result_topic(kind), reply, 1))
+
+    def _on_command_message(self, kind: str, raw: bytes, retained: bool, client: str) -> None:
+        """One command as it is read (synchronous: nothing here waits)."""
         if retained:
-            # A retained command would be re-executed on every reconnect: never act on it.
+            # A retained command would be re-executed on every reconnect: never act on it
+            # (on live delivery too: the subscription keeps the retain flag, MQTT v5).
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_rejected", kind=kind, error="retained")
-            return False, f"{kind}: retained commands are ignored (publish with retain=false)"
+            self._reply(kind, False,
+                        f"{kind}: retained commands are ignored (publish with retain=false)")
+            return
+        if kind == "mode" and b"estop" in raw:
+            try:
+                command: Command = parse_command(kind, raw)
+            except CommandError:
+                pass
+            else:
+                if isinstance(command, ModeCommand) and command.mode is Mode.ESTOP:
+                    self._estop(command)
+                    return
+        if not self._take_token(client):
+            self.stats.commands_rate_limited += 1
+            now = time.monotonic()
+            if now - self._limited_replied.get(client, -math.inf) >= 1.0:
+                self._limited_replied[client] = now  # one reply a second per client
+                self._reply(kind, False, f"{kind}: rate limit of "
+                            f"{self.settings.command_rate_per_s:g} commands/s exceeded "
+                            f"({self.stats.commands_rate_limited} refused so far)")
+            return
         try:
             command = parse_command(kind, raw)
         except CommandError as exc:
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_rejected", kind=kind, error=str(exc))
-            return False, str(exc)
+            self._reply(kind, False, str(exc))
+            return
+        if len(self._commands) >= self.settings.command_queue_size:
+            self.stats.commands_dropped += 1
+            self._log.warning("mqtt.command_dropped", kind=kind, reason="queue full",
+                              dropped=self.stats.commands_dropped)
+            self._reply(kind, False, f"{kind}: dropped: the command queue is full "
+                        f"({self.settings.command_queue_size} waiting)")
+            return
+        self._commands.append(command)
+        self._commands_ready.set()
+
+    def _take_token(self, client: str) -> bool:
+        s = self.settings
+        now = time.monotonic()
+        tokens, last = self._buckets.get(client, (float(s.command_burst), now))
+        tokens = min(float(s.command_burst), tokens + (now - last) * s.command_rate_per_s)
+        if len(self._buckets) > 1024:  # bounded: forget the idle clients
+            self._buckets.clear()
+            self._limited_replied.clear()
+        if tokens < 1.0:
+            self._buckets[client] = (tokens, now)
+            return False
+        self._buckets[client] = (tokens - 1.0, now)
+        return True
+
+    def _estop(self, command: ModeCommand) -> None:
+        """An estop at arrival: on_estop now, then everything still queued is dropped."""
+        self.stats.estops += 1
+        superseded = list(self._commands)
+        self._commands.clear()
+        if self._on_estop is None:
+            self._commands.append(command)  # no fast path: first in the queue
+            self._commands_ready.set()
+        else:
+            try:
+                self._on_estop()
+            except Exception as exc:
+                self.stats.commands_rejected += 1
+                self._log.error("mqtt.estop_failed", error=repr(exc), exc_info=True)
+                self._reply("mode", False, "mode: internal error while executing the estop")
+            else:
+                self.stats.commands_accepted += 1
+                self._log.info("mqtt.estop", superseded=len(superseded))
+                self._reply("mode", True)
+        for cmd in superseded:
+            self.stats.commands_dropped += 1
+            self._reply(cmd.kind, False, f"{cmd.kind}: dropped: superseded by an estop")
+
+    async def _command_worker(self) -> None:
+        """Executes the queued commands one at a time, in arrival order."""
+        while True:
+            while not self._commands:
+                self._commands_ready.clear()
+                await self._commands_ready.wait()
+            command = self._commands.popleft()
+            ok, error = await self._execute(command)
+            self._reply(command.kind, ok, error)
+
+    async def _diagnose_tls(self, exc: BaseException) -> None:
+        """A failed first connection: is it plain MQTT against a TLS port or the reverse?
+        Logs ``mqtt_tls_mismatch`` with a hint when so."""
+        s = self.settings
+        text = f"{exc} {exc.__cause__ or ''} {exc.__context__ or ''}".lower()
+        hint: str | None = None
+        if s.tls and any(w in text for w in ("wrong version number", "record layer",
+                                             "unexpected eof", "packet length", "http_request",
+                                             "wrong_version")):
+            hint = (f"{s.host}:{s.port} does not speak TLS: use mqtt:// (plain) or the "
+                    "broker's TLS port (usually 8883)")
+        elif not s.tls and await _speaks_tls(s.host, s.port):
+            hint = (f"{s.host}:{s.port} speaks TLS: use mqtts:// (and --mqtt-ca for a "
+                    "private CA) or the broker's plain port (usually 1883)")
+        if hint is not None:
+            self.stats.tls_mismatches += 1
+            self._log.error("mqtt_tls_mismatch", url=s.display_url, error=str(exc), hint=hint)
+
+    async def _execute(self, command: Command) -> tuple[bool, str]:
+        kind = command.kind
         handler = self._on_command
         try:
             if handler is None:
@@ -587,3 +739,29 @@ class MqttBridge:
         self.stats.commands_accepted += 1
         self._log.debug("mqtt.command_accepted", kind=kind)
         return True, ""
+
+
+def _client_of(message: aiomqtt.Message, kind: str) -> str:
+    """The rate limit's key: the publisher's MQTT v5 user property ``client_id`` if set,
+    else the command topic (one global limit per kind)."""
+    props = getattr(message, "properties", None)
+    for name, value in getattr(props, "UserProperty", None) or ():
+        if name.lower() in _CLIENT_ID_PROPERTIES:
+            return f"client:{value}"
+    return f"topic:{kind}"
+
+
+async def _speaks_tls(host: str, port: int, timeout_s: float = 2.0) -> bool:
+    """Whether host:port completes a TLS handshake (certificate not checked)."""
+    ctx = ssl.create_default_context()
+    ctx.check_hostname = False
+    ctx.verify_mode = ssl.CERT_NONE
+    try:
+        _, writer = await asyncio.wait_for(
+            asyncio.open_connection(host, port, ssl=ctx, family=socket.AF_UNSPEC), timeout_s)
+    except (OSError, TimeoutError, ssl.SSLError):
+        return False
+    writer.close()
+    with contextlib.suppress(Exception):
+        await writer.wait_closed()
+    return True

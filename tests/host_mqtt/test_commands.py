@@ -104,7 +104,7 @@ def test_all_modes_and_controllers() -> None:
         assert parse("mode", {"mode": mode.value}) == ModeCommand(mode)
     for c in ControllerKind:
         assert parse("controller", {"controller": c.value}) == ControllerCommand(c)
-    assert {m.value for m in Mode} == {"idle", "init", "run", "hold", "estop"}
+    assert {m.value for m in Mode} == {"idle", "init", "run", "hold", "estop", "clear_fault"}
     assert {c.value for c in ControllerKind} == {"cascaded", "open_loop", "config_pi"}
 
 
