@@ -18,8 +18,9 @@ from typing import Any
 from aecom.scenarios import RunContext, all_scenarios
 from aecom.series import SeriesRecorder
 from host_daemon.config import load_config
-from host_daemon.daemon import Daemon
+from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.logs import configure_logging
+from host_daemon.session import SessionError
 
 
 def emit(kind: str, payload: dict[str, Any]) -> None:
@@ -31,8 +32,10 @@ async def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = configure_logging("json", "info") if args.verbose else _QuietLogger()
+    # a run never continues on another board, nor waits forever for a dead one
     daemon = Daemon(args.port, load_config(args.config), logger=log,
-                    controller=scenario.controller)
+                    controller=scenario.controller, fatal_board_change=True,
+                    board_lost_timeout_s=args.board_lost_timeout_s)
     series = SeriesRecorder(daemon)
     series.attach()
     recorder: Any = None
@@ -51,17 +54,36 @@ async def run(args: argparse.Namespace) -> int:
         daemon.event_listeners.append(
             lambda name, payload: emit("daemon", {"name": name, **payload})
             if name in ("initialized", "board_fault", "init_timeout", "session_reset",
-                        "session_lost", "resumed_after_hold") else None)
+                        "session_lost", "resumed_after_hold", "board_latched",
+                        "implausible_hold", "daemon_failed") else None)
 
         def set_phase(phase: str) -> None:
             series.phase = phase
 
         ctx = RunContext(progress=emit, params=scenario.params, set_phase=set_phase)
         emit("start", {"scenario": scenario.name, "title": scenario.title})
-        await scenario.steps(daemon, ctx)
+        steps = asyncio.ensure_future(scenario.steps(daemon, ctx))
+        failing = asyncio.ensure_future(daemon.wait_failed())
+        try:
+            await asyncio.wait({steps, failing}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            failing.cancel()
+            if not steps.done():
+                steps.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await steps
+        if daemon.failure is not None and daemon.failure.done():
+            raise daemon.failure.result()
+        steps.result()
         emit("done", {"board_s": round(daemon.state.time_s, 2), "cycles": daemon.stats.cycles,
                       "slack_events": daemon.stats.slack_events,
                       "link": daemon.session.counters()})
+    except SessionError as e:  # another board, a foreign one, or the board gone
+        emit("failed", {"error": str(e), "reason": type(e).__name__})
+        return 1
+    except BoardLatchedError as e:
+        emit("failed", {"error": str(e), "reason": "BoardLatchedError"})
+        return 1
     except (TimeoutError, RuntimeError) as e:
         emit("failed", {"error": str(e)})
         return 1
@@ -95,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mqtt")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
+                    help="fail the run when the board stays gone this long (0 or inf: never)")
     args = ap.parse_args(argv)
     return asyncio.run(run(args))
 

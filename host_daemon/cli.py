@@ -5,6 +5,13 @@
     aecom-daemon --port socket://127.0.0.1:5760 --mqtt mqtt://localhost:1883 --mqtt-commands
 
 It never imports the board's code: the port is its only way to the board, real or emulated.
+
+Exit codes: 0 done; 2 bad input (flags, config, MQTT settings), a missing/busy/silent port or
+a board of another protocol major or schema hash (also when one appears mid-session);
+3 the board stayed gone longer than --board-lost-timeout-s; 4 another board (board_id)
+answered behind the port and --exit-on-board-change was given; 5 the board's latch refused
+the start (--clear-fault while a fault's cause persists, or a board in FAULT/ESTOP/LOCKOUT
+asked to --init or to run a target).
 """
 
 from __future__ import annotations
@@ -14,17 +21,25 @@ import asyncio
 import contextlib
 import json
 import math
+import os
 import signal
 import sys
 from pathlib import Path
 from typing import Any
 
 from host_daemon.config import CONTROLLERS, ConfigError, load_config
-from host_daemon.daemon import Daemon
+from host_daemon.daemon import BoardLatchedError, BoardLostError, Daemon
 from host_daemon.logs import configure_logging
-from host_daemon.session import SessionError
+from host_daemon.session import BoardChangedError, SessionError
 from host_daemon.trajectory import DualSwing, Hold, Swing, Target
 from host_daemon.transport import TransportError
+
+PASSWORD_ENV = "AECOM_MQTT_PASSWORD"
+BOARD_LOST_TIMEOUT_S = 5.0
+EXIT_USAGE = 2
+EXIT_BOARD_LOST = 3
+EXIT_BOARD_CHANGED = 4
+EXIT_LATCHED = 5
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,6 +69,24 @@ def build_parser() -> argparse.ArgumentParser:
                     "(mqtt://[user:pass@]host[:port] or mqtts://)")
     ap.add_argument("--mqtt-commands", action="store_true",
                     help="accept commands over MQTT (default: read-only)")
+    ap.add_argument("--mqtt-password-file", type=Path, metavar="FILE",
+                    help="read the MQTT password from FILE (first line); else from the "
+                         f"environment variable {PASSWORD_ENV}; never needed in argv")
+    ap.add_argument("--mqtt-ca", type=Path, metavar="FILE",
+                    help="CA bundle to verify the broker with (TLS; needs mqtts://)")
+    ap.add_argument("--mqtt-cert", type=Path, metavar="FILE",
+                    help="client certificate (PEM) for mutual TLS")
+    ap.add_argument("--mqtt-key", type=Path, metavar="FILE",
+                    help="client certificate's key (PEM), if not in --mqtt-cert")
+    ap.add_argument("--clear-fault", action="store_true",
+                    help="at start, clear a latched FAULT or ESTOP (SET_MODE IDLE; exit 5 if "
+                         "the board refuses because a cause persists); never done implicitly")
+    ap.add_argument("--board-lost-timeout-s", type=float, default=BOARD_LOST_TIMEOUT_S,
+                    metavar="S", help="exit 3 when the board stays gone this long (default "
+                    f"{BOARD_LOST_TIMEOUT_S:g} s; 0 or inf: wait forever)")
+    ap.add_argument("--exit-on-board-change", action="store_true",
+                    help="exit 4 when another board (another board_id) answers behind the "
+                         "port; default: log board_changed and initialize it as a new board")
     ap.add_argument("--stats-json", type=Path, metavar="FILE",
                     help="write the loop's statistics (cycles, missed deadlines, round trips, "
                          "compute time, link counters) here at exit")
@@ -74,33 +107,82 @@ def target_from_args(args: argparse.Namespace) -> Target | None:
     return None
 
 
+def mqtt_settings(args: argparse.Namespace, log: Any) -> Any:
+    """The MQTT settings of the flags, checked before the board's port is opened (raises
+    MqttConfigError or OSError); None without --mqtt."""
+    from host_daemon.mqtt import MqttSettings
+
+    if not args.mqtt:
+        if args.mqtt_password_file or args.mqtt_ca or args.mqtt_cert or args.mqtt_key:
+            raise ValueError("--mqtt-password-file/--mqtt-ca/--mqtt-cert/--mqtt-key need "
+                             "--mqtt")
+        return None
+    kw: dict[str, Any] = {"commands_enabled": args.mqtt_commands}
+    if args.mqtt_password_file is not None:
+        text = args.mqtt_password_file.read_text().splitlines()
+        kw["password"] = text[0] if text else ""
+    elif os.environ.get(PASSWORD_ENV):
+        kw["password"] = os.environ[PASSWORD_ENV]
+    for flag, key in (("mqtt_ca", "ca_file"), ("mqtt_cert", "cert_file"),
+                      ("mqtt_key", "key_file")):
+        path = getattr(args, flag)
+        if path is not None:
+            if not path.is_file():
+                raise ValueError(f"--{flag.replace('_', '-')} {path}: no such file")
+            kw[key] = str(path)
+    settings = MqttSettings.from_url(args.mqtt, **kw)
+    if "password" not in kw and settings.password is not None:
+        log.warning("mqtt_password_in_url", hint="it shows in ps: use --mqtt-password-file "
+                    f"or {PASSWORD_ENV}")
+    return settings
+
+
 async def run(args: argparse.Namespace, log: Any) -> int:
     cfg = load_config(args.config)
     target = target_from_args(args)
+    from host_daemon.mqtt import MqttConfigError
+
+    try:
+        settings = mqtt_settings(args, log)
+    except MqttConfigError:
+        raise
+    except (ValueError, OSError) as e:
+        raise MqttConfigError(str(e)) from None
     daemon = Daemon(args.port, cfg, logger=log, baud=args.baud, clock=args.clock,
-                    rate_hz=args.rate, controller=args.controller)
+                    rate_hz=args.rate, controller=args.controller,
+                    board_lost_timeout_s=args.board_lost_timeout_s,
+                    fatal_board_change=args.exit_on_board_change)
     await daemon.start()
     bridge_task: asyncio.Task[Any] | None = None
-    if args.mqtt:
+    if settings is not None:
         from host_daemon.integration import attach_mqtt
 
-        bridge_task = attach_mqtt(daemon, args.mqtt, commands=args.mqtt_commands, log=log)
+        bridge_task = attach_mqtt(daemon, settings, commands=args.mqtt_commands, log=log)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    failed: BaseException | None = None
     try:
+        if args.clear_fault:
+            await daemon.wait_for(lambda: daemon.state.samples > 0, 1.0)
+            await daemon.set_run_mode("clear_fault")
         if args.init:
             await daemon.set_run_mode("init")
         if target is not None:
             daemon.set_target(target)
             if not args.init:
                 await daemon.set_run_mode("run")
-        if args.duration is not None:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), args.duration)
-        else:
-            await stop.wait()
+        stopping = asyncio.ensure_future(stop.wait())
+        failing = asyncio.ensure_future(daemon.wait_failed())
+        try:
+            await asyncio.wait({stopping, failing}, timeout=args.duration,
+                               return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stopping.cancel()
+            failing.cancel()
+        if daemon.failure is not None and daemon.failure.done():
+            failed = daemon.failure.result()
     finally:
         if bridge_task is not None:
             bridge_task.cancel()
@@ -118,6 +200,8 @@ async def run(args: argparse.Namespace, log: Any) -> int:
         stats["rate_hz"] = daemon.rate_hz
         stats["link"] = daemon.session.counters()
         args.stats_json.write_text(json.dumps(stats, indent=1))
+    if failed is not None:
+        raise failed
     return 0
 
 
@@ -131,17 +215,31 @@ def main(argv: list[str] | None = None) -> int:
         target_from_args(args)
     except ValueError as e:
         ap.error(str(e))
+    from host_daemon.mqtt import MqttConfigError
+
     try:
         return asyncio.run(run(args, log))
+    except BoardLostError as e:
+        print(f"aecom-daemon: board lost: {e}", file=sys.stderr)
+        return EXIT_BOARD_LOST
+    except BoardChangedError as e:
+        print(f"aecom-daemon: board changed: {e}", file=sys.stderr)
+        return EXIT_BOARD_CHANGED
+    except BoardLatchedError as e:
+        print(f"aecom-daemon: board latched: {e}", file=sys.stderr)
+        return EXIT_LATCHED
     except ConfigError as e:
         print(f"aecom-daemon: config: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except MqttConfigError as e:
+        print(f"aecom-daemon: mqtt: {e}", file=sys.stderr)
+        return EXIT_USAGE
     except TransportError as e:
         print(f"aecom-daemon: port: {e}", file=sys.stderr)
-        return 2
-    except SessionError as e:
+        return EXIT_USAGE
+    except SessionError as e:  # silent board, another protocol major or schema hash
         print(f"aecom-daemon: board: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
 
