@@ -121,8 +121,8 @@ def mqtt_settings(args: argparse.Namespace, log: Any) -> Any:
     if args.mqtt_password_file is not None:
         text = args.mqtt_password_file.read_text().splitlines()
         kw["password"] = text[0] if text else ""
-    elif os.environ.get(PASSWORD_ENV):
-        kw["password"] = os.environ[PASSWORD_ENV]
+    elif os.environ.get(PASSWORD_ENV) and MqttSettings.from_url(args.mqtt).username:
+        kw["password"] = os.environ[PASSWORD_ENV]  # (only for a URL naming a user)
     for flag, key in (("mqtt_ca", "ca_file"), ("mqtt_cert", "cert_file"),
                       ("mqtt_key", "key_file")):
         path = getattr(args, flag)

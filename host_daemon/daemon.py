@@ -757,6 +757,8 @@ class Daemon:
                         raise BoardLatchedError(latched_message(
                             e.nack.detail, self.state.fault_flags, mode)) from None
                     raise
+            if self._estops != estops:  # an estop went out while this waited for its ACK
+                raise BoardLatchedError(f"{mode} superseded: an estop arrived meanwhile")
             previous, self.run_mode = self.run_mode, mode
             self.emit("run_mode", {"from": previous, "to": mode})
 

@@ -705,9 +705,9 @@ class MqttBridge:
         s = self.settings
         text = f"{exc} {exc.__cause__ or ''} {exc.__context__ or ''}".lower()
         hint: str | None = None
-        if s.tls and any(w in text for w in ("wrong version number", "record layer",
-                                             "unexpected eof", "packet length", "http_request",
-                                             "wrong_version")):
+        if s.tls and (any(w in text for w in ("wrong version number", "wrong_version",
+                                              "record layer", "packet length"))
+                      or await _speaks_plain_mqtt(s.host, s.port)):
             hint = (f"{s.host}:{s.port} does not speak TLS: use mqtt:// (plain) or the "
                     "broker's TLS port (usually 8883)")
         elif not s.tls and await _speaks_tls(s.host, s.port):
@@ -749,6 +749,30 @@ def _client_of(message: aiomqtt.Message, kind: str) -> str:
         if name.lower() in _CLIENT_ID_PROPERTIES:
             return f"client:{value}"
     return f"topic:{kind}"
+
+
+#: a minimal MQTT 3.1.1 CONNECT (client id "aecom-probe", clean session): any MQTT broker
+#: answers it with a CONNACK (packet type 2), even one that then refuses the client
+_PROBE_CONNECT: Final = bytes([0x10, 23, 0, 4]) + b"MQTT" + bytes([4, 2, 0, 10, 0, 11]) + \
+    b"aecom-probe"
+
+
+async def _speaks_plain_mqtt(host: str, port: int, timeout_s: float = 2.0) -> bool:
+    """Whether host:port answers a plain (unencrypted) MQTT CONNECT with a CONNACK."""
+    try:
+        reader, writer = await asyncio.wait_for(asyncio.open_connection(host, port), timeout_s)
+    except (OSError, TimeoutError):
+        return False
+    try:
+        writer.write(_PROBE_CONNECT)
+        first = await asyncio.wait_for(reader.read(1), timeout_s)
+        return first[:1] == b"\x20"
+    except (OSError, TimeoutError):
+        return False
+    finally:
+        writer.close()
+        with contextlib.suppress(Exception):
+            await writer.wait_closed()
 
 
 async def _speaks_tls(host: str, port: int, timeout_s: float = 2.0) -> bool:
