@@ -16,49 +16,59 @@ import json
 import math
 import signal
 import sys
-from pathlib import Path
 from typing import Any
 
-from host_daemon.config import CONTROLLERS, ConfigError, load_config
+from host_daemon.config import CONTROLLERS, ConfigError, config_path, load_config, mqtt_url
 from host_daemon.daemon import Daemon
 from host_daemon.logs import configure_logging
 from host_daemon.session import SessionError
 from host_daemon.trajectory import DualSwing, Hold, Swing, Target
 from host_daemon.transport import TransportError
+from protocol.argtypes import ArgumentParser, finite_float, int_range, new_file, port_url
+
+#: --log-level values (logging level names, any case)
+LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="aecom-daemon", description=__doc__,
+    ap = ArgumentParser(prog="aecom-daemon", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--port", required=True, metavar="URL",
+    ap.add_argument("--port", required=True, metavar="URL", type=port_url,
                     help="the board's port: /dev/ttyACM0, /dev/pts/N, socket://HOST:PORT, "
                          "rfc2217://HOST:PORT")
-    ap.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600; "
-                    "ignored by USB CDC-ACM)")
-    ap.add_argument("--config", type=Path, help="TOML overriding host_daemon/default_config.toml")
-    ap.add_argument("--rate", type=float, help="outer loop rate, Hz (default from the config: 250)")
+    ap.add_argument("--baud", type=int_range(1, 10_000_000), default=921600,
+                    help="baud rate (default 921600; ignored by USB CDC-ACM)")
+    ap.add_argument("--config", type=config_path,
+                    help="TOML overriding host_daemon/default_config.toml")
+    ap.add_argument("--rate", type=finite_float(1, 1000, unit="Hz"),
+                    help="outer loop rate, 1..1000 Hz (default from the config: 250)")
     ap.add_argument("--clock", choices=("auto", "wall", "telemetry"), default="auto",
                     help="drive the loop by a wall-clock timer or by the board's telemetry; "
                          "auto: telemetry when the board runs in lockstep (default)")
     ap.add_argument("--controller", choices=CONTROLLERS, help="default from the config")
     ap.add_argument("--init", action="store_true",
                     help="run the automatic initialization (Sec. V-A) at start")
-    ap.add_argument("--target-theta-deg", type=float, help="hold this bending angle after start")
-    ap.add_argument("--target-phi-deg", type=float, default=0.0, help="bending direction")
+    ap.add_argument("--target-theta-deg", type=finite_float(0, 90, unit="deg"),
+                    help="hold this bending angle after start (0..90)")
+    ap.add_argument("--target-phi-deg", type=finite_float(-180, 180, unit="deg"), default=0.0,
+                    help="bending direction (-180..180)")
     ap.add_argument("--swing", choices=("pitch", "roll", "dual"),
                     help="run a swing trajectory after start (amplitude --swing-deg)")
-    ap.add_argument("--swing-deg", type=float, default=90.0)
-    ap.add_argument("--swing-rate", type=float, default=0.52, help="rad/s (default 0.52)")
-    ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--mqtt", metavar="URL", help="publish state to this broker "
+    ap.add_argument("--swing-deg", type=finite_float(0, 90, lo_open=True, unit="deg"),
+                    default=90.0, help="swing amplitude, deg (0 < A <= 90, default 90)")
+    ap.add_argument("--swing-rate", type=finite_float(0.01, 3, unit="rad/s"), default=0.52,
+                    help="rad/s (0.01..3, default 0.52)")
+    ap.add_argument("--duration", type=finite_float(0, 1e7, lo_open=True, unit="s"),
+                    help="stop after this many seconds (> 0)")
+    ap.add_argument("--mqtt", metavar="URL", type=mqtt_url, help="publish state to this broker "
                     "(mqtt://[user:pass@]host[:port] or mqtts://)")
     ap.add_argument("--mqtt-commands", action="store_true",
                     help="accept commands over MQTT (default: read-only)")
-    ap.add_argument("--stats-json", type=Path, metavar="FILE",
+    ap.add_argument("--stats-json", type=new_file, metavar="FILE",
                     help="write the loop's statistics (cycles, missed deadlines, round trips, "
                          "compute time, link counters) here at exit")
     ap.add_argument("--log-format", choices=("console", "json"), default="console")
-    ap.add_argument("--log-level", default="info")
+    ap.add_argument("--log-level", type=str.lower, choices=LOG_LEVELS, default="info")
     return ap
 
 
@@ -68,8 +78,6 @@ def target_from_args(args: argparse.Namespace) -> Target | None:
     if args.swing:
         return Swing(args.swing, math.radians(args.swing_deg), args.swing_rate, cycles=1000)
     if args.target_theta_deg is not None:
-        if not 0 <= args.target_theta_deg <= 90:
-            raise ValueError("--target-theta-deg must be within 0..90")
         return Hold(math.radians(args.target_theta_deg), math.radians(args.target_phi_deg))
     return None
 
@@ -124,8 +132,6 @@ async def run(args: argparse.Namespace, log: Any) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.baud <= 0:
-        ap.error("--baud must be > 0")
     try:
         log = configure_logging(args.log_format, args.log_level)
         target_from_args(args)

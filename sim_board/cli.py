@@ -27,20 +27,56 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import signal
 import sys
-from pathlib import Path
 from types import FrameType
 
+from protocol import messages as m
+from protocol.argtypes import (
+    ArgumentParser,
+    existing_file,
+    finite_float,
+    int_range,
+    new_file,
+    tcp_address,
+    validator,
+)
 from sim_board.board import FAULT_KINDS
 from sim_board.defects import DEFECTS, make_board
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
+from sim_board.sensors import ADC_MAX_COUNTS
 from sim_board.uart import PtyUart, TcpUart, UartPort
 
+#: one fault argument: (lowest, highest, integer?)
+Arg = tuple[float, float, bool]
+_CH: Arg = (0, 3, True)  # tendon channel T1..T4
+_ON: Arg = (0, 1, True)
+_S: Arg = (0, 3600.0, False)  # board seconds
 
+#: fault kind -> its arguments and their ranges; an unknown key or a value outside is an error
+FAULT_ARGS: dict[str, dict[str, Arg]] = {
+    "drop": {"p": (0, 1, False)},
+    "corrupt": {"p": (0, 1, False)},
+    "delay": {"s": (0, 10.0, False)},
+    "stall_link": {"s": _S},
+    "unplug": {"s": _S},
+    "reset": {"cause": (min(m.ResetCause), max(m.ResetCause), True)},
+    "stuck_torque": {"channel": _CH, "count": (0, ADC_MAX_COUNTS, True)},
+    "noisy_torque": {"channel": _CH, "amplitude": (0, ADC_MAX_COUNTS, True)},
+    "stuck_imu": {"base": _ON},
+    "snap": {"channel": _CH},
+    "motor_stall": {"channel": _CH, "on": _ON},
+    "fault_line": {"on": _ON},
+    "disturbance": {"s": _S, "n": (0, 50.0, False)},
+    "payload": {"kg": (0, 0.5, False)},
+}
+
+
+@validator("KIND[:k=v,...][@T]: a known fault kind, its known arguments in range, T >= 0")
 def parse_fault(spec: str) -> tuple[float, str, dict[str, float]]:
-    """KIND[:k=v,...][@T] -> (T, KIND, {k: v})."""
+    """KIND[:k=v,...][@T] -> (T, KIND, {k: v}); ArgumentTypeError naming what is wrong."""
     at = 0.0
     if "@" in spec:
         spec, t = spec.rsplit("@", 1)
@@ -48,42 +84,65 @@ def parse_fault(spec: str) -> tuple[float, str, dict[str, float]]:
             at = float(t)
         except ValueError:
             raise argparse.ArgumentTypeError(f"fault time {t!r} is not a number") from None
+        if not (math.isfinite(at) and at >= 0):
+            raise argparse.ArgumentTypeError(f"fault time {t!r} must be a finite number >= 0 "
+                                             "(board seconds)")
     kind, _, rest = spec.partition(":")
     if kind not in FAULT_KINDS:
         raise argparse.ArgumentTypeError(f"unknown fault {kind!r}; one of {', '.join(FAULT_KINDS)}")
+    known = FAULT_ARGS[kind]
     args: dict[str, float] = {}
     for item in filter(None, rest.split(",")):
         key, eq, value = item.partition("=")
         if not eq:
             raise argparse.ArgumentTypeError(f"fault argument {item!r} is not k=v")
+        if key not in known:
+            raise argparse.ArgumentTypeError(
+                f"{kind}: unknown argument {key!r}; known: {', '.join(known) or '(none)'}")
+        if key in args:
+            raise argparse.ArgumentTypeError(f"{kind}: argument {key!r} given twice")
         try:
-            args[key] = float(value)
+            v = float(value)
         except ValueError:
             raise argparse.ArgumentTypeError(f"fault argument {item!r}: not a number") from None
+        lo, hi, integer = known[key]
+        if not (math.isfinite(v) and lo <= v <= hi) or (integer and v != int(v)):
+            what = "an integer" if integer else "a number"
+            raise argparse.ArgumentTypeError(
+                f"{kind}: {key}={value} must be {what} within {lo:g}..{hi:g}")
+        args[key] = v
     return at, kind, args
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="aecom-board", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = ArgumentParser(prog="aecom-board", description=__doc__,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
     where = ap.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="a pseudo-terminal (the default)")
-    where.add_argument("--tcp", metavar="[HOST:]PORT", help="a TCP server instead of a pty")
-    ap.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty")
-    ap.add_argument("--port-file", type=Path, help="write the port's URL to this file")
+    where.add_argument("--tcp", metavar="[HOST:]PORT", type=tcp_address,
+                       help="a TCP server instead of a pty")
+    ap.add_argument("--link", metavar="PATH", type=new_file,
+                    help="also make PATH a symlink to the pty (its directory must exist)")
+    ap.add_argument("--port-file", type=new_file, help="write the port's URL to this file")
     ap.add_argument("--clock", choices=CLOCKS, default="realtime", help="default: realtime")
-    ap.add_argument("--baud", type=int, default=921600, help="line rate in real time "
-                    "(default 921600)")
-    ap.add_argument("--tick-rate", type=int, default=1000, help="firmware tick, Hz (default 1000)")
-    ap.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    ap.add_argument("--params", type=Path, help="plant parameter TOML (default: the shipped one)")
-    ap.add_argument("--payload-kg", type=float, help="payload at the EE, kg (0 to 0.5)")
-    ap.add_argument("--duration", type=float, help="stop after this many board seconds")
-    ap.add_argument("--lockstep-timeout", type=float, default=1.0,
+    ap.add_argument("--baud", type=int_range(1, 10_000_000), default=921600,
+                    help="line rate in real time (default 921600)")
+    ap.add_argument("--tick-rate", type=int_range(1, 100_000), default=1000,
+                    help="firmware tick, Hz, a divisor of 1 000 000 (default 1000)")
+    ap.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0,
+                    help="noise seed (default 0)")
+    ap.add_argument("--params", type=existing_file,
+                    help="plant parameter TOML (default: the shipped one)")
+    ap.add_argument("--payload-kg", type=finite_float(0, 0.5, unit="kg"),
+                    help="payload at the EE, kg (0 to 0.5)")
+    ap.add_argument("--duration", type=finite_float(0, 1e7, lo_open=True, unit="s"),
+                    help="stop after this many board seconds")
+    ap.add_argument("--lockstep-timeout", type=finite_float(0, 3600, lo_open=True, unit="s"),
+                    default=1.0,
                     help="lockstep: advance anyway after this many wall seconds (default 1)")
-    ap.add_argument("--truth", type=Path, help="write ground truth as JSON lines here")
-    ap.add_argument("--truth-rate", type=float, default=50.0, help="truth lines per board "
-                    "second (default 50)")
+    ap.add_argument("--truth", type=new_file, help="write ground truth as JSON lines here")
+    ap.add_argument("--truth-rate", type=finite_float(0, 100_000, lo_open=True, unit="Hz"),
+                    default=50.0, help="truth lines per board second (default 50)")
     ap.add_argument("--fault", action="append", type=parse_fault, default=[],
                     metavar="KIND[:k=v,...][@T]", help="inject a fault (repeatable)")
     ap.add_argument("--defect", action="append", choices=list(DEFECTS), default=[],
@@ -95,10 +154,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.baud <= 0:
-        ap.error("--baud must be > 0")
-    if args.payload_kg is not None and not 0.0 <= args.payload_kg <= 0.5:
-        ap.error("--payload-kg must be within 0 and 0.5")
     try:
         params = load_plant_params(args.params) if args.params else None
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
@@ -116,13 +171,24 @@ def main(argv: list[str] | None = None) -> int:
         except (ValueError, OSError) as e:
             ap.error(f"--tcp {args.tcp}: {e}")
     else:
-        port = PtyUart(args.link)
+        try:
+            port = PtyUart(str(args.link) if args.link else None)
+        except OSError as e:
+            ap.error(f"--link {args.link}: {e}")
+    try:
+        if args.port_file:
+            args.port_file.write_text(port.url + "\n")
+    except OSError as e:
+        port.close()
+        ap.error(f"--port-file {args.port_file}: {e}")
     print(port.url, flush=True)
-    if args.port_file:
-        args.port_file.write_text(port.url + "\n")
-    runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
-                         lockstep_timeout_s=args.lockstep_timeout, truth_path=args.truth,
-                         truth_rate_hz=args.truth_rate, scheduled_faults=args.fault)
+    try:
+        runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
+                             lockstep_timeout_s=args.lockstep_timeout, truth_path=args.truth,
+                             truth_rate_hz=args.truth_rate, scheduled_faults=args.fault)
+    except OSError as e:
+        port.close()
+        ap.error(f"--truth {args.truth}: {e}")
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         runner.stop()
