@@ -41,6 +41,7 @@ from typing import Any
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.trajectory import Hold
+from protocol import argtypes
 from protocol import messages as m
 
 #: the held bend every case tracks (deg)
@@ -699,19 +700,26 @@ def _slug(s: str) -> str:
     return "".join(ch if ch.isalnum() else "_" for ch in s).strip("_")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="aecom campaign", description=__doc__,
+def build_parser() -> argparse.ArgumentParser:
+    """`aecom campaign`'s parser; --only takes the fault names of `all_cases()`."""
+    ap = argtypes.ArgumentParser(prog="aecom campaign", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=Path("out/campaign"),
-                    help="output folder (default ./out/campaign)")
+    ap.add_argument("--out", type=argtypes.new_dir, default=Path("out/campaign"),
+                    help="output folder (default ./out/campaign; its parent must exist)")
     ap.add_argument("--quick", action="store_true", help="one or two levels per fault (~1.5 min)")
-    ap.add_argument("--seed", type=int, default=1, help="board seed (default 1)")
+    ap.add_argument("--seed", type=argtypes.int_range(0, 2**31 - 1), default=1,
+                    help="board seed (default 1)")
     ap.add_argument("--only", action="append", default=[], metavar="FAULT",
+                    choices=sorted({c.fault for c in all_cases()}),
                     help="run only this fault (repeatable)")
     ap.add_argument("--no-fuzz", action="store_true", help="leave out aecom.campaign_fuzz")
     ap.add_argument("--update-docs", action="store_true",
                     help="write the table into docs/campaign.md")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     cases = [c for c in all_cases() if (c.quick or not args.quick)
              and (not args.only or c.fault in args.only)]
     out: Path = args.out

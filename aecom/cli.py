@@ -17,17 +17,33 @@ This launcher imports neither the board's code nor the daemon's loop: it starts
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import tempfile
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
+from host_daemon.config import config_path, mqtt_url
+from protocol.argtypes import (
+    ArgumentParser,
+    delegated,
+    existing_path,
+    existing_port,
+    int_range,
+    new_dir,
+    one_of,
+)
 
 PAPER_ROWS_FILE = "summary.md"
 
@@ -46,31 +62,110 @@ def expand(names: list[str]) -> list[Scenario]:
     return out
 
 
-def _start_board(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
-                 ) -> tuple[subprocess.Popen[str], str]:
-    cmd = [sys.executable, "-m", "sim_board.cli", "--clock",
-           "realtime" if args.realtime else "lockstep", "--seed", str(seed),
-           "--truth", str(out / "truth.jsonl"), *scenario.board_args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    url = proc.stdout.readline().strip()
-    if not url:
-        proc.wait(timeout=5)
-        raise SystemExit(f"aecom: the emulated board did not start ({' '.join(cmd)})")
-    return proc, url
+class BoardProcess:
+    """The emulated board of one run, watched: a child process whose pty the daemon side
+    reaches only through a symlink in a private folder (mode 0700, this user's), never a bare
+    /dev/pts/N another process could be handed. A thread waits on the process: if it dies
+    before `stop`, the link is removed at once (a reconnect finds nothing rather than a
+    reused pty), `reason` says why and `on_death` runs (the launcher kills the daemon side).
+    """
+
+    def __init__(self, cmd: list[str], log_path: Path,
+                 on_death: Callable[[], None] | None = None) -> None:
+        self.dir = Path(tempfile.mkdtemp(prefix="aecom-board-"))  # 0700
+        self.link = self.dir / "port"
+        self.log_path = log_path
+        self.reason: str | None = None
+        self.on_death = on_death
+        self._stopping = False
+        self._died = threading.Event()
+        with log_path.open("w") as log:
+            self.proc = subprocess.Popen([*cmd, "--link", str(self.link)],
+                                         stdout=subprocess.PIPE, stderr=log, text=True)
+        assert self.proc.stdout is not None
+        url = self.proc.stdout.readline().strip()
+        if url != str(self.link):
+            self.stop()
+            raise SystemExit(f"aecom: the emulated board did not start ({self.last_words()}; "
+                             f"{' '.join(cmd)})")
+        self.url = url
+        self.pty = os.readlink(self.link)
+        self._watcher = threading.Thread(target=self._watch, name="board-watch", daemon=True)
+        self._watcher.start()
+
+    def last_words(self) -> str:
+        """The board's last stderr line (its counters excluded), or its exit status."""
+        lines = [ln.strip() for ln in self.log_path.read_text(errors="replace").splitlines()
+                 if ln.strip() and not ln.startswith("BOARD_STATS ")]
+        rc = self.proc.poll()
+        status = ("still running" if rc is None else
+                  f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit code {rc}")
+        return f"{status}: {lines[-1]}" if lines else status
+
+    def _watch(self) -> None:
+        self.proc.wait()
+        if self._stopping:
+            return
+        with contextlib.suppress(OSError):
+            os.unlink(self.link)
+        self.reason = f"the emulated board (pid {self.proc.pid}) died during the run: " \
+                      f"{self.last_words()}"
+        self._died.set()
+        if self.on_death is not None:
+            self.on_death()
+
+    @property
+    def died(self) -> bool:
+        return self._died.is_set()
+
+    def stop(self) -> None:
+        """Ends the board (if still running) and removes its private folder."""
+        self._stopping = not self._died.is_set()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path) -> list[str]:
+    return [sys.executable, "-m", "sim_board.cli", "--clock",
+            "realtime" if args.realtime else "lockstep", "--seed", str(seed),
+            "--truth", str(out / "truth.jsonl"), *scenario.board_args]
+
+
+def _failed(scenario: Scenario, seed: int, out: Path, reason: str) -> dict[str, Any]:
+    result = {"scenario": scenario.name, "title": scenario.title, "paper": scenario.paper,
+              "seed": seed, "status": "failed", "reason": reason}
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    return result
 
 
 def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
             ) -> dict[str, Any]:
-    """One run: board + scenario process, then the evaluation. Returns the result."""
+    """One run: board + scenario process, then the evaluation. Returns the result (also in
+    out/result.json); a board that dies during the run fails it at once with the reason."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("truth.jsonl", "series.json", "result.json", "recording.mcap"):
         (out / stale).unlink(missing_ok=True)
-    board: subprocess.Popen[str] | None = None
+    board: BoardProcess | None = None
+    proc: subprocess.Popen[str] | None = None
+
+    def kill_daemon_side() -> None:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+
     if args.port:
         url = args.port
     else:
-        board, url = _start_board(args, scenario, seed, out)
+        board = BoardProcess(_board_cmd(args, scenario, seed, out), out / "board.log",
+                             on_death=kill_daemon_side)
+        url = board.url
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "aecom.scenario_process", "--port", url, "--scenario",
            scenario.name, "--out", str(out)]
@@ -81,8 +176,11 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
     if args.config:
         cmd += ["--config", str(args.config)]
     status = "failed"
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    reason: str | None = None
     try:
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        if board is not None and board.died:  # died while the daemon side was starting
+            kill_daemon_side()
         assert proc.stdout is not None
         for line in proc.stdout:
             try:
@@ -93,6 +191,8 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
             kind = ev.pop("event", "")
             if kind == "done":
                 status = "ok"
+            if kind == "failed":
+                reason = f"the scenario failed: {ev.get('error', '?')}"
             if kind == "daemon":
                 kind = ev.pop("name", "daemon")
             detail = ", ".join(f"{k}={v}" for k, v in ev.items()
@@ -100,16 +200,22 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
             print(f"    [{time.monotonic() - t0:6.1f} s] {kind} {detail}", flush=True)
         proc.wait()
     finally:
-        if proc.poll() is None:
+        if proc is not None and proc.poll() is None:
             proc.terminate()
+            proc.wait()
         if board is not None:
-            board.terminate()
-            board.wait(timeout=20)
-    if proc.returncode != 0:
+            board.stop()
+    if board is not None and board.reason is not None:
+        status, reason = "failed", board.reason
+    elif proc.returncode != 0:
         status = "failed"
+        reason = reason or f"the scenario process exited with code {proc.returncode}"
+    if reason is not None:
+        print(f"aecom: {scenario.name} (seed {seed}) failed: {reason}", file=sys.stderr,
+              flush=True)
     series_path = out / "series.json"
     if not series_path.exists():
-        return {"scenario": scenario.name, "seed": seed, "status": "failed"}
+        return _failed(scenario, seed, out, reason or "no series written")
     series = load_series(series_path)
     truth = load_truth(out / "truth.jsonl")
     metrics = scenario.evaluate(series, truth) if len(series.get("t_s", [])) else {}
@@ -118,6 +224,8 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
               "board_s": round(float(series["t_s"][-1] - series["t_s"][0]), 2)
               if len(series["t_s"]) else 0.0,
               "ground_truth": truth is not None, "metrics": metrics}
+    if reason is not None:
+        result["reason"] = reason
     (out / "result.json").write_text(json.dumps(result, indent=1))
     if len(series["t_s"]):
         from aecom.plots import run_figure
@@ -215,40 +323,50 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return int(campaign.main(args.campaign_args))
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """`aecom`'s parser (run, list, replay; campaign hands its arguments to its own)."""
+    names = [*all_scenarios(), *GROUPS]
+    ap = ArgumentParser(prog="aecom", description=__doc__,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run scenarios (default: demo)")
+    r.add_argument("scenario", nargs="*", type=one_of(names, "scenario"),
+                   help="scenario or group names (aecom list)")
+    r.add_argument("--out", type=new_dir, default="out",
+                   help="output folder (default ./out; its parent must exist)")
+    r.add_argument("--seed", type=int_range(0, 2**31 - 1), default=1,
+                   help="first seed (default 1)")
+    r.add_argument("--seeds", type=int_range(1, 10_000), default=1,
+                   help="runs per scenario (default 1)")
+    r.add_argument("--port", type=existing_port,
+                   help="a real board's port: no emulated board is started")
+    r.add_argument("--mqtt", type=mqtt_url, help="also publish to this broker")
+    r.add_argument("--config", type=config_path, help="daemon config TOML")
+    r.add_argument("--realtime", action="store_true",
+                   help="run the emulated board in real time instead of lockstep")
+    r.set_defaults(func=cmd_run)
+    sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
+    rp = sub.add_parser("replay", help="figures from a recording")
+    rp.add_argument("file", type=existing_path)
+    rp.add_argument("--out", type=new_dir, default=Path("."))
+    rp.set_defaults(func=cmd_replay)
+    cp = sub.add_parser("campaign", add_help=False,
+                        help="the fault campaign: every link and board fault at its levels, "
+                             "one table (aecom campaign --help)")
+    delegated(cp.add_argument("campaign_args", nargs=argparse.REMAINDER,
+                              help="[--out DIR] [--quick] [--update-docs] ..."),
+              "aecom.campaign.build_parser")
+    cp.set_defaults(func=cmd_campaign)
+    return ap
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["campaign"]:  # its own parser (and its own --help)
         from aecom import campaign
 
         return int(campaign.main(argv[1:]))
-    ap = argparse.ArgumentParser(prog="aecom", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run scenarios (default: demo)")
-    r.add_argument("scenario", nargs="*", help="scenario or group names (aecom list)")
-    r.add_argument("--out", default="out", help="output folder (default ./out)")
-    r.add_argument("--seed", type=int, default=1, help="first seed (default 1)")
-    r.add_argument("--seeds", type=int, default=1, help="runs per scenario (default 1)")
-    r.add_argument("--port", help="a real board's port: no emulated board is started")
-    r.add_argument("--mqtt", help="also publish to this broker")
-    r.add_argument("--config", type=Path, help="daemon config TOML")
-    r.add_argument("--realtime", action="store_true",
-                   help="run the emulated board in real time instead of lockstep")
-    r.set_defaults(func=cmd_run)
-    sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
-    rp = sub.add_parser("replay", help="figures from a recording")
-    rp.add_argument("file", type=Path)
-    rp.add_argument("--out", type=Path, default=Path("."))
-    rp.set_defaults(func=cmd_replay)
-    cp = sub.add_parser("campaign", add_help=False,
-                        help="the fault campaign: every link and board fault at its levels, "
-                             "one table (aecom campaign --help)")
-    cp.add_argument("campaign_args", nargs=argparse.REMAINDER,
-                    help="[--out DIR] [--quick] [--update-docs] ...")
-    cp.set_defaults(func=cmd_campaign)
-    args = ap.parse_args(argv)
-    if getattr(args, "seeds", 1) < 1:
-        ap.error("--seeds must be >= 1")
+    args = build_parser().parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
     return int(args.func(args))
 

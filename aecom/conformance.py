@@ -34,6 +34,7 @@ from typing import Any, Literal, TextIO
 
 import serial
 
+from protocol import argtypes
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder, crc16, encode_frame
@@ -1464,17 +1465,21 @@ def print_report(results: list[CheckResult], out: TextIO, verbose: bool) -> None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = argtypes.ArgumentParser(
         prog="aecom-conformance", description=__doc__.split("\n\n")[0],
         epilog="checks, in order: " + ", ".join(CHECKS) + ". Details: docs/conformance.md")
-    ap.add_argument("--port", required=True, metavar="URL",
+    ap.add_argument("--port", required=True, metavar="URL", type=argtypes.port_url,
                     help="serial port or pyserial URL: /dev/ttyACM0, /dev/pts/N, socket://H:P")
-    ap.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600; "
-                    "ignored by USB CDC ports, used to size the telemetry rates tried)")
-    ap.add_argument("--json", metavar="FILE|-", help="write the JSON report here (- = stdout; "
+    ap.add_argument("--baud", type=argtypes.int_range(1, 10_000_000), default=921600,
+                    help="baud rate (default 921600; ignored by USB CDC ports, "
+                    "used to size the telemetry rates tried)")
+    ap.add_argument("--json", metavar="FILE|-", type=argtypes.new_file_or_dash,
+                    help="write the JSON report here (- = stdout; "
                     "the text report then goes to stderr)")
-    ap.add_argument("--only", metavar="CHECK,...", help="run only these checks")
-    ap.add_argument("--timeout-scale", type=float, default=1.0, metavar="X",
+    ap.add_argument("--only", metavar="CHECK,...", type=argtypes.comma_list(CHECKS, "check"),
+                    help="run only these checks")
+    ap.add_argument("--timeout-scale", type=argtypes.finite_float(0, 100, lo_open=True),
+                    default=1.0, metavar="X",
                     help="multiply every host-side timeout and wall-time tolerance (slow links, "
                     "loaded hosts); default 1")
     ap.add_argument("-v", "--verbose", action="store_true", help="print every item")

@@ -39,6 +39,7 @@ import numpy as np
 from mcap_ros2.decoder import DecoderFactory
 
 from aecom.recording import ScanResult, iter_messages, resolve_paths
+from protocol import argtypes
 
 Arrays = dict[str, np.ndarray]
 
@@ -151,12 +152,19 @@ def default_out_dir(path: str | os.PathLike[str]) -> Path:
     return p.parent / f"{p.stem if p.suffix == '.mcap' else p.name}_figures"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m aecom.replay",
+def build_parser() -> argparse.ArgumentParser:
+    """`python -m aecom.replay`'s parser."""
+    ap = argtypes.ArgumentParser(prog="python -m aecom.replay",
                                  description="figures from an aecom recording")
-    ap.add_argument("file", type=Path, help="a .mcap file or a rosbag2 directory")
-    ap.add_argument("--out", type=Path, help="output folder (default: FILE_figures next to it)")
-    args = ap.parse_args(list(argv) if argv is not None else None)
+    ap.add_argument("file", type=argtypes.existing_path,
+                    help="a .mcap file or a rosbag2 directory")
+    ap.add_argument("--out", type=argtypes.new_dir,
+                    help="output folder (default: FILE_figures next to it)")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
     from aecom.figures import make_figures
 
     try:

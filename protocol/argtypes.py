@@ -45,7 +45,7 @@ def validator(describe: str) -> Callable[[Callable[[str], T]], Callable[[str], T
 
 
 def _num(v: float) -> str:
-    return f"{v:g}"
+    return str(int(v)) if float(v).is_integer() and abs(v) < 1e15 else f"{v:g}"
 
 
 def _span(lo: float, hi: float, lo_open: bool, hi_open: bool, unit: str) -> str:
@@ -108,19 +108,19 @@ def one_of(known: Iterable[str], what: str = "name") -> Callable[[str], str]:
     return parse
 
 
-def comma_list(known: Iterable[str], what: str = "name") -> Callable[[str], list[str]]:
-    """A non-empty comma-separated list of names from `known`, in the order given."""
+def comma_list(known: Iterable[str], what: str = "name") -> Callable[[str], str]:
+    """A non-empty comma-separated list of names from `known`; returns the text as given."""
     names = list(known)
 
     @validator(f"comma-separated {what}s from {', '.join(names)}")
-    def parse(text: str) -> list[str]:
+    def parse(text: str) -> str:
         items = [n.strip() for n in text.split(",") if n.strip()]
         unknown = [n for n in items if n not in names]
         if unknown or not items:
             raise argparse.ArgumentTypeError(
                 f"unknown {what}(s) {', '.join(unknown) or '(none given)'}; "
                 f"known: {', '.join(names)}")
-        return items
+        return text
 
     return parse
 

@@ -1,0 +1,178 @@
+"""The bad-input table: every command line's flags (and the issue's 23 cases, item 8), each
+with the word its one-line error must name. `covers` is `PROG FLAG` as
+`protocol.argtypes.action_name` spells it (a positional: its dest); tests/cli/test_coverage.py
+fails on a value-taking flag of any parser that no row covers."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from aecom import campaign, conformance, replay
+from aecom import cli as aecom_cli
+from host_daemon import cli as daemon_cli
+from sim_board import cli as board_cli
+
+#: the CLIs: name -> (main, the parsers their flags live in)
+MAINS: dict[str, Callable[[list[str]], int]] = {
+    "aecom-daemon": daemon_cli.main,
+    "aecom-board": board_cli.main,
+    "aecom": aecom_cli.main,
+    "aecom-conformance": conformance.main,
+    "python -m aecom.replay": replay.main,
+}
+PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
+    "aecom-daemon": daemon_cli.build_parser,
+    "aecom-board": board_cli.build_parser,
+    "aecom": aecom_cli.build_parser,
+    "aecom campaign": campaign.build_parser,
+    "aecom-conformance": conformance.build_parser,
+    "python -m aecom.replay": replay.build_parser,
+}
+#: `python -m` module of each CLI (subprocess cases)
+MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
+           "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
+           "python -m aecom.replay": "aecom.replay"}
+#: prepended to every case's argv: what the CLI requires, and for the board a short run in
+#: case a bad value slipped through (the test then fails on the exit code, not a hang)
+BASE: dict[str, list[str]] = {
+    "aecom-daemon": ["--port", "/dev/nope"],
+    "aecom-board": ["--clock", "fast", "--duration", "0.01"],
+    "aecom": [],
+    "aecom-conformance": ["--port", "/dev/nope"],
+    "python -m aecom.replay": [],
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One bad input: argv ({tmp} = a fresh folder, `files` written into it first) must
+    exit 2 with one line naming `needle`."""
+
+    cli: str
+    argv: tuple[str, ...]
+    covers: str
+    needle: str
+    files: dict[str, str] = field(default_factory=dict)
+    issue: bool = False  # one of the 23 cases of issue 10 item 8
+
+    @property
+    def id(self) -> str:
+        return f"{self.cli} {' '.join(self.argv)}"
+
+
+def C(cli: str, argv: str, covers: str, needle: str, *, issue: bool = False,
+      files: dict[str, str] | None = None) -> Case:
+    return Case(cli, tuple(argv.split()), covers, needle, files or {}, issue)
+
+
+D, B, A = "aecom-daemon", "aecom-board", "aecom"
+BAD_TOML = "[board\ntorque_ceiling_nm = 0.3\n"
+
+CASES: list[Case] = [
+    # --- the issue's 23 (item 8) ----------------------------------------------------------
+    C(D, "--target-phi-deg nan", "aecom-daemon --target-phi-deg", "--target-phi-deg",
+      issue=True),
+    C(D, "--swing pitch --swing-rate nan", "aecom-daemon --swing-rate", "--swing-rate",
+      issue=True),
+    C(D, "--swing pitch --swing-deg 720", "aecom-daemon --swing-deg", "0, 90]", issue=True),
+    C(D, "--rate 0", "aecom-daemon --rate", "1..1000 Hz", issue=True),
+    C(D, "--duration nan", "aecom-daemon --duration", "--duration", issue=True),
+    C(D, "--duration -5", "aecom-daemon --duration", "--duration", issue=True),
+    C(B, "--fault corrupt:q=1", "aecom-board --fault", "unknown argument 'q'", issue=True),
+    C(B, "--fault unplug:s=-5", "aecom-board --fault", "s=-5", issue=True),
+    C(A, "campaign --only bogus", "aecom campaign --only", "stuck_torque", issue=True),
+    C(D, "--config {tmp}/c.toml", "config [board] inner_gain", "inner_gain", issue=True,
+      files={"c.toml": "[board]\ninner_gain = nan\n"}),
+    C(D, "--config {tmp}/c.toml", "config [board] inner_gain", "inner_gain", issue=True,
+      files={"c.toml": "[board]\ninner_gain = inf\n"}),
+    C(D, "--config {tmp}/c.toml", "config [board] inner_gain", "hardware limit", issue=True,
+      files={"c.toml": "[board]\ninner_gain = 1000\n"}),
+    C(D, "--config {tmp}/c.toml", "config [board] torque_ceiling_nm",
+      "torque_ceiling_nm = 5 is beyond the board's hardware limit [0, 0.35] N*m", issue=True,
+      files={"c.toml": "[board]\ntorque_ceiling_nm = 5\n"}),
+    C(D, "--config {tmp}/c.toml", "config [board] watchdog_timeout_ms",
+      "watchdog_timeout_ms = 0", issue=True, files={"c.toml": "[board]\nwatchdog_timeout_ms = 0\n"}),
+    C(D, "--rate nan", "aecom-daemon --rate", "--rate", issue=True),
+    C(D, "--rate 5000", "aecom-daemon --rate", "1..1000 Hz", issue=True),
+    C(D, "--mqtt http://broker:1883", "aecom-daemon --mqtt", "mqtt://", issue=True),
+    C(B, "--fault corrupt:p=2", "aecom-board --fault", "p=2", issue=True),
+    C(B, "--fault drop:p=-1", "aecom-board --fault", "p=-1", issue=True),
+    C(B, "--fault stuck_torque:channel=9", "aecom-board --fault", "channel=9", issue=True),
+    C(B, "--truth {tmp}/missing/truth.jsonl", "aecom-board --truth", "does not exist",
+      issue=True),
+    C(A, "run --port {tmp}/no-such-port", "aecom run --port", "no such port", issue=True),
+    C(A, "run --config {tmp}/bad.toml", "aecom run --config", "bad.toml", issue=True,
+      files={"bad.toml": BAD_TOML}),
+    # --- more of the daemon ---------------------------------------------------------------
+    C(D, "--config {tmp}/c.toml", "config [board] torque_ceiling_nm", "0.35",
+      files={"c.toml": "[board]\ntorque_ceiling_nm = 3.0\n"}),
+    C(D, "--config {tmp}/c.toml", "aecom-daemon --config", "unknown key",
+      files={"c.toml": "[board]\ntorque_ceiling = 0.3\n"}),
+    C(D, "--config {tmp}/c.toml", "aecom-daemon --config", "must be an integer",
+      files={"c.toml": "[board]\nwatchdog_timeout_ms = 'fast'\n"}),
+    C(D, "--config {tmp}/none.toml", "aecom-daemon --config", "does not exist"),
+    C(D, "--port bogus://x", "aecom-daemon --port", "unknown port scheme"),
+    C(D, "--baud 0", "aecom-daemon --baud", "--baud"),
+    C(D, "--clock sometimes", "aecom-daemon --clock", "--clock"),
+    C(D, "--controller pid", "aecom-daemon --controller", "--controller"),
+    C(D, "--target-theta-deg 95", "aecom-daemon --target-theta-deg", "0..90 deg"),
+    C(D, "--swing yaw", "aecom-daemon --swing", "--swing"),
+    C(D, "--stats-json {tmp}/missing/s.json", "aecom-daemon --stats-json", "does not exist"),
+    C(D, "--log-format xml", "aecom-daemon --log-format", "--log-format"),
+    C(D, "--log-level loud", "aecom-daemon --log-level", "--log-level"),
+    # --- the board ------------------------------------------------------------------------
+    C(B, "--tcp 127.0.0.1:notaport", "aecom-board --tcp", "notaport"),
+    C(B, "--link {tmp}/missing/port", "aecom-board --link", "does not exist"),
+    C(B, "--port-file {tmp}/missing/url", "aecom-board --port-file", "does not exist"),
+    C(B, "--clock slow", "aecom-board --clock", "--clock"),
+    C(B, "--baud 0", "aecom-board --baud", "--baud"),
+    C(B, "--tick-rate 0", "aecom-board --tick-rate", "--tick-rate"),
+    C(B, "--seed -1", "aecom-board --seed", "--seed"),
+    C(B, "--params {tmp}/none.toml", "aecom-board --params", "no such file"),
+    C(B, "--payload-kg 2", "aecom-board --payload-kg", "0..0.5 kg"),
+    C(B, "--duration 0", "aecom-board --duration", "--duration"),
+    C(B, "--lockstep-timeout inf", "aecom-board --lockstep-timeout", "--lockstep-timeout"),
+    C(B, "--truth-rate -1", "aecom-board --truth-rate", "--truth-rate"),
+    C(B, "--defect bad-luck", "aecom-board --defect", "--defect"),
+    C(B, "--fault explode@3", "aecom-board --fault", "unknown fault 'explode'"),
+    C(B, "--fault snap:channel=1.5", "aecom-board --fault", "integer"),
+    C(B, "--fault snap@-1", "aecom-board --fault", "fault time"),
+    C(B, "--fault reset:cause=7", "aecom-board --fault", "cause=7"),
+    # --- aecom run / replay / campaign ----------------------------------------------------
+    C(A, "run nope", "aecom run scenario", "unknown scenario 'nope'"),
+    C(A, "run --out {tmp}/missing/out", "aecom run --out", "does not exist"),
+    C(A, "run --seed -3", "aecom run --seed", "--seed"),
+    C(A, "run --seeds 0", "aecom run --seeds", "--seeds"),
+    C(A, "run --mqtt mqtt://", "aecom run --mqtt", "no host"),
+    C(A, "run --config {tmp}/c.toml", "aecom run --config", "torque_ceiling_nm",
+      files={"c.toml": "[board]\ntorque_ceiling_nm = 3.0\n"}),
+    C(A, "frobnicate", "aecom command", "invalid choice"),
+    C(A, "replay {tmp}/none.mcap", "aecom replay file", "no such file"),
+    C(A, "replay {tmp}/r.mcap --out {tmp}/missing/figs", "aecom replay --out",
+      "does not exist", files={"r.mcap": ""}),
+    C(A, "campaign --out {tmp}/missing/campaign", "aecom campaign --out", "does not exist"),
+    C(A, "campaign --seed x", "aecom campaign --seed", "--seed"),
+    C("python -m aecom.replay", "{tmp}/none.mcap", "python -m aecom.replay file",
+      "no such file"),
+    C("python -m aecom.replay", "{tmp}/r.mcap --out {tmp}/missing/figs",
+      "python -m aecom.replay --out", "does not exist", files={"r.mcap": ""}),
+    # --- the conformance checker's arguments ----------------------------------------------
+    C("aecom-conformance", "--port socket://host:99999", "aecom-conformance --port",
+      "99999"),
+    C("aecom-conformance", "--baud -1", "aecom-conformance --baud", "--baud"),
+    C("aecom-conformance", "--json {tmp}/missing/r.json", "aecom-conformance --json",
+      "does not exist"),
+    C("aecom-conformance", "--only bogus", "aecom-conformance --only", "known: ping"),
+    C("aecom-conformance", "--timeout-scale nan", "aecom-conformance --timeout-scale",
+      "--timeout-scale"),
+]
+
+#: run also as `python -m MODULE` subprocesses (no traceback, exit 2)
+SUBPROCESS_IDS = (
+    "aecom-daemon --target-phi-deg nan",
+    "aecom-daemon --rate 5000",
+    "aecom-board --fault corrupt:p=2",
+    "aecom run --port {tmp}/no-such-port",
+)
