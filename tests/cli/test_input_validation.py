@@ -115,10 +115,10 @@ def test_the_defaults_and_the_hardware_limits() -> None:
     cfg = load_config()
     params = cfg.board.set_parameters(round(cfg.loop.rate_hz))
     assert params.torque_ceiling <= 3500  # what the board design takes
-    with pytest.raises(ConfigError, match="pretension_floor_nm = 0.08 is above"):
+    with pytest.raises(ConfigError, match=r"pretension_floor_nm = 0\.08 is above"):
         _load_text("[board]\ntorque_ceiling_nm = 0.05\npretension_floor_nm = 0.08\n"
                    "[cascaded]\nmax_torque_nm = 0.05\nbias_torque_nm = 0.05\n")
-    with pytest.raises(ConfigError, match=r"max_torque_nm = 0.33 is above \[board\]"):
+    with pytest.raises(ConfigError, match=r"max_torque_nm = 0\.33 is above \[board\]"):
         _load_text("[board]\ntorque_ceiling_nm = 0.3\n")
     ok = _load_text("[board]\ntorque_ceiling_nm = 0.35\nwatchdog_timeout_ms = 500\n")
     assert ok.board.watchdog_timeout_ms == 500
