@@ -108,7 +108,7 @@ class BoardProcess:
             return
         with contextlib.suppress(OSError):
             os.unlink(self.link)
-        self.reason = f"the emulated board (pid {self.proc.pid}) died during the run: " \
+        self.reason = "the emulated board died during the run: " \
                       f"{self.last_words()}"
         self._died.set()
         if self.on_death is not None:

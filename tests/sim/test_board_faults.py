@@ -48,11 +48,11 @@ def test_parse_fault_specs() -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--payload-kg", "2"], "--payload-kg must be within 0 and 0.5"),
-    (["--tcp", "127.0.0.1:notaport"], "--tcp 127.0.0.1:notaport"),
+    (["--payload-kg", "2"], "--payload-kg: 2 is out of range: must be 0..0.5 kg"),
+    (["--tcp", "127.0.0.1:notaport"], "--tcp: '127.0.0.1:notaport'"),
     (["--fault", "explode"], "unknown fault 'explode'"),
     (["--tick-rate", "7"], "tick_rate_hz must divide"),
-    (["--baud", "0"], "--baud must be > 0"),
+    (["--baud", "0"], "--baud: 0 is out of range"),
 ])
 def test_cli_refuses_bad_input_clearly(args: list[str], message: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "sim_board.cli", *args], capture_output=True,
