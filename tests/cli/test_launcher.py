@@ -78,3 +78,40 @@ def test_a_board_killed_mid_run_fails_the_run_with_the_reason(tmp_path: Path) ->
     assert not link.exists() and not link.parent.exists()
     results = json.loads((tmp_path / "results.json").read_text())
     assert [r["status"] for r in results] == ["failed"]
+
+
+def test_a_board_that_does_not_start_is_one_clear_error(tmp_path: Path) -> None:
+    from aecom.cli import BoardProcess
+
+    cmd = [sys.executable, "-m", "sim_board.cli", "--fault", "corrupt:q=1"]
+    with pytest.raises(SystemExit) as info:
+        BoardProcess(cmd, tmp_path / "board.log")
+    msg = str(info.value)
+    assert "did not start" in msg and "exit code 2" in msg and "unknown argument 'q'" in msg
+
+
+def test_the_board_link_lives_in_a_private_folder_and_goes_with_the_board(
+        tmp_path: Path) -> None:
+    from aecom.cli import BoardProcess
+
+    deaths: list[str] = []
+    board = BoardProcess([sys.executable, "-m", "sim_board.cli", "--clock", "lockstep"],
+                         tmp_path / "board.log", on_death=lambda: deaths.append("x"))
+    try:
+        assert board.url == str(board.link) and board.pty.startswith("/dev/pts/")
+        assert stat.S_IMODE(board.dir.stat().st_mode) == 0o700
+        board.proc.send_signal(signal.SIGKILL)
+        board._watcher.join(timeout=30)
+        assert deaths == ["x"] and board.died
+        assert board.reason is not None and "killed by SIGKILL" in board.reason
+        assert not os.path.lexists(board.link)  # no dangling link to a reusable /dev/pts/N
+    finally:
+        board.stop()
+    assert not board.dir.exists()
+    # a board stopped on purpose is not a death
+    quiet: list[str] = []
+    board = BoardProcess([sys.executable, "-m", "sim_board.cli", "--clock", "lockstep"],
+                         tmp_path / "board2.log", on_death=lambda: quiet.append("x"))
+    board.stop()
+    board._watcher.join(timeout=30)
+    assert quiet == [] and board.reason is None and not board.dir.exists()
