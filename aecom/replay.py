@@ -164,7 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    try:
+        args = build_parser().parse_args(list(argv) if argv is not None else None)
+    except SystemExit as e:  # a usage error (printed, one line) or --help: the code, returned
+        return e.code if isinstance(e.code, int) else 2
     from aecom.figures import make_figures
 
     try:
