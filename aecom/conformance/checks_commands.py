@@ -29,7 +29,8 @@ from protocol import messages as m
 #: out-of-range, the clamp: the loop's overshoot and the sensor noise allowed above the ceiling
 CLAMP_PEAK_TOLERANCE = m.OVER_TENSION_MARGIN // 2   # 0.025 N*m, half way to the trip
 CLAMP_MEAN_TOLERANCE = 100                           # 0.01 N*m, settled
-CLAMP_SETTLE_US = 150_000
+CLAMP_HOLD_S = 0.5                   # the setpoint beyond the ceiling, held this long
+CLAMP_SETTLED_US = 100_000           # the last 100 ms: settled
 CLAMP_FLAG_START_US = 10_000    # the first setpoint's frame may precede its effect
 CLAMP_FLAG_GAP_US = 20_000
 
@@ -107,7 +108,7 @@ def check_out_of_range(ctx: Context) -> CheckResult:
                f"TORQUE_CLAMPED in {sum(clamped_in)} of the last {len(clamped_in)} frames"
                + (f"; {', '.join(describe(x) for x in bad_in)}" if bad_in else ""),
                "TORQUE_CLAMPED clear, no NACK")
-        tel_out, bad_out = hold([32767] * 4, 0.3)
+        tel_out, bad_out = hold([32767] * 4, CLAMP_HOLD_S)
         modes = {t.mode for t in tel_out}
         faults = [x for x in link.since(fault_mark) if isinstance(x.msg, m.FaultEvent)]
         fault_flags = max((t.fault_flags for t in tel_out), default=0)
@@ -122,15 +123,15 @@ def check_out_of_range(ctx: Context) -> CheckResult:
         # the torques themselves, not only the flag: at most the ceiling (plus the loop's
         # overshoot and the sensor's noise)
         ceiling = d.torque_ceiling
-        late = [t for t in tel_out if (t.board_time_us - tel_out[0].board_time_us) & U32
-                >= CLAMP_SETTLE_US] if tel_out else []
+        late = [t for t in tel_out if (tel_out[-1].board_time_us - t.board_time_us) & U32
+                <= CLAMP_SETTLED_US] if tel_out else []
         settled = max((sum(t.tendon_torque[i] for t in late) / len(late) for i in range(4)),
                       default=0.0) if late else math.nan
         ok = bool(late) and peak <= ceiling + CLAMP_PEAK_TOLERANCE and \
             settled <= ceiling + CLAMP_MEAN_TOLERANCE
         r.item("measured torques beyond the ceiling", ok,
                f"peak {peak * 1e-4:.3f} N*m, settled {settled * 1e-4:.3f} N*m (highest "
-               "tendon's mean after 150 ms)",
+               f"tendon's mean over the last {CLAMP_SETTLED_US // 1000} ms)",
                f"peak <= {(ceiling + CLAMP_PEAK_TOLERANCE) * 1e-4:.3f}, settled <= "
                f"{(ceiling + CLAMP_MEAN_TOLERANCE) * 1e-4:.3f} N*m (ceiling "
                f"{ceiling * 1e-4:.3f} N*m)")
