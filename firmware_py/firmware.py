@@ -6,7 +6,8 @@ once per control period (1 kHz by default) from the board's timer interrupt, in 
 
 1. read the host's bytes and dispatch complete frames;
 2. read the sensors; calibrate the torques (offset and Q16 gain per channel);
-3. detect faults (stuck or railed sensors, stalled motors, over-tension, the fault line);
+3. detect faults (stuck or railed sensors, stalled motors, over-tension, the fault line); a
+   fault episode counts toward the lockout (three within 60 s: LOCKOUT, motors off for good);
 4. the host watchdog;
 5. the mode's control law: the inner torque P loop of eq. 25 on the host's T_d, the INIT
    regulation to the pretension floor, the HOLD floor keeping, or the host's direct motor
@@ -15,6 +16,12 @@ once per control period (1 kHz by default) from the board's timer interrupt, in 
    winding in above the ceiling;
 7. motor commands; telemetry every ceil(tick_rate over telemetry_rate)-th tick;
 8. the tick's own duration and the missed-tick flag.
+
+The safety rules R1-R5 (protocol/PROTOCOL.md, sections 4 and 5): FAULT and ESTOP are latched
+until an explicit SET_MODE IDLE (R1), which is refused with NACK FAULT_PERSISTS while a latched
+fault's cause persists (R2); LOCKOUT after LOCKOUT_FAULTS fault episodes within
+LOCKOUT_WINDOW_MS, left only by a power cycle (R3); SET_PARAMETERS within the hardware limits
+and a fixed over-tension trip (R4); at most one PONG per PONG_MIN_INTERVAL_US (R5).
 """
 
 from __future__ import annotations
@@ -30,12 +37,15 @@ from firmware_py.modes import (
     HOLD,
     IDLE,
     INIT,
+    LATCHED_MODES,
+    LOCKOUT,
     PARAMETER_MODES,
     TORQUE,
     TORQUE_SETPOINT_MODES,
     VELOCITY,
     VELOCITY_COMMAND_MODES,
     WATCHDOG_MODES,
+    mode_after,
     transition_allowed,
 )
 from protocol import messages as m
@@ -55,6 +65,12 @@ _SLACK_FLAGS = (int(S.SLACK_T1), int(S.SLACK_T2), int(S.SLACK_T3), int(S.SLACK_T
 _TORQUE_CLAMPED = int(S.TORQUE_CLAMPED)
 _VELOCITY_SATURATED = int(S.VELOCITY_SATURATED)
 _ZERO4: list[int] = [0, 0, 0, 0]
+_IMU_FLAGS = (int(F.IMU_EE), int(F.IMU_BASE))
+#: (min, max) hardware limits of the SET_PARAMETERS fields, in field order (R4)
+_PARAMETER_LIMITS: tuple[tuple[int, int], ...] = tuple(
+    m.PARAMETER_LIMITS[name] for name in m.SetParameters.FIELD_NAMES)
+#: fault codes that are not fault episodes (they never count toward the lockout)
+_NOT_EPISODES = (int(m.FaultCode.WATCHDOG), int(m.FaultCode.LOCKOUT))
 
 
 def _sat_u16(x: int) -> int:
@@ -84,6 +100,7 @@ class Firmware:
         self.watchdog_timeout_ms = d["watchdog_timeout_ms"]
         self.telemetry_divider = 1
         self.slew_per_tick = 1
+        self.over_tension_trip = m.OVER_TENSION_TRIP
         self._derive_parameters()
         # setpoints and outputs
         self.torque_setpoint = [self.pretension_floor] * 4
@@ -126,6 +143,19 @@ class Firmware:
         self._imu_same = [0, 0]
         self._enc_last = list(self._encoder_zero)
         self._enc_still = [0] * 4
+        # the lockout (R3): tick counts of the last fault episodes (the tick count follows the
+        # board clock, skipped ticks included; a C port's uint32 of it wraps after 49 days)
+        self._episode_ticks: list[int] = []
+        self._lockout_window_ticks = div_trunc(m.LOCKOUT_WINDOW_MS * cfg.tick_rate_hz, 1000)
+        #: fault episodes since boot (FAULT_EVENTs raised while no fault flag was latched)
+        self.fault_episodes = 0
+        #: SET_MODE IDLE clears refused with NACK FAULT_PERSISTS since boot
+        self.clears_refused = 0
+        # PONG rate limit (R5): the first PING is answered at once
+        self._last_pong_us = (self._last_feed_us - m.PONG_MIN_INTERVAL_US) & U32
+        self.pongs_sent = 0
+        #: PINGs left unanswered by the PONG rate limit since boot
+        self.pongs_dropped = 0
 
     # ------------------------------------------------------------------------------------------
     # parameters
@@ -137,6 +167,9 @@ class Firmware:
                                                   self.telemetry_rate_hz))
         # 0.1 rad/s^2 -> mrad/s per tick
         self.slew_per_tick = max(1, div_trunc(self.slew_limit * 100, rate))
+        # R4: a measured torque above this raises OVER_TENSION whatever the parameters say
+        self.over_tension_trip = min(self.torque_ceiling + c.OVER_TENSION_MARGIN,
+                                     m.OVER_TENSION_TRIP)
 
     def parameters_message(self) -> m.Parameters:
         return m.Parameters(
@@ -170,18 +203,67 @@ class Firmware:
         self._send(m.Nack(command_id=msg_id, command_seq=seq, error=error, detail=detail & 0xFFFF))
 
     def _raise_fault(self, flag: int, code: int, detail: int, now: int) -> None:
-        """Latches a fault bit; on its rising edge sends FAULT_EVENT and enters FAULT."""
+        """Latches a fault bit; on its rising edge sends FAULT_EVENT and enters FAULT (ESTOP for
+        the fault line; LOCKOUT stays LOCKOUT). A fault raised while no fault flag was latched
+        is a fault episode: the third within the lockout window enters LOCKOUT."""
         if self.fault_flags & flag:
             return
+        episode = self.fault_flags == 0 and code not in _NOT_EPISODES
         self.fault_flags |= flag
         before = self.mode
-        if code == m.FaultCode.ESTOP_LINE:
+        if before == LOCKOUT:
+            episode = False
+        elif code == m.FaultCode.ESTOP_LINE:
             self.mode = ESTOP
             self.hal.set_motors_enabled(False)
-        elif self.mode != ESTOP:
+        elif before != ESTOP:
             self.mode = FAULT
         self._send(m.FaultEvent(board_time_us=now, fault_code=code, mode_before=before,
                                 mode_after=self.mode, detail=detail))
+        if episode:
+            self._count_episode(now)
+
+    def _count_episode(self, now: int) -> None:
+        """R3: counts a fault episode; LOCKOUT_FAULTS of them within the window -> LOCKOUT."""
+        t = self.tick_count
+        window = self._lockout_window_ticks
+        recent = [x for x in self._episode_ticks if t - x <= window]
+        recent.append(t)
+        self.fault_episodes += 1
+        if len(recent) >= m.LOCKOUT_FAULTS:
+            self._enter_lockout(len(recent), now)
+        self._episode_ticks = recent[-(m.LOCKOUT_FAULTS - 1):]
+
+    def _enter_lockout(self, episodes: int, now: int) -> None:
+        """Motors off for good: no command leaves LOCKOUT, only a power cycle."""
+        before = self.mode
+        self.mode = LOCKOUT
+        self.hal.set_motors_enabled(False)
+        out = self.motor_command
+        out[0] = out[1] = out[2] = out[3] = 0
+        self.hal.set_motor_velocity(out)
+        self._send(m.FaultEvent(board_time_us=now, fault_code=m.FaultCode.LOCKOUT,
+                                mode_before=before, mode_after=LOCKOUT, detail=episodes))
+
+    def persisting_causes(self) -> int:
+        """R2: the fault-flag bits whose cause is present now (a clear is refused while any
+        is): a torque ADC identical for SENSOR_STUCK_TICKS or at a rail, an IMU identical for
+        IMU_STUCK_SAMPLES, a measured torque above the over-tension trip, the fault line.
+        A motor stall cannot be seen with the motors stopped: never persists."""
+        bits = 0
+        same = self._adc_same
+        rail = self._adc_rail
+        for i in range(4):
+            if same[i] >= c.SENSOR_STUCK_TICKS or rail[i]:
+                bits |= _TORQUE_SENSOR_FLAGS[i]
+        for k in range(2):
+            if self._imu_same[k] >= c.IMU_STUCK_SAMPLES:
+                bits |= _IMU_FLAGS[k]
+        if max(self.torque) > self.over_tension_trip:
+            bits |= F.OVER_TENSION
+        if self.hal.fault_line():
+            bits |= F.ESTOP_LINE
+        return bits
 
     # ------------------------------------------------------------------------------------------
     # input
@@ -205,7 +287,14 @@ class Firmware:
             self._nack(mid, seq, E.WRONG_DIRECTION)
             return
         if isinstance(msg, m.Ping):
-            self._send(m.Pong(token=msg.token, board_time_us=now))
+            # R5: telemetry has priority; at most one PONG per PONG_MIN_INTERVAL_US
+            if (now - self._last_pong_us) & U32 >= m.PONG_MIN_INTERVAL_US:
+                self._last_pong_us = now
+                self.pongs_sent += 1
+                self._send(m.Pong(token=msg.token, board_time_us=now))
+            else:
+                self.pongs_dropped += 1
+                self._events |= S.PONG_DROPPED
             return
         err = msg.out_of_range()
         if err is not None:
@@ -239,6 +328,9 @@ class Firmware:
         elif isinstance(msg, m.SetParameters):
             self._handle_set_parameters(seq, msg, now)
         elif isinstance(msg, m.Reset):
+            if self.mode == LOCKOUT:  # R3: only a power cycle leaves LOCKOUT
+                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+                return
             if msg.magic != RESET_MAGIC:
                 self._nack(mid, seq, E.BAD_MAGIC)
                 return
@@ -265,14 +357,26 @@ class Firmware:
 
     def _handle_set_mode(self, seq: int, requested: int, now: int) -> None:
         mid = m.SetMode.MSG_ID
-        if not transition_allowed(self.mode, requested):
-            self._nack(mid, seq, E.INVALID_TRANSITION, self.mode)
+        current = self.mode
+        if not transition_allowed(current, requested):
+            self._nack(mid, seq, E.INVALID_TRANSITION, current)
             return
+        clear = current in LATCHED_MODES and requested == IDLE
+        if clear:
+            # R2: the operator's clear, refused while a fault's cause persists; the fault
+            # detection counters run on (a cause that comes back is a new fault episode)
+            persists = self.persisting_causes()
+            if persists:
+                self.clears_refused += 1
+                self._nack(mid, seq, E.FAULT_PERSISTS, persists)
+                return
         self._feed_watchdog(seq, now)
-        if requested != self.mode:
-            if self.mode in (FAULT, ESTOP) and requested == IDLE:
+        if requested == ESTOP:
+            self.hal.set_motors_enabled(False)
+        after = mode_after(current, requested)
+        if after != current:
+            if clear:
                 self.fault_flags = 0
-                self._reset_fault_detection()
                 self.hal.set_motors_enabled(True)
             if requested == TORQUE:
                 # bumpless: hold the tensions there are until the host's first setpoint
@@ -281,9 +385,7 @@ class Firmware:
                                         for t in self.torque]
             elif requested == VELOCITY:
                 self.velocity_command = [0] * 4
-            elif requested == ESTOP:
-                self.hal.set_motors_enabled(False)
-            self.mode = requested
+            self.mode = after
         if requested != HOLD:
             self.watchdog_expired = False
         self._send(m.Ack(command_id=mid, command_seq=seq))
@@ -293,6 +395,12 @@ class Firmware:
         if self.mode not in PARAMETER_MODES:
             self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
             return
+        # R4: the hardware limits of this board design, first bad field in field order
+        for i, (lo, hi) in enumerate(_PARAMETER_LIMITS):
+            v = msg[i]
+            if v < lo or v > hi:
+                self._nack(mid, seq, E.OUT_OF_RANGE, i)
+                return
         if msg.pretension_floor > msg.torque_ceiling:
             self._nack(mid, seq, E.OUT_OF_RANGE, m.SetParameters.FIELD_NAMES.index(
                 "pretension_floor"))
@@ -316,12 +424,6 @@ class Firmware:
     # ------------------------------------------------------------------------------------------
     # fault detection
     # ------------------------------------------------------------------------------------------
-
-    def _reset_fault_detection(self) -> None:
-        self._adc_same = [0] * 4
-        self._adc_rail = [0] * 4
-        self._imu_same = [0, 0]
-        self._enc_still = [0] * 4
 
     def _check_imus(self, now: int) -> None:
         """An IMU whose six registers repeat exactly is stuck (a live one always shows noise)."""
@@ -358,7 +460,7 @@ class Firmware:
             elif rail[i]:
                 rail[i] = 0
         torque = self.torque
-        if max(torque) > self.torque_ceiling + c.OVER_TENSION_MARGIN:
+        if max(torque) > self.over_tension_trip:
             i = torque.index(max(torque))
             self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
         enc_last = self._enc_last
@@ -483,7 +585,7 @@ class Firmware:
             desired = [max(0, mul_shift_round_sat16(k, sat_q15(floor - t), 12)) for t in torque]
         elif mode == VELOCITY:
             desired = self.velocity_command
-        else:  # BOOT, IDLE, FAULT, ESTOP: stopped
+        else:  # BOOT, IDLE, FAULT, ESTOP, LOCKOUT: stopped
             desired = _ZERO4
 
         # 6. limits

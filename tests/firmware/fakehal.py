@@ -15,6 +15,8 @@ class FakeHal:
         self._in_tick_t0 = 0
         self.adc = [205 + 40, 205 + 40, 205 + 40, 205 + 40]  # ~0.005 N*m above zero
         self.adc_noise = True
+        #: channel -> a frozen ADC count (a stuck sensor), applied after the noise
+        self.stuck: dict[int, int] = {}
         self.encoders = [0, 0, 0, 0]
         self.motor_moves = True
         self.imu_ee = [0, 0, 8192, 0, 0, 0]
@@ -22,6 +24,8 @@ class FakeHal:
         self.imu_noise = True
         self.motor_velocity = [0, 0, 0, 0]
         self.motors_enabled = True
+        #: every set_motors_enabled call, in order
+        self.enable_log: list[bool] = []
         self.rx = bytearray()
         self.tx = bytearray()
         self.tx_room = True
@@ -46,8 +50,12 @@ class FakeHal:
     def read_torque_adc(self) -> list[int]:
         if self.adc_noise:
             j = (self.t_us // self.period_us) % 3 - 1
-            return [a + j for a in self.adc]
-        return list(self.adc)
+            out = [a + j for a in self.adc]
+        else:
+            out = list(self.adc)
+        for ch, count in self.stuck.items():
+            out[ch] = count
+        return out
 
     def read_encoders(self) -> list[int]:
         return list(self.encoders)
@@ -66,6 +74,7 @@ class FakeHal:
 
     def set_motors_enabled(self, enabled: bool) -> None:
         self.motors_enabled = enabled
+        self.enable_log.append(enabled)
 
     def uart_read(self) -> bytes:
         data = bytes(self.rx)

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 
 from firmware_py import config as c
 from firmware_py.firmware import RESET_MAGIC, Firmware
 from firmware_py.fixedpoint import mul_shift_round_sat16
-from firmware_py.modes import ALLOWED_TRANSITIONS
+from firmware_py.modes import ALLOWED_TRANSITIONS, mode_after
 from protocol import messages as m
 from protocol.base import Message
 from protocol.handshake import own_hello
@@ -111,6 +112,25 @@ def test_wrong_direction_and_out_of_range_are_nacked_with_detail() -> None:
 
 
 ALL_MODES = [int(x) for x in M]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def parse_mode_table(text: str) -> dict[int, frozenset[int]]:
+    """The `| from \\ to |` table of a markdown page: mode -> the modes whose cell is "yes"."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| from \\ to |"))
+    cols = [x.strip(" `") for x in lines[start].strip().strip("|").split("|")][1:]
+    assert cols == [M(x).name for x in ALL_MODES], cols
+    table: dict[int, frozenset[int]] = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = [x.strip(" `") for x in line.strip().strip("|").split("|")]
+        assert len(cells) == len(cols) + 1, line
+        assert all(x in ("yes", "no") for x in cells[1:]), line
+        table[int(M[cells[0]])] = frozenset(
+            int(M[col]) for col, cell in zip(cols, cells[1:], strict=True) if cell == "yes")
+    return table
 
 
 @pytest.mark.parametrize("current", ALL_MODES, ids=lambda x: M(x).name)
@@ -122,7 +142,9 @@ def test_mode_transition_table_row_by_row(current: int, requested: int) -> None:
     allowed = requested in ALLOWED_TRANSITIONS[current]
     if allowed:
         assert of(m.Ack, msgs), msgs
-        assert fw.mode == requested
+        # LOCKOUT ACKs ESTOP and stays LOCKOUT; every other accepted request is carried out
+        assert fw.mode == (M.LOCKOUT if current == M.LOCKOUT else requested)
+        assert fw.mode == mode_after(current, requested)
     else:
         (nack,) = of(m.Nack, msgs)
         assert nack.error == m.Error.INVALID_TRANSITION and nack.detail == current
@@ -130,15 +152,21 @@ def test_mode_transition_table_row_by_row(current: int, requested: int) -> None:
         assert fw.mode == (M.IDLE if current == M.BOOT else current)
 
 
-def test_transition_table_matches_the_docs() -> None:
-    from pathlib import Path
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "firmware.md").read_text()
-    for current, allowed in ALLOWED_TRANSITIONS.items():
-        row = next(line for line in doc.splitlines()
-                   if line.startswith(f"| `{M(current).name}` |"))
-        cells = [x.strip() for x in row.strip("|").split("|")][1:]
-        for requested, cell in zip(ALL_MODES, cells, strict=True):
-            assert (cell == "yes") == (requested in allowed), (M(current), M(requested))
+def test_transition_table_covers_every_mode() -> None:
+    assert sorted(ALLOWED_TRANSITIONS) == ALL_MODES
+    # R1: FAULT leaves by IDLE (the clear) or ESTOP; ESTOP by IDLE; LOCKOUT by nothing
+    assert ALLOWED_TRANSITIONS[M.FAULT] == {M.IDLE, M.ESTOP}
+    assert ALLOWED_TRANSITIONS[M.ESTOP] == {M.IDLE, M.ESTOP}
+    assert ALLOWED_TRANSITIONS[M.LOCKOUT] == {M.ESTOP}
+    assert all(M.ESTOP in allowed for allowed in ALLOWED_TRANSITIONS.values())
+    assert not any(M.LOCKOUT in allowed or M.FAULT in allowed or M.BOOT in allowed
+                   for allowed in ALLOWED_TRANSITIONS.values())
+
+
+@pytest.mark.parametrize("page", ["docs/firmware.md", "protocol/PROTOCOL.md"])
+def test_transition_table_matches_the_docs(page: str) -> None:
+    table = parse_mode_table((ROOT / page).read_text())
+    assert table == {k: frozenset(v) for k, v in ALLOWED_TRANSITIONS.items()}
 
 
 def test_inner_torque_loop_is_eq_25_in_q12() -> None:
