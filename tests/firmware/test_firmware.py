@@ -314,7 +314,12 @@ def test_stuck_torque_sensor_faults_and_stops_the_motors() -> None:
     assert events and events[0].fault_code == m.FaultCode.TORQUE_SENSOR
     assert hal.motor_velocity == [0, 0, 0, 0]
     assert of(m.Telemetry, run(fw, hal, 4))[-1].fault_flags & m.FaultFlag.TORQUE_SENSOR_T1
+    # the clear is judged on the readings up to now: refused while stuck (R2), accepted once
+    # the sensors have moved again
+    (nack,) = of(m.Nack, set_mode(fw, hal, M.IDLE))
+    assert nack.error == m.Error.FAULT_PERSISTS and nack.detail == 0b1111
     hal.adc_noise = True
+    run(fw, hal, 1)
     assert of(m.Ack, set_mode(fw, hal, M.IDLE)) and fw.fault_flags == 0
 
 
