@@ -25,6 +25,10 @@ SENSOR_STUCK_TICKS = 200            # identical torque ADC readings for this man
 IMU_STUCK_SAMPLES = 50              # identical IMU samples (read at the telemetry rate): stuck
 STALL_TICKS = 250                   # commanded but no encoder motion for this many ticks
 STALL_MIN_COMMAND = 1000            # 1 rad/s: a smaller command may not move the encoder
+#: VELOCITY mode winds a tendon in at most at this gain times its margin to the ceiling, Q4.12
+#: (60 (rad/s)/(N*m), the default inner gain: 6 rad/s at 0.1 N*m below the ceiling); without it
+#: a torque-blind command at the velocity limit overshoots the ceiling by the servo's lag
+CEILING_APPROACH_GAIN_Q12 = 24576
 BOOT_TICKS = 2                      # ticks spent in BOOT before IDLE
 
 

@@ -439,7 +439,9 @@ class Firmware:
                 self._imu_same[k] = 0
                 imu_last[k] = sample
 
-    def _detect_faults(self, adc: list[int], enc: list[int], now: int) -> None:
+    def _detect_faults(self, adc: list[int], enc: list[int], now: int, ticks: int) -> None:
+        """`ticks`: board ticks since the last run (1, or more after skipped ticks), so the
+        detection windows are board time, as if the skipped ticks had read the same."""
         same = self._adc_same
         rail = self._adc_rail
         last = self._adc_last
@@ -447,14 +449,14 @@ class Firmware:
         for i in range(4):
             a = adc[i]
             if a == last[i]:
-                same[i] += 1
+                same[i] += ticks
                 if same[i] >= stuck_ticks:
                     self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
             else:
                 same[i] = 0
                 last[i] = a
             if a <= 0 or a >= 4095:
-                rail[i] += 1
+                rail[i] += ticks
                 if rail[i] >= 10:
                     self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
             elif rail[i]:
@@ -471,7 +473,7 @@ class Firmware:
         for i in range(4):
             v = cmd[i]
             if (v >= hi or v <= lo) and enc[i] == enc_last[i]:
-                still[i] += 1
+                still[i] += ticks
                 if still[i] >= c.STALL_TICKS:
                     self._raise_fault(F.MOTOR_STALL, m.FaultCode.MOTOR_STALL, i, now)
             elif still[i]:
@@ -500,6 +502,7 @@ class Firmware:
         t0 = hal.tick_timer_us()
         now = hal.now_us()
         period = self.period_us
+        elapsed_ticks = 1
         if self._last_start_us is not None:
             gap = (now - self._last_start_us) & U32
             if gap >= 2 * period:  # started late: the ticks in between never ran
@@ -507,6 +510,7 @@ class Firmware:
                 self.missed_ticks += skipped
                 # the tick count follows the board clock, so telemetry stays on its time grid
                 self.tick_count += skipped
+                elapsed_ticks += skipped
                 self._events |= S.MISSED_TICK
         self._last_start_us = now
         self.tick_count += 1
@@ -545,7 +549,7 @@ class Firmware:
             (wrap_i32(enc[3] - zero[3]) * mrad_q16 + 0x8000) >> 16]
 
         # 3. faults; 4. boot and watchdog
-        self._detect_faults(adc, enc, now)
+        self._detect_faults(adc, enc, now, elapsed_ticks)
         mode = self.mode
         if mode == BOOT and self.tick_count >= c.BOOT_TICKS:
             self.mode = mode = IDLE
@@ -617,7 +621,18 @@ class Firmware:
                     v = vlim
                 elif v < -vlim:
                     v = -vlim
-                if (v > 0 and torque[i] >= ceiling) or (v < 0 and mode == HOLD):
+                if v > 0:
+                    if torque[i] >= ceiling:
+                        v = 0
+                    elif mode == VELOCITY:
+                        # the host's velocities are torque-blind: wind in no faster than a P law
+                        # to the ceiling, so the servo's lag cannot carry a tendon past it
+                        cap = mul_shift_round_sat16(c.CEILING_APPROACH_GAIN_Q12,
+                                                    ceiling - torque[i], 12)
+                        if v > cap:
+                            v = cap
+                            events |= _TORQUE_CLAMPED
+                elif v < 0 and mode == HOLD:
                     v = 0
                 out[i] = v
         else:

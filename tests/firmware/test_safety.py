@@ -9,6 +9,7 @@ import pytest
 from firmware_py import config as c
 from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import RESET_MAGIC, Firmware
+from firmware_py.fixedpoint import mul_shift_round_sat16
 from protocol import messages as m
 from protocol.base import Message
 from protocol.handshake import own_hello
@@ -499,3 +500,26 @@ def test_a_ping_flood_leaves_the_telemetry_whole() -> None:
         msgs += run(fw, hal, 1)
     assert len(of(m.Telemetry, msgs)) == 250
     assert len(of(m.Pong, msgs)) == 100 and fw.pongs_dropped == 9900
+
+
+def test_velocity_mode_winds_in_no_faster_than_a_p_law_to_the_ceiling() -> None:
+    fw, hal = session()
+    set_mode(fw, hal, M.VELOCITY)
+    hal.adc = [counts_for(3000), 245, 245, counts_for(3500)]
+    for _ in range(100):
+        hal.send(m.VelocityCommand(telemetry_seq=0, motor_velocity=[8000, 8000, -500, 8000]))
+        run(fw, hal, 1)
+    cap = mul_shift_round_sat16(c.CEILING_APPROACH_GAIN_Q12, 3500 - fw.torque[0], 12)
+    assert 0 < hal.motor_velocity[0] == cap < fw.velocity_limit
+    assert hal.motor_velocity[1] == fw.velocity_limit  # far below the ceiling: full speed
+    assert hal.motor_velocity[2] == -500 and hal.motor_velocity[3] <= 0
+
+
+def test_skipped_ticks_count_in_the_detection_windows() -> None:
+    fw, hal = session()
+    hal.stuck[0] = 300
+    run(fw, hal, 100)
+    assert fw.mode == M.IDLE
+    later(hal, 0.15)  # 150 ticks never ran: the window is board time
+    run(fw, hal, 1)
+    assert fw.mode == M.FAULT and fw.fault_flags == F.TORQUE_SENSOR_T1
