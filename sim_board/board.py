@@ -27,6 +27,33 @@ U32 = 0xFFFF_FFFF
 TX_QUEUE_BYTES = 1024
 
 
+def board_uid_for_seed(seed: int) -> int:
+    """The emulated board's default 32-bit id: a fixed bijective mix of the seed (murmur3's
+    finaliser), so two seeds (mod 2**32) give two ids and a seed always the same one."""
+    x = (seed ^ 0xAEC0_0001) & U32
+    x ^= x >> 16
+    x = (x * 0x85EB_CA6B) & U32
+    x ^= x >> 13
+    x = (x * 0xC2B2_AE35) & U32
+    x ^= x >> 16
+    return x
+
+
+def parse_board_id(text: str) -> int:
+    """`--board-id HEX` (with or without 0x) -> a uint32; ValueError otherwise."""
+    try:
+        value = int(text, 16)
+    except ValueError:
+        raise ValueError(f"board id {text!r} is not hexadecimal") from None
+    if not 0 <= value <= U32:
+        raise ValueError(f"board id {text!r} does not fit 32 bits")
+    return value
+
+
+#: the firmware's counters the board reports (BOARD_STATS), summed over resets by the runner
+FIRMWARE_COUNTERS = ("pongs_sent", "pongs_dropped", "fault_episodes", "clears_refused")
+
+
 @dataclass
 class LinkFaults:
     """Byte-level damage on the serial link, both directions (probabilities per byte)."""
@@ -158,7 +185,7 @@ class EmulatedBoard:
         lockstep: bool = False,
         wall_clock_tick_timer: bool = False,
         base_motion: BaseMotion | None = None,
-        board_uid: int = 0xAEC0_0001,
+        board_uid: int | None = None,
     ) -> None:
         if tick_rate_hz < 1 or 1_000_000 % tick_rate_hz:
             raise ValueError("tick_rate_hz must divide 1 000 000 (e.g. 500, 1000, 2000)")
@@ -175,7 +202,8 @@ class EmulatedBoard:
         self.base_motion = base_motion
         #: the UAV's attitude is sampled every 10 ms (its motion is far slower than that)
         self._base_every = max(1, tick_rate_hz // 100)
-        self.board_uid = board_uid
+        #: BOARD_INFO's board_id: given, or derived from the seed (nothing random per boot)
+        self.board_uid = board_uid_for_seed(seed) if board_uid is None else board_uid & U32
         self.plant = ArmPlant(self.params, seed=seed)
         self.time_us = 0
         self.ticks = 0
@@ -220,6 +248,14 @@ class EmulatedBoard:
         self.resets += 1
         self.hal.motor_velocity_mrad_s = [0, 0, 0, 0]
         self.firmware = self._boot()
+
+    def firmware_counters(self) -> dict[str, int]:
+        """The running firmware's safety counters since its boot (PONGs, fault episodes,
+        refused clears) and whether it is locked out."""
+        fw = self.firmware
+        out = {name: int(getattr(fw, name)) for name in FIRMWARE_COUNTERS}
+        out["lockout"] = int(fw.mode == m.Mode.LOCKOUT)
+        return out
 
     # the UART ----------------------------------------------------------------------------
     def feed_rx(self, data: bytes) -> None:

@@ -6,11 +6,14 @@
     aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
 
 The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
-socket://HOST:PORT); --port-file writes it to a file as well. Faults are KIND[:k=v,...][@T]:
-KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset (cause),
-stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu (base=0|1), snap
-(channel), motor_stall (channel, on), fault_line (on), disturbance (s, n), payload (kg); T in
-board seconds (default 0). drop and corrupt are per byte, both directions; p=0 ends them.
+socket://HOST:PORT); --port-file writes it to a file as well. The TCP server takes one host at
+a time: a second client while one is connected is closed at once (counted, one JSON line on
+stderr). BOARD_INFO's board_id is --board-id, by default a fixed function of --seed. Faults are
+KIND[:k=v,...][@T]: KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset
+(cause), stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu
+(base=0|1), snap (channel), motor_stall (channel, on), fault_line (on), disturbance (s, n),
+payload (kg); T in board seconds (default 0). drop and corrupt are per byte, both directions;
+p=0 ends them.
 
 unplug:s=S pulls the cable for S board seconds: the pty (master and slave) closes, so the
 host's end hangs up (its reads fail: EOF or EIO, a SerialException in pyserial, as when a
@@ -32,7 +35,7 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from sim_board.board import FAULT_KINDS
+from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
@@ -76,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default 921600)")
     ap.add_argument("--tick-rate", type=int, default=1000, help="firmware tick, Hz (default 1000)")
     ap.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    ap.add_argument("--board-id", metavar="HEX", help="BOARD_INFO's board_id, 32-bit hex "
+                    "(default: derived from --seed, so two seeds differ and a seed repeats)")
     ap.add_argument("--params", type=Path, help="plant parameter TOML (default: the shipped one)")
     ap.add_argument("--payload-kg", type=float, help="payload at the EE, kg (0 to 0.5)")
     ap.add_argument("--duration", type=float, help="stop after this many board seconds")
@@ -101,9 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--payload-kg must be within 0 and 0.5")
     try:
         params = load_plant_params(args.params) if args.params else None
+        board_id = None if args.board_id is None else parse_board_id(args.board_id)
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
                            lockstep=args.clock == "lockstep",
-                           wall_clock_tick_timer=args.clock == "realtime")
+                           wall_clock_tick_timer=args.clock == "realtime", board_uid=board_id)
     except (ValueError, OSError) as e:
         ap.error(str(e))
     if args.payload_kg is not None:

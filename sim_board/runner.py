@@ -20,8 +20,9 @@ board keeps ticking with nothing crossing (its watchdog puts it in HOLD; in lock
 free, as no host can answer), and when the time is up a new port appears at the same `--link`
 path (or TCP address). Each unplug and replug is one JSON line on stderr, and when the run
 ends `final_stats()` (the board's own counters: link damage, the firmware decoder's
-rejections summed over resets) is printed there too, so a host can check that every loss was
-counted on both sides.
+rejections, the firmware's safety counters (PONGs sent and dropped, fault episodes, refused
+clears, lockouts) summed over resets, TCP clients refused) is printed there too, so a host
+can check that every loss was counted on both sides.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from sim_board.board import EmulatedBoard
+from protocol import messages as m
+from sim_board.board import FIRMWARE_COUNTERS, EmulatedBoard
 from sim_board.uart import UartPort
 
 CLOCKS = ("realtime", "fast", "lockstep")
@@ -83,15 +85,21 @@ class BoardRunner:
         #: decoder counters of firmware instances that a reset replaced
         self._fw = board.firmware
         self._decoder_before: dict[str, int] = {}
+        self._firmware_before: dict[str, int] = {}
+        self._lockouts_before = 0
 
     def stop(self) -> None:
         self.stopped = True
 
     def _after_tick(self) -> None:
         board = self.board
-        if board.firmware is not self._fw:  # a reset: keep what the old decoder counted
+        if board.firmware is not self._fw:  # a reset: keep what the old firmware counted
             for k, v in self._fw.decoder.stats.as_dict().items():
                 self._decoder_before[k] = self._decoder_before.get(k, 0) + v
+            for name in FIRMWARE_COUNTERS:
+                self._firmware_before[name] = (self._firmware_before.get(name, 0)
+                                               + int(getattr(self._fw, name)))
+            self._lockouts_before += int(self._fw.mode == m.Mode.LOCKOUT)
             self._fw = board.firmware
         while self.faults and self.faults[0][0] <= board.time_s:
             _, kind, args = self.faults.pop(0)
@@ -126,10 +134,18 @@ class BoardRunner:
         decoder = dict(self._decoder_before)
         for k, v in board.firmware.decoder.stats.as_dict().items():
             decoder[k] = decoder.get(k, 0) + v
+        firmware = board.firmware_counters()
+        lockout_now = firmware.pop("lockout")
+        for k, v in self._firmware_before.items():
+            firmware[k] += v
+        # lockouts: boots that ended in (or are in) LOCKOUT
+        firmware["lockouts"] = self._lockouts_before + lockout_now
         return {"t_s": round(board.time_s, 6), "ticks": board.ticks, "resets": board.resets,
                 "missed_deadlines": self.missed_deadlines, "unplugs": self.unplugs,
                 "link_stats": dict(board.link_stats), "decoder": decoder,
+                "firmware": firmware, "board_id": f"0x{board.board_uid:08X}",
                 "port_dropped_tx_bytes": int(getattr(self.port, "dropped_tx_bytes", 0)),
+                "tcp_refused_clients": int(getattr(self.port, "refused_clients", 0)),
                 "mode": board.firmware.mode}
 
     def _take_input(self) -> bool:

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import os
 import socket
+import sys
 import termios
+import time
 import tty
 from typing import Protocol
 
@@ -110,7 +113,12 @@ class PtyUart:
 
 
 class TcpUart:
-    """A TCP server taking one host at a time (pyserial's `socket://host:port` reaches it)."""
+    """A TCP server taking one host at a time (pyserial's `socket://host:port` reaches it).
+
+    A second client while one is connected is refused: accepted and closed at once (it reads
+    EOF), counted in `refused_clients` and logged as one JSON line on stderr; the connected host
+    keeps the board. Once that host has gone (its EOF seen), the next client is taken.
+    """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
         self._server = socket.create_server((host, port))
@@ -119,6 +127,8 @@ class TcpUart:
         self.url = f"socket://{self.host}:{self.port}"
         self._conn: socket.socket | None = None
         self.dropped_tx_bytes = 0
+        #: clients refused because another host was connected
+        self.refused_clients = 0
 
     def unplug(self) -> None:
         """The link is cut: the connection and the server close (connects are refused)."""
@@ -134,16 +144,33 @@ class TcpUart:
         return self._conn.fileno() if self._conn is not None else self._server.fileno()
 
     def poll(self) -> None:
-        """Accepts a waiting host (a new one replaces the old)."""
+        """Accepts a waiting host; refuses it while another one is connected."""
         try:
-            conn, _ = self._server.accept()
-        except BlockingIOError:
+            conn, peer = self._server.accept()
+        except (BlockingIOError, OSError):
+            return
+        if self._conn is not None and self._alive(self._conn):
+            conn.close()
+            self.refused_clients += 1
+            print(json.dumps({"event": "tcp_client_refused", "peer": f"{peer[0]}:{peer[1]}",
+                              "refused": self.refused_clients, "wall_time": time.time()}),
+                  file=sys.stderr, flush=True)
             return
         if self._conn is not None:
             self._conn.close()
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._conn = conn
+
+    @staticmethod
+    def _alive(conn: socket.socket) -> bool:
+        """Whether the connected host is still there (no EOF or error pending on its socket)."""
+        try:
+            return conn.recv(1, socket.MSG_PEEK) != b""
+        except BlockingIOError:
+            return True
+        except OSError:
+            return False
 
     def read(self) -> bytes:
         if self._conn is None:
