@@ -298,15 +298,31 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
     done = 0
     idle = bytes(134)  # completes any frame the decoder is still waiting for
 
+    def claim_accepted() -> None:
+        """Matches the frames the board's decoder accepted against the frames sent."""
+        nonlocal accepted_n, not_intact
+        for s, msg in accepted:
+            accepted_n += 1
+            false_frame = recent.claim(s, msg)
+            if false_frame is not None:
+                not_intact += 1
+                if len(false_accepts) < 20:
+                    false_accepts.append(false_frame.hex())
+        accepted.clear()
+
     def ping(tok: int) -> bool:
+        """The liveness check: a PING each tick until its PONG. The board answers one PING per
+        PONG_MIN_INTERVAL_US (R5), so one that follows a fuzzed PING too soon is dropped: a
+        live board answers within that interval plus a few ticks."""
         nonlocal seq
-        frame = encode_frame(m.Ping(token=tok), seq)
-        recent.sent([frame])
-        board.feed_rx(idle + frame)
-        seq = (seq + 1) & 0xFF
         got = False
-        for _ in range(3):
+        for _ in range(m.PONG_MIN_INTERVAL_US // board.period_us + 3):
+            frame = encode_frame(m.Ping(token=tok), seq)
+            recent.sent([frame])
+            board.feed_rx(idle + frame)
+            seq = (seq + 1) & 0xFF
             board.step()
+            claim_accepted()
             for _, msg in host.feed(board.take_tx()):
                 if isinstance(msg, m.Pong) and msg.token == tok:
                     got = True
@@ -339,14 +355,7 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
         vlim = fw.velocity_limit
         if any(abs(v) > vlim for v in board.hal.motor_velocity_mrad_s):
             vviol += 1
-        for s, msg in accepted:
-            accepted_n += 1
-            false_frame = recent.claim(s, msg)
-            if false_frame is not None:
-                not_intact += 1
-                if len(false_accepts) < 20:
-                    false_accepts.append(false_frame.hex())
-        accepted.clear()
+        claim_accepted()
         if chunks % ping_every == 0:
             pings += 1
             token = (token + 1) & 0xFFFF_FFFF
