@@ -6,11 +6,14 @@
     aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
 
 The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
-socket://HOST:PORT); --port-file writes it to a file as well. Faults are KIND[:k=v,...][@T]:
-KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset (cause),
-stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu (base=0|1), snap
-(channel), motor_stall (channel, on), fault_line (on), disturbance (s, n), payload (kg); T in
-board seconds (default 0). drop and corrupt are per byte, both directions; p=0 ends them.
+socket://HOST:PORT); --port-file writes it to a file as well. The TCP server takes one host at
+a time: a second client while one is connected is closed at once (counted, one JSON line on
+stderr). BOARD_INFO's board_id is --board-id, by default a fixed function of --seed. Faults are
+KIND[:k=v,...][@T]: KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset
+(cause), stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu
+(base=0|1), snap (channel), motor_stall (channel, on), fault_line (on), disturbance (s, n),
+payload (kg); T in board seconds (default 0). drop and corrupt are per byte, both directions;
+p=0 ends them.
 
 unplug:s=S pulls the cable for S board seconds: the pty (master and slave) closes, so the
 host's end hangs up (its reads fail: EOF or EIO, a SerialException in pyserial, as when a
@@ -42,7 +45,7 @@ from protocol.argtypes import (
     tcp_address,
     validator,
 )
-from sim_board.board import FAULT_KINDS
+from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
@@ -114,6 +117,15 @@ def parse_fault(spec: str) -> tuple[float, str, dict[str, float]]:
     return at, kind, args
 
 
+@validator("32-bit hexadecimal board id, e.g. 0xAEC00001")
+def board_id_arg(text: str) -> int:
+    """--board-id: a uint32 in hex."""
+    try:
+        return parse_board_id(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-board", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -131,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="firmware tick, Hz, a divisor of 1 000 000 (default 1000)")
     ap.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0,
                     help="noise seed (default 0)")
+    ap.add_argument("--board-id", metavar="HEX", type=board_id_arg,
+                    help="BOARD_INFO's board_id, 32-bit hex (default: derived from --seed, so "
+                    "two seeds differ and a seed repeats)")
     ap.add_argument("--params", type=existing_file,
                     help="plant parameter TOML (default: the shipped one)")
     ap.add_argument("--payload-kg", type=finite_float(0, 0.5, unit="kg"),
@@ -158,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         params = load_plant_params(args.params) if args.params else None
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
                            lockstep=args.clock == "lockstep",
-                           wall_clock_tick_timer=args.clock == "realtime")
+                           wall_clock_tick_timer=args.clock == "realtime", board_uid=args.board_id)
     except (ValueError, OSError) as e:
         ap.error(str(e))
     if args.payload_kg is not None:

@@ -123,6 +123,8 @@ CASES: list[Case] = [
     C(D, "--stats-json {tmp}/missing/s.json", "aecom-daemon --stats-json", "does not exist"),
     C(D, "--log-format xml", "aecom-daemon --log-format", "--log-format"),
     C(D, "--log-level loud", "aecom-daemon --log-level", "--log-level"),
+    C(B, "--board-id xyz", "aecom-board --board-id", "hexadecimal"),
+    C(B, "--board-id 1FFFFFFFF", "aecom-board --board-id", "32 bits"),
     C(D, "--mqtt-password-file {tmp}/none", "aecom-daemon --mqtt-password-file", "no such file"),
     C(D, "--mqtt-ca {tmp}/none.pem", "aecom-daemon --mqtt-ca", "no such file"),
     C(D, "--mqtt-cert {tmp}/none.pem", "aecom-daemon --mqtt-cert", "no such file"),
