@@ -35,7 +35,9 @@ def check_ping(ctx: Context) -> CheckResult:
         ok = 0
         times: list[int] = []
         wrong: list[str] = []
-        for _ in range(n):
+        for k in range(n):
+            if k:  # R5: one PONG per PONG_MIN_INTERVAL_US; a faster PING may go unanswered
+                time.sleep(1.5 * m.PONG_MIN_INTERVAL_US * 1e-6)
             token = rng.getrandbits(32)
             sent = time.monotonic()
             ctx.link.pending.clear()

@@ -33,7 +33,7 @@ Mode = m.Mode
 ALL_MODES = tuple(int(x) for x in Mode)
 FREE_MODES = frozenset(int(x) for x in (Mode.IDLE, Mode.INIT, Mode.TORQUE, Mode.VELOCITY, Mode.HOLD,
                                    Mode.ESTOP))
-#: the SET_MODE table of docs/firmware.md: current mode -> modes a SET_MODE may request
+#: the SET_MODE table of PROTOCOL.md section 5: current mode -> modes a SET_MODE may request
 TRANSITIONS: dict[int, frozenset[int]] = {
     int(Mode.BOOT): frozenset({int(Mode.ESTOP)}),
     int(Mode.IDLE): FREE_MODES,
@@ -43,6 +43,7 @@ TRANSITIONS: dict[int, frozenset[int]] = {
     int(Mode.HOLD): FREE_MODES,
     int(Mode.FAULT): frozenset({int(Mode.IDLE), int(Mode.ESTOP)}),
     int(Mode.ESTOP): frozenset({int(Mode.IDLE), int(Mode.ESTOP)}),
+    int(Mode.LOCKOUT): frozenset({int(Mode.ESTOP)}),  # ACKed; the board stays in LOCKOUT
 }
 #: the modes a host can put the board in by SET_MODE alone (FAULT and BOOT are not requestable)
 REACHABLE_MODES = (int(Mode.IDLE), int(Mode.INIT), int(Mode.TORQUE), int(Mode.VELOCITY),
