@@ -10,10 +10,13 @@ never raises on input; after a false frame start it rescans from the byte after 
 
 from __future__ import annotations
 
+import binascii
 import struct
 from collections import Counter, deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, fields
+from itertools import repeat
+from operator import itemgetter
 
 import crcmod.predefined
 
@@ -35,13 +38,31 @@ crc16: Callable[[bytes | bytearray | memoryview], int] = crcmod.predefined.mkPre
 
 MAX_FRAME_SIZE = MAX_PAYLOAD_SIZE + FRAME_OVERHEAD
 _MAGIC_BYTE = bytes((MAGIC,))
+#: sequence numbers n, n+1, ... (mod 256) are _SEQ_CYCLE[n:n + k] for k <= 256
+_SEQ_CYCLE = bytes(range(256)) * 2
+#: runs of at least _RUN_MIN (at most _RUN_MAX) whole frames of one message are decoded in bulk
+_RUN_MIN = 8
+_RUN_MAX = 256
+_FIRST = itemgetter(0)
+#: The decoder's CRC check: binascii's CRC-16/XMODEM (polynomial 0x1021, not reflected) with
+#: init 0xFFFF over bit-reversed bytes is CRC-16/MCRF4XX bit-reversed, so a frame's residue is
+#: zero for both alike; binascii's loop is faster than crcmod's (crcmod stays the reference).
+_BIT_REVERSED = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+assert binascii.crc_hqx(b"123456789".translate(_BIT_REVERSED), 0xFFFF) == 0x89F6  # 0x6F91 reversed
 
-_Entry = tuple[int, type[Message], Callable[[bytearray, int], tuple[int, ...]], int]
-#: per message id (0..255): (payload size, class, unpack_from, frame size), None if unknown
+_Entry = tuple[int, type[Message], Callable[[bytearray, int], tuple[int, ...]], int,
+               Callable[[bytes | bytearray], Iterator[tuple[int, ...]]], bytes, bytes,
+               Callable[[bytes | bytearray], Iterator[tuple[bytes]]]]
+#: per message id (0..255), None if unknown: (payload size, class, unpack_from, frame size,
+#: iter_unpack of whole frames (header and CRC skipped), its length byte, its id byte,
+#: iter_unpack of whole frames as bytes)
 _BY_ID_TABLE: list[_Entry | None] = [None] * 256
 for _cls in MESSAGES_BY_ID.values():
-    _BY_ID_TABLE[_cls.MSG_ID] = (_cls.PAYLOAD_SIZE, _cls, _cls.STRUCT.unpack_from,
-                                 _cls.PAYLOAD_SIZE + FRAME_OVERHEAD)
+    _BY_ID_TABLE[_cls.MSG_ID] = (
+        _cls.PAYLOAD_SIZE, _cls, _cls.STRUCT.unpack_from, _cls.PAYLOAD_SIZE + FRAME_OVERHEAD,
+        struct.Struct("<4x" + _cls.STRUCT.format[1:] + "2x").iter_unpack,
+        bytes((_cls.PAYLOAD_SIZE,)), bytes((_cls.MSG_ID,)),
+        struct.Struct(f"{_cls.PAYLOAD_SIZE + FRAME_OVERHEAD}s").iter_unpack)
 assert HEADER_SIZE == 4 and CRC_SIZE == 2  # the decoder's loop has these inlined
 
 
@@ -118,6 +139,10 @@ class StreamDecoder:
     `bad_length`), then, once the whole frame is in, the CRC (else `bad_crc`). Any rejection
     resumes the scan at the byte after the rejected magic byte, so a real frame hidden inside a
     false one is still found. Buffered bytes never exceed one maximum frame.
+
+    Speed (same results): a good frame followed by at least _RUN_MIN more whole frames is checked
+    together with those of them that repeat its magic, length and id back to back (strided
+    slices, a CRC per frame in one map) and unpacked by one `iter_unpack`.
     """
 
     __slots__ = ("_buf", "_expected_seq", "stats")
@@ -143,7 +168,8 @@ class StreamDecoder:
         append = out.append
         table = _BY_ID_TABLE
         find = buf.find
-        crc = crc16
+        crc_hqx = binascii.crc_hqx
+        rev = _BIT_REVERSED
         tnew = tuple.__new__
         expected = self._expected_seq
         magic = MAGIC
@@ -166,14 +192,41 @@ class StreamDecoder:
             length = buf[j + 1]
             entry = table[buf[j + 3]]
             if entry is not None and length == entry[0]:
-                end = j + entry[3]
+                size = entry[3]
+                end = j + size
                 if end > n:
                     i = j
                     break
                 # a reflected CRC with no final xor leaves a zero residue over data + its CRC
-                if crc(buf[j:end]):
+                if crc_hqx(buf[j:end].translate(rev), 0xFFFF):
                     bad_crc += 1
                 else:
+                    k = (n - j) // size
+                    if k >= _RUN_MIN:
+                        # More whole frames may follow back to back: the frames at j, j + size,
+                        # ... that have this frame's magic, length and id and a good CRC are
+                        # exactly what the one-frame path below would accept one by one.
+                        k = self._run_length(buf, j, size, min(k, _RUN_MAX), entry)
+                    else:
+                        k = 1
+                    if k > 1:
+                        stop = j + k * size
+                        seqs = buf[j + 2:stop:size]
+                        first = seqs[0]
+                        if ((expected is None or first == expected)
+                                and seqs == _SEQ_CYCLE[first:first + k]):
+                            expected = (first + k) & 0xFF
+                        else:
+                            for seq in seqs:
+                                if seq != expected and expected is not None:
+                                    gaps += 1
+                                    lost += (seq - expected) & 0xFF
+                                expected = (seq + 1) & 0xFF
+                        ok += k
+                        out += zip(seqs, map(tnew, repeat(entry[1], k), entry[4](buf[j:stop])),
+                                   strict=True)
+                        i = stop
+                        continue
                     seq = buf[j + 2]
                     if seq != expected and expected is not None:
                         gaps += 1
@@ -204,6 +257,24 @@ class StreamDecoder:
             stats.sequence_gaps += gaps
             stats.frames_lost += lost
         return out
+
+    @staticmethod
+    def _run_length(buf: bytearray, j: int, size: int, k: int, entry: _Entry) -> int:
+        """How many of the `k` whole frames of `size` bytes from `buf[j]` (whose first frame is
+        known good) share its magic, length and id and have a good CRC, counted up to the first
+        that does not: those the one-frame loop would accept back to back."""
+        stop = j + k * size
+        k -= max(len(buf[j:stop:size].lstrip(_MAGIC_BYTE)),
+                 len(buf[j + 1:stop:size].lstrip(entry[5])),
+                 len(buf[j + 3:stop:size].lstrip(entry[6])))
+        if k > 1:
+            stop = j + k * size
+            frames = map(_FIRST, entry[7](buf[j + size:stop].translate(_BIT_REVERSED)))
+            residues = bytes(map(bool, map(binascii.crc_hqx, frames, repeat(0xFFFF))))
+            bad = residues.find(1)
+            if bad >= 0:
+                k = 1 + bad
+        return k
 
 
 class SentFrames:
