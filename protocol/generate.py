@@ -1,7 +1,8 @@
 """Generates the codecs, the spec's tables and the golden vectors from the catalogue.
 
     python -m protocol.generate          # rewrite protocol/messages.py, the tables of
-                                         # protocol/PROTOCOL.md and protocol/vectors/golden.json
+                                         # protocol/PROTOCOL.md, protocol/vectors/golden.json
+                                         # and the C codec protocol/c/ (protocol.generate_c)
     python -m protocol.generate --check  # exit 1 if any of them is stale (CI and a test run it)
 """
 
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.catalogue import FIELD_TYPES, Catalogue, EnumSpec, MessageSpec, load_catalogue
+from protocol.generate_c import c_outputs
 
 HERE = Path(__file__).parent
 MESSAGES_PY = HERE / "messages.py"
@@ -344,6 +346,7 @@ def outputs(cat: Catalogue, *, with_vectors: bool = True) -> dict[Path, str]:
     }
     if with_vectors:
         files[VECTORS_JSON] = json.dumps(generate_vectors(cat), indent=1) + "\n"
+    files.update(c_outputs(cat))
     return files
 
 
