@@ -135,7 +135,8 @@ def generate_header(cat: Catalogue) -> str:
         " *         if (f.id == AECOM_ID_SET_MODE) handle(f.seq, &f.msg.set_mode);",
         " *     }",
         " *",
-        " * Sending: aecom_<message>_encode(&msg, seq, out, sizeof out) returns the frame's length,",
+        " * Sending: aecom_<message>_encode(&msg, seq, out, sizeof out) returns the frame's "
+        "length,",
         " * AECOM_E_RANGE if a field is outside its catalogue range (aecom_<message>_bad_field "
         "names it:",
         " * the NACK OUT_OF_RANGE detail) or AECOM_E_SPACE if `out` is too small.",
@@ -245,18 +246,18 @@ def generate_header(cat: Catalogue) -> str:
             " * frame into `out`, its length or AECOM_E_RANGE / AECOM_E_SPACE. */", ""]
     for m in cat.messages:
         t = f"aecom_{_lower(m.name)}_t"
-        p = f"aecom_{_lower(m.name)}"
-        out += [f"int {p}_bad_field(const {t} *m);",
-                f"void {p}_pack(const {t} *m, uint8_t *payload);",
-                f"void {p}_unpack(const uint8_t *payload, {t} *m);",
-                f"int {p}_decode(const uint8_t *payload, size_t length, {t} *m);",
-                f"int {p}_encode(const {t} *m, uint8_t seq, uint8_t *out, size_t out_size);",
+        fn = f"aecom_{_lower(m.name)}"
+        out += [f"int {fn}_bad_field(const {t} *m);",
+                f"void {fn}_pack(const {t} *m, uint8_t *payload);",
+                f"void {fn}_unpack(const uint8_t *payload, {t} *m);",
+                f"int {fn}_decode(const uint8_t *payload, size_t length, {t} *m);",
+                f"int {fn}_encode(const {t} *m, uint8_t seq, uint8_t *out, size_t out_size);",
                 ""]
     if sp is not None and cat.parameter_limits:
         out += ["/** Index of the first SET_PARAMETERS field beyond the hardware limits "
                 "(AECOM_PARAM_*), or",
-                " * AECOM_NO_BAD_FIELD; judge the wire range first (aecom_set_parameters_bad_field)."
-                " */",
+                " * AECOM_NO_BAD_FIELD; judge the wire range first "
+                "(aecom_set_parameters_bad_field). */",
                 "int aecom_set_parameters_beyond_limits(const aecom_set_parameters_t *m);",
                 "/** The parameters in force after boot (AECOM_PARAM_*_DEFAULT). */",
                 "void aecom_parameter_defaults(aecom_set_parameters_t *m);", ""]
@@ -515,18 +516,25 @@ static void accept_frame(aecom_decoder_t *d, const uint8_t *p, size_t size, aeco
     (void)aecom_decode(p[3], p + AECOM_HEADER_SIZE, size - AECOM_FRAME_OVERHEAD, &f->msg);
 }
 
-/* The buffered candidate is rejected: drop its magic byte and rescan the rest of the buffer. */
-static void drop_candidate(aecom_decoder_t *d)
+/* Removes the first k buffered bytes, then the bytes before the next magic byte (garbage). */
+static void shift_buffer(aecom_decoder_t *d, size_t k)
 {
-    size_t k = 1;
+    size_t start = k;
     while (k < d->len && d->buf[k] != AECOM_MAGIC) {
         k++;
     }
-    d->stats.garbage_bytes += (uint32_t)k;
+    d->stats.garbage_bytes += (uint32_t)(k - start);
     d->len = (uint16_t)(d->len - k);
     if (d->len > 0) {
         memmove(d->buf, d->buf + k, d->len);
     }
+}
+
+/* The buffered candidate is rejected: its magic byte is garbage; rescan from the next byte. */
+static void drop_candidate(aecom_decoder_t *d)
+{
+    d->stats.garbage_bytes++;
+    shift_buffer(d, 1);
 }
 
 int aecom_decoder_next(aecom_decoder_t *d, const uint8_t *data, size_t n, size_t *used,
@@ -564,7 +572,7 @@ int aecom_decoder_next(aecom_decoder_t *d, const uint8_t *data, size_t n, size_t
                 continue;
             }
             accept_frame(d, d->buf, need, frame);
-            d->len = 0;
+            shift_buffer(d, need); /* bytes after it, left from a rejected longer candidate */
             got = 1;
             goto out;
         }

@@ -1490,18 +1490,25 @@ static void accept_frame(aecom_decoder_t *d, const uint8_t *p, size_t size, aeco
     (void)aecom_decode(p[3], p + AECOM_HEADER_SIZE, size - AECOM_FRAME_OVERHEAD, &f->msg);
 }
 
-/* The buffered candidate is rejected: drop its magic byte and rescan the rest of the buffer. */
-static void drop_candidate(aecom_decoder_t *d)
+/* Removes the first k buffered bytes, then the bytes before the next magic byte (garbage). */
+static void shift_buffer(aecom_decoder_t *d, size_t k)
 {
-    size_t k = 1;
+    size_t start = k;
     while (k < d->len && d->buf[k] != AECOM_MAGIC) {
         k++;
     }
-    d->stats.garbage_bytes += (uint32_t)k;
+    d->stats.garbage_bytes += (uint32_t)(k - start);
     d->len = (uint16_t)(d->len - k);
     if (d->len > 0) {
         memmove(d->buf, d->buf + k, d->len);
     }
+}
+
+/* The buffered candidate is rejected: its magic byte is garbage; rescan from the next byte. */
+static void drop_candidate(aecom_decoder_t *d)
+{
+    d->stats.garbage_bytes++;
+    shift_buffer(d, 1);
 }
 
 int aecom_decoder_next(aecom_decoder_t *d, const uint8_t *data, size_t n, size_t *used,
@@ -1539,7 +1546,7 @@ int aecom_decoder_next(aecom_decoder_t *d, const uint8_t *data, size_t n, size_t
                 continue;
             }
             accept_frame(d, d->buf, need, frame);
-            d->len = 0;
+            shift_buffer(d, need); /* bytes after it, left from a rejected longer candidate */
             got = 1;
             goto out;
         }
