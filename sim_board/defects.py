@@ -229,7 +229,11 @@ class DefectiveFirmware(Firmware):
                 m.Mode.IDLE) and self.mode in (int(m.Mode.FAULT), int(m.Mode.ESTOP)):
             # the clear as it was before the latch rule: whatever persists
             self.fault_flags = 0
-            self._reset_fault_detection()
+            # ...and the detection windows start over, as the pre-latch firmware did
+            self._adc_same = [0] * 4
+            self._adc_rail = [0] * 4
+            self._imu_same = [0, 0]
+            self._enc_still = [0] * 4
             self.hal.set_motors_enabled(True)
             self.mode = int(m.Mode.IDLE)
             self.watchdog_expired = False

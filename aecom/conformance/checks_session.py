@@ -39,10 +39,15 @@ def check_ping(ctx: Context) -> CheckResult:
             if k:  # R5: one PONG per PONG_MIN_INTERVAL_US; a faster PING may go unanswered
                 time.sleep(1.5 * m.PONG_MIN_INTERVAL_US * 1e-6)
             token = rng.getrandbits(32)
-            sent = time.monotonic()
-            ctx.link.pending.clear()
-            ctx.link.send(m.Ping(token=token))
-            rx, _ = ctx.link.wait(lambda r: isinstance(r.msg, m.Pong), ctx.reply_timeout)
+            rx = None
+            for _attempt in range(2):  # R5: a PING inside another's interval may go unanswered
+                sent = time.monotonic()
+                ctx.link.pending.clear()
+                ctx.link.send(m.Ping(token=token))
+                rx, _ = ctx.link.wait(lambda r: isinstance(r.msg, m.Pong), ctx.reply_timeout)
+                if rx is not None:
+                    break
+                time.sleep(2 * m.PONG_MIN_INTERVAL_US * 1e-6)
             if rx is None:
                 wrong.append("no PONG")
                 continue
