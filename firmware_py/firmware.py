@@ -589,6 +589,14 @@ class Firmware:
             desired = [max(0, mul_shift_round_sat16(k, sat_q15(floor - t), 12)) for t in torque]
         elif mode == VELOCITY:
             desired = self.velocity_command
+        elif mode == FAULT and self.fault_flags & F.OVER_TENSION:
+            # over-tension relief: a tendon above the ceiling is paid out by the P law toward
+            # the ceiling (never wound in; a channel whose sensor is itself faulty is left
+            # still), so the cause goes away and the operator's clear can be accepted
+            flags = self.fault_flags
+            desired = [0 if flags & _TORQUE_SENSOR_FLAGS[i] else
+                       min(0, mul_shift_round_sat16(k, sat_q15(ceiling - torque[i]), 12))
+                       for i in range(4)]
         else:  # BOOT, IDLE, FAULT, ESTOP, LOCKOUT: stopped
             desired = _ZERO4
 
@@ -632,6 +640,8 @@ class Firmware:
                         if v > cap:
                             v = cap
                             events |= _TORQUE_CLAMPED
+                    elif mode == FAULT:
+                        v = 0  # relief only pays out (the slew ramp may not wind in)
                 elif v < 0 and mode == HOLD:
                     v = 0
                 out[i] = v

@@ -42,7 +42,7 @@ class Mode(IntEnum):
     HOLD = 5
     """Watchdog hold: tendons kept at the pretension floor, motors never wind out."""
     FAULT = 6
-    """A sensor or actuator fault was detected; tendons kept at the floor or motors stopped."""
+    """A sensor or actuator fault was detected: motors stopped, but a tendon above the ceiling is paid out while OVER_TENSION is latched (over-tension relief); latched until an explicit SET_MODE IDLE."""
     ESTOP = 7
     """Emergency stop: motors off, latched until an explicit SET_MODE IDLE, refused while the fault line is still asserted."""
     LOCKOUT = 8
@@ -900,7 +900,7 @@ PARAMETER_LIMITS: dict[str, tuple[int, int]] = {
 """SET_PARAMETERS field -> (min, max) of this board design (raw); the board NACKs OUT_OF_RANGE beyond them."""
 
 OVER_TENSION_TRIP = 4000
-"""0.40 N*m (80 N): a measured tendon torque above it stops the motors and raises OVER_TENSION whatever the parameters say (the ceiling's largest value plus the over-tension margin)."""
+"""0.40 N*m (80 N): a measured tendon torque above it raises OVER_TENSION (FAULT) whatever the parameters say (the ceiling's largest value plus the over-tension margin)."""
 OVER_TENSION_MARGIN = 500
 """A measured tendon torque above min(ceiling + margin, OVER_TENSION_TRIP) raises OVER_TENSION."""
 PONG_MIN_INTERVAL_US = 10000

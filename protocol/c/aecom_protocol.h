@@ -65,7 +65,7 @@ extern "C" {
 #define AECOM_MODE_TORQUE 3u /**< Inner torque P loop (eq. 25) on TORQUE_SETPOINT. */
 #define AECOM_MODE_VELOCITY 4u /**< Direct motor velocity from VELOCITY_COMMAND (baselines eq. 20, 21). */
 #define AECOM_MODE_HOLD 5u /**< Watchdog hold: tendons kept at the pretension floor, motors never wind out. */
-#define AECOM_MODE_FAULT 6u /**< A sensor or actuator fault was detected; tendons kept at the floor or motors stopped. */
+#define AECOM_MODE_FAULT 6u /**< A sensor or actuator fault was detected: motors stopped, but a tendon above the ceiling is paid out while OVER_TENSION is latched (over-tension relief); latched until an explicit SET_MODE IDLE. */
 #define AECOM_MODE_ESTOP 7u /**< Emergency stop: motors off, latched until an explicit SET_MODE IDLE, refused while the fault line is still asserted. */
 #define AECOM_MODE_LOCKOUT 8u /**< Motors off after too many faults in the lockout window (see the limits table); no command leaves it (RESET included), only a power cycle. */
 
@@ -419,7 +419,7 @@ extern "C" {
 
 /* ---- board constants (raw) ---- */
 
-#define AECOM_OVER_TENSION_TRIP 4000 /**< 0.40 N*m (80 N): a measured tendon torque above it stops the motors and raises OVER_TENSION whatever the parameters say (the ceiling's largest value plus the over-tension margin). [N*m, 1 LSB = 0.0001] */
+#define AECOM_OVER_TENSION_TRIP 4000 /**< 0.40 N*m (80 N): a measured tendon torque above it raises OVER_TENSION (FAULT) whatever the parameters say (the ceiling's largest value plus the over-tension margin). [N*m, 1 LSB = 0.0001] */
 #define AECOM_OVER_TENSION_MARGIN 500 /**< A measured tendon torque above min(ceiling + margin, OVER_TENSION_TRIP) raises OVER_TENSION. [N*m, 1 LSB = 0.0001] */
 #define AECOM_PONG_MIN_INTERVAL_US 10000 /**< The board answers at most one PING per this interval of board time (100 PONGs/s); a PING inside it is dropped, counted and flagged PONG_DROPPED, so a PING flood cannot crowd telemetry off the line. [us, 1 LSB = 1.0] */
 #define AECOM_LOCKOUT_FAULTS 3 /**< This many faults (FAULT_EVENT codes other than WATCHDOG) within LOCKOUT_WINDOW_MS put the board in LOCKOUT. */

@@ -171,7 +171,9 @@ def test_over_tension_clear_is_refused_while_the_tension_stays_high() -> None:
     msgs = run(fw, hal, 2)
     (event,) = of(m.FaultEvent, msgs)
     assert event.fault_code == m.FaultCode.OVER_TENSION and event.detail == 0
-    assert fw.mode == M.FAULT and hal.motor_velocity == [0, 0, 0, 0]
+    assert fw.mode == M.FAULT
+    # the relief pays the over-tensioned tendon out; the others stay still
+    assert hal.motor_velocity[0] < 0 and hal.motor_velocity[1:] == [0, 0, 0]
     for _ in range(10):
         n = nack(set_mode(fw, hal, M.IDLE))
         assert n.error == E.FAULT_PERSISTS and n.detail == F.OVER_TENSION
@@ -523,3 +525,41 @@ def test_skipped_ticks_count_in_the_detection_windows() -> None:
     later(hal, 0.15)  # 150 ticks never ran: the window is board time
     run(fw, hal, 1)
     assert fw.mode == M.FAULT and fw.fault_flags == F.TORQUE_SENSOR_T1
+
+
+def test_over_tension_relief_pays_out_to_the_ceiling_and_never_winds_in() -> None:
+    """In FAULT with OVER_TENSION latched, a tendon above the ceiling is paid out by the P
+    law (slew and velocity limited), a tendon at or below it is left still; never wound in."""
+    fw, hal = session()
+    set_mode(fw, hal, M.TORQUE)
+    hal.send(m.TorqueSetpoint(telemetry_seq=0, tendon_torque=[3000] * 4))
+    hal.adc = [counts_for(4200), counts_for(2000), counts_for(100), counts_for(3400)]
+    run(fw, hal, 1)
+    assert fw.mode == M.FAULT and fw.fault_flags == F.OVER_TENSION
+    seen: list[list[int]] = []
+    for _ in range(c.SENSOR_STUCK_TICKS // 2):  # (constant readings: short of "stuck")
+        run(fw, hal, 1)
+        seen.append(list(hal.motor_velocity))
+    assert all(v[0] <= 0 and v[1] == 0 and v[2] == 0 and v[3] == 0 for v in seen)
+    law = mul_shift_round_sat16(fw.inner_gain, fw.torque_ceiling - fw.torque[0], 12)
+    # the P law (the fake ADC jitters by a count or two), ramped by the slew limit
+    assert abs(min(v[0] for v in seen) - max(law, -fw.velocity_limit)) <= 20 and law < 0
+    steps = [b[0] - a[0] for a, b in zip(seen, seen[1:], strict=False)]
+    assert min(steps) >= -fw.slew_per_tick
+    # at the ceiling the relief stops; the clear is accepted
+    hal.adc = [counts_for(3490), counts_for(2005), counts_for(105), counts_for(3405)]
+    run(fw, hal, 30)
+    assert hal.motor_velocity == [0, 0, 0, 0]
+    assert of(m.Ack, set_mode(fw, hal, M.IDLE)) and fw.mode == M.IDLE
+
+
+def test_over_tension_relief_leaves_a_faulty_sensor_channel_still() -> None:
+    """A railed sensor reads far above the trip; paying its tendon out would run the motor
+    for ever on a reading that is not a tension: the channel stays still."""
+    fw, hal = session()
+    hal.adc = [245, 245, 245, 245]
+    hal.stuck[0] = 4095  # railed high: over-tension at once and, after 10 ticks, a rail
+    run(fw, hal, 20)
+    assert fw.fault_flags & F.OVER_TENSION and fw.fault_flags & F.TORQUE_SENSOR_T1
+    run(fw, hal, 5)
+    assert hal.motor_velocity == [0, 0, 0, 0]
