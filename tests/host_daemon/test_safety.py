@@ -433,5 +433,5 @@ def test_mqtt_password_from_a_file_or_the_environment(tmp_path: Path, log: Any,
 
 def test_cli_bad_mqtt_settings_fail_before_the_port_is_opened() -> None:
     proc = _run_cli("--port", "/dev/nope", "--mqtt", "mqtt://h", "--mqtt-ca", "/nonexistent")
-    assert proc.returncode == 2 and "mqtt:" in proc.stderr and "no such file" in proc.stderr
+    assert proc.returncode == 2 and "--mqtt-ca" in proc.stderr and "no such file" in proc.stderr
     assert "no such port" not in proc.stderr

@@ -179,6 +179,7 @@ def test_a_ping_flood_at_line_rate_leaves_the_telemetry_its_line(tmp_path: Path)
         ping = len(enc.encode(m.Ping(token=0)))
         per_s = baud / 10 / ping  # PINGs a second at line rate (8N1)
         times: list[int] = []
+        missed: list[int] = []
         flags = 0
         pongs = 0
         start = time.monotonic()
@@ -193,6 +194,7 @@ def test_a_ping_flood_at_line_rate_leaves_the_telemetry_its_line(tmp_path: Path)
             for msg in host.poll():
                 if isinstance(msg, m.Telemetry):
                     times.append(msg.board_time_us)
+                    missed.append(msg.missed_ticks)
                     flags |= msg.status_flags
             pongs += sum(isinstance(x, m.Pong) for x in host.inbox)
             host.inbox.clear()
@@ -206,9 +208,15 @@ def test_a_ping_flood_at_line_rate_leaves_the_telemetry_its_line(tmp_path: Path)
     # received, against those received (a count, not a time)
     period_us = 1_000_000 // m.PARAMETER_DEFAULTS["telemetry_rate_hz"]
     expected = (times[-1] - times[0]) // period_us + 1
-    delivered = len(times) / expected
+    # frames the board itself never made because its own ticks ran late (a loaded host: its
+    # missed_ticks went up across the gap) are not the PING flood's doing: not expected
+    overloaded = sum((b - a) // period_us - 1
+                     for a, b, ma, mb in zip(times, times[1:], missed, missed[1:], strict=False)
+                     if (b - a) // period_us > 1 and mb != ma)
+    delivered = len(times) / (expected - overloaded)
     print(f"telemetry delivered under a PING flood of {written / 3.0:.0f}/s: "
-          f"{delivered:.1%} ({len(times)} of {expected}); {pongs} PONGs")
+          f"{delivered:.1%} ({len(times)} of {expected - overloaded}; {overloaded} periods "
+          f"the board's own missed ticks skipped); {pongs} PONGs")
     assert delivered >= 0.95
     assert flags & m.StatusFlag.PONG_DROPPED
     assert stats["firmware"]["pongs_dropped"] > 0.9 * written - stats["firmware"]["pongs_sent"]
