@@ -24,9 +24,14 @@ bench: $(STAMP)
 	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done
 	@echo; $(VENV)/bin/aecom campaign --out out/campaign
 
+# ruff, mypy, the rooms of ARCHITECTURE.md (import-linter contracts in pyproject.toml), the
+# module-size rule and the firmware's integer-only rules (tools/)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
+	$(PY) -m tools.check_module_size
+	$(PY) -m tools.check_firmware_rules firmware_py
 
 generate: $(STAMP)
 	$(PY) -m protocol.generate

@@ -1,0 +1,50 @@
+"""The public API of the host daemon: the one module `aecom` (the tools) may import.
+
+`aecom` runs the daemon's loop in-process for the scenarios and the campaign, reads its
+configuration and reuses the kinematics to score runs; everything it needs is re-exported
+here, so the daemon's modules can be split and renamed without touching the tools. An
+import-linter contract (pyproject.toml, `make lint`) keeps `aecom` out of every other
+`host_daemon` module. Add a name here, not an import of a private module, when a tool needs
+more.
+"""
+
+from __future__ import annotations
+
+from host_daemon.config import config_path, load_config, mqtt_url
+from host_daemon.control import ArmState
+from host_daemon.daemon import BoardLatchedError, Daemon
+from host_daemon.integration import attach_mqtt
+from host_daemon.kinematics import (
+    config_error,
+    config_from_tendon_lengths,
+    forward_kinematics,
+    rotation_b_e,
+    transform_v_b,
+    transform_w_v,
+)
+from host_daemon.logs import configure_logging
+from host_daemon.session import SessionError
+from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
+
+__all__ = [
+    "ArmState",
+    "BoardLatchedError",
+    "Daemon",
+    "DualSwing",
+    "Hold",
+    "PointToPoint",
+    "SessionError",
+    "Swing",
+    "Target",
+    "attach_mqtt",
+    "config_error",
+    "config_from_tendon_lengths",
+    "config_path",
+    "configure_logging",
+    "forward_kinematics",
+    "load_config",
+    "mqtt_url",
+    "rotation_b_e",
+    "transform_v_b",
+    "transform_w_v",
+]
