@@ -26,14 +26,17 @@ and a fixed over-tension trip (R4); at most one PONG per PONG_MIN_INTERVAL_US (R
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 from firmware_py import config as c
 from firmware_py.config import FirmwareConfig
+from firmware_py.core import U32, E, FirmwareCore, S
 from firmware_py.fixedpoint import div_trunc, mul_shift_round_sat16, sat_q15, wrap_i32
 from firmware_py.hal import Hal
 from firmware_py.modes import (
     BOOT,
     ESTOP,
-    FAULT,
     HOLD,
     IDLE,
     INIT,
@@ -51,291 +54,123 @@ from firmware_py.modes import (
 from protocol import messages as m
 from protocol.base import Message
 from protocol.catalogue import Direction
-from protocol.framing import FrameEncoder, StreamDecoder
 
-U32 = 0xFFFF_FFFF
-RESET_MAGIC = 0x52535421
-S = m.StatusFlag
-F = m.FaultFlag
-E = m.Error
+__all__ = ["RESET_MAGIC", "Firmware", "FirmwareCore"]
 
-_TORQUE_SENSOR_FLAGS = (F.TORQUE_SENSOR_T1, F.TORQUE_SENSOR_T2, F.TORQUE_SENSOR_T3,
-                        F.TORQUE_SENSOR_T4)
+RESET_MAGIC = m.RESET_MAGIC
+
 _SLACK_FLAGS = (int(S.SLACK_T1), int(S.SLACK_T2), int(S.SLACK_T3), int(S.SLACK_T4))
 _TORQUE_CLAMPED = int(S.TORQUE_CLAMPED)
 _VELOCITY_SATURATED = int(S.VELOCITY_SATURATED)
 _ZERO4: list[int] = [0, 0, 0, 0]
-_IMU_FLAGS = (int(F.IMU_EE), int(F.IMU_BASE))
 #: (min, max) hardware limits of the SET_PARAMETERS fields, in field order (R4)
 _PARAMETER_LIMITS: tuple[tuple[int, int], ...] = tuple(
     m.PARAMETER_LIMITS[name] for name in m.SetParameters.FIELD_NAMES)
-#: fault codes that are not fault episodes (they never count toward the lockout)
-_NOT_EPISODES = (int(m.FaultCode.WATCHDOG), int(m.FaultCode.LOCKOUT))
+
+# When a host command is handled (the gate of its dispatch-table entry): before the range check
+# and without a session (PING), after the range check without a session (HELLO), or after the
+# range check within a session (every other command)
+_ANYTIME, _NO_SESSION, _IN_SESSION = 0, 1, 2
+
+#: one host command's handler: (frame seq, the message, board time in us)
+Handler = Callable[[int, Any, int], None]
+
+
+def _ignore(seq: int, msg: Message, now: int) -> None:
+    """A host command of the catalogue this firmware has no handler for: checked, ignored."""
+
+
+_UNHANDLED: tuple[Handler, int] = (_ignore, _IN_SESSION)
 
 
 def _sat_u16(x: int) -> int:
     return 0xFFFF if x > 0xFFFF else (0 if x < 0 else x)
 
 
-class Firmware:
+class Firmware(FirmwareCore):
     """One boot of the board's firmware. A reset makes a new instance (as a reboot would)."""
 
     def __init__(self, hal: Hal, config: FirmwareConfig | None = None) -> None:
-        self.hal = hal
-        self.config = cfg = config or FirmwareConfig()
-        self.period_us = div_trunc(1_000_000, cfg.tick_rate_hz)
-        self.decoder = StreamDecoder()
-        self.encoder = FrameEncoder()
-        self.mode = BOOT
-        self.reset_cause = hal.reset_cause()
-        self.session_open = False
-        # parameters in force (raw catalogue units)
-        d = cfg.defaults
-        self.inner_gain = d["inner_gain"]
-        self.torque_ceiling = d["torque_ceiling"]
-        self.pretension_floor = d["pretension_floor"]
-        self.velocity_limit = d["velocity_limit"]
-        self.slew_limit = d["slew_limit"]
-        self.telemetry_rate_hz = d["telemetry_rate_hz"]
-        self.watchdog_timeout_ms = d["watchdog_timeout_ms"]
-        self.telemetry_divider = 1
-        self.slew_per_tick = 1
-        self.over_tension_trip = m.OVER_TENSION_TRIP
-        self._derive_parameters()
-        # setpoints and outputs
-        self.torque_setpoint = [self.pretension_floor] * 4
-        self.velocity_command = [0] * 4
-        self.motor_command = [0] * 4
-        # sensors (calibrated)
-        self.torque = [0] * 4
-        self.position_mrad = [0] * 4
-        self.velocity_mrad_s = [0] * 4
-        self.imu_ee = [0] * 6
-        self.imu_base = [0] * 6
-        self._encoder_zero = list(hal.read_encoders())
-        self._position_at_telemetry = [0] * 4
-        # status bits that are events since the last telemetry
-        self._events = 0
-        self.fault_flags = 0
-        # watchdog and host command bookkeeping
-        self._last_feed_us = hal.now_us()
-        self.watchdog_expired = False
-        self.last_command_seq = 0
-        self._last_command_us = self._last_feed_us
-        self._telemetry_sent_us = [0] * 256
-        self._telemetry_pending = [False] * 256
-        self.round_trip_us = 0
-        self.last_telemetry_seq: int | None = None
-        #: True from sending a TELEMETRY frame until a command names it (lockstep waits on it)
-        self.reply_pending = False
-        # tick bookkeeping
-        self.tick_count = 0
-        self._telemetry_index = 0
-        self.missed_ticks = 0
-        self._max_tick_us = 0
-        self.last_tick_duration_us = 0
-        self._last_start_us: int | None = None
-        # fault detection state
-        self._adc_last = [-1] * 4
-        self._adc_same = [0] * 4
-        self._adc_rail = [0] * 4
-        self._imu_last: list[list[int]] = [[], []]
-        self._imu_same = [0, 0]
-        self._enc_last = list(self._encoder_zero)
-        self._enc_still = [0] * 4
-        # the lockout (R3): tick counts of the last fault episodes (the tick count follows the
-        # board clock, skipped ticks included; a C port's uint32 of it wraps after 49 days)
-        self._episode_ticks: list[int] = []
-        self._lockout_window_ticks = div_trunc(m.LOCKOUT_WINDOW_MS * cfg.tick_rate_hz, 1000)
-        #: fault episodes since boot (FAULT_EVENTs raised while no fault flag was latched)
-        self.fault_episodes = 0
-        #: SET_MODE IDLE clears refused with NACK FAULT_PERSISTS since boot
-        self.clears_refused = 0
-        # PONG rate limit (R5): the first PING is answered at once
-        self._last_pong_us = (self._last_feed_us - m.PONG_MIN_INTERVAL_US) & U32
-        self.pongs_sent = 0
-        #: PINGs left unanswered by the PONG rate limit since boot
-        self.pongs_dropped = 0
+        super().__init__(hal, config)
+        #: message id -> (handler, gate): the host commands this firmware takes. Adding a host
+        #: command is its catalogue entry and one handler here (a test checks that every
+        #: host-to-board message of the catalogue has one). Bound at boot, so a subclass's
+        #: override of a handler is the one dispatched.
+        self._handlers: dict[int, tuple[Handler, int]] = {
+            m.Ping.MSG_ID: (self._on_ping, _ANYTIME),
+            m.Hello.MSG_ID: (self._handle_hello, _NO_SESSION),
+            m.TorqueSetpoint.MSG_ID: (self._on_torque_setpoint, _IN_SESSION),
+            m.VelocityCommand.MSG_ID: (self._on_velocity_command, _IN_SESSION),
+            m.Heartbeat.MSG_ID: (self._on_heartbeat, _IN_SESSION),
+            m.SetMode.MSG_ID: (self._on_set_mode, _IN_SESSION),
+            m.SetParameters.MSG_ID: (self._handle_set_parameters, _IN_SESSION),
+            m.Reset.MSG_ID: (self._on_reset, _IN_SESSION),
+        }
 
     # ------------------------------------------------------------------------------------------
-    # parameters
+    # host commands
     # ------------------------------------------------------------------------------------------
-
-    def _derive_parameters(self) -> None:
-        rate = self.config.tick_rate_hz
-        self.telemetry_divider = max(1, div_trunc(rate + self.telemetry_rate_hz - 1,
-                                                  self.telemetry_rate_hz))
-        # 0.1 rad/s^2 -> mrad/s per tick
-        self.slew_per_tick = max(1, div_trunc(self.slew_limit * 100, rate))
-        # R4: a measured torque above this raises OVER_TENSION whatever the parameters say
-        self.over_tension_trip = min(self.torque_ceiling + c.OVER_TENSION_MARGIN,
-                                     m.OVER_TENSION_TRIP)
-
-    def parameters_message(self) -> m.Parameters:
-        return m.Parameters(
-            inner_gain=self.inner_gain, torque_ceiling=self.torque_ceiling,
-            pretension_floor=self.pretension_floor, velocity_limit=self.velocity_limit,
-            slew_limit=self.slew_limit, telemetry_rate_hz=self.telemetry_rate_hz,
-            watchdog_timeout_ms=self.watchdog_timeout_ms)
-
-    def board_info_message(self) -> m.BoardInfo:
-        cfg = self.config
-        return m.BoardInfo(
-            protocol_major=m.PROTOCOL_VERSION_MAJOR, protocol_minor=m.PROTOCOL_VERSION_MINOR,
-            schema_hash=m.SCHEMA_HASH, firmware_version=cfg.firmware_version,
-            board_id=self.hal.board_uid() & U32,
-            capabilities=cfg.capabilities | cfg.extra_capabilities,
-            tick_rate_hz=cfg.tick_rate_hz, telemetry_rate_hz=self.telemetry_rate_hz,
-            watchdog_timeout_ms=self.watchdog_timeout_ms, reset_cause=self.reset_cause)
-
-    # ------------------------------------------------------------------------------------------
-    # output
-    # ------------------------------------------------------------------------------------------
-
-    def _send(self, msg: Message) -> int:
-        """Queues one frame; returns its sequence number. A full TX queue drops it (counted)."""
-        seq = self.encoder.seq
-        if not self.hal.uart_write(self.encoder.encode(msg)):
-            self._events |= S.TX_OVERFLOW
-        return seq
-
-    def _nack(self, msg_id: int, seq: int, error: int, detail: int = 0) -> None:
-        self._send(m.Nack(command_id=msg_id, command_seq=seq, error=error, detail=detail & 0xFFFF))
-
-    def _raise_fault(self, flag: int, code: int, detail: int, now: int) -> None:
-        """Latches a fault bit; on its rising edge sends FAULT_EVENT and enters FAULT (ESTOP for
-        the fault line; LOCKOUT stays LOCKOUT). A fault raised while no fault flag was latched
-        is a fault episode: the third within the lockout window enters LOCKOUT."""
-        if self.fault_flags & flag:
-            return
-        episode = self.fault_flags == 0 and code not in _NOT_EPISODES
-        self.fault_flags |= flag
-        before = self.mode
-        if before == LOCKOUT:
-            episode = False
-        elif code == m.FaultCode.ESTOP_LINE:
-            self.mode = ESTOP
-            self.hal.set_motors_enabled(False)
-        elif before != ESTOP:
-            self.mode = FAULT
-        self._send(m.FaultEvent(board_time_us=now, fault_code=code, mode_before=before,
-                                mode_after=self.mode, detail=detail))
-        if episode:
-            self._count_episode(now)
-
-    def _count_episode(self, now: int) -> None:
-        """R3: counts a fault episode; LOCKOUT_FAULTS of them within the window -> LOCKOUT."""
-        t = self.tick_count
-        window = self._lockout_window_ticks
-        recent = [x for x in self._episode_ticks if t - x <= window]
-        recent.append(t)
-        self.fault_episodes += 1
-        if len(recent) >= m.LOCKOUT_FAULTS:
-            self._enter_lockout(len(recent), now)
-        self._episode_ticks = recent[-(m.LOCKOUT_FAULTS - 1):]
-
-    def _enter_lockout(self, episodes: int, now: int) -> None:
-        """Motors off for good: no command leaves LOCKOUT, only a power cycle."""
-        before = self.mode
-        self.mode = LOCKOUT
-        self.hal.set_motors_enabled(False)
-        out = self.motor_command
-        out[0] = out[1] = out[2] = out[3] = 0
-        self.hal.set_motor_velocity(out)
-        self._send(m.FaultEvent(board_time_us=now, fault_code=m.FaultCode.LOCKOUT,
-                                mode_before=before, mode_after=LOCKOUT, detail=episodes))
-
-    def persisting_causes(self) -> int:
-        """R2: the fault-flag bits whose cause is present now (a clear is refused while any
-        is): a torque ADC identical for SENSOR_STUCK_TICKS or at a rail, an IMU identical for
-        IMU_STUCK_SAMPLES, a measured torque above the over-tension trip, the fault line.
-        A motor stall cannot be seen with the motors stopped: never persists."""
-        bits = 0
-        same = self._adc_same
-        rail = self._adc_rail
-        for i in range(4):
-            if same[i] >= c.SENSOR_STUCK_TICKS or rail[i]:
-                bits |= _TORQUE_SENSOR_FLAGS[i]
-        for k in range(2):
-            if self._imu_same[k] >= c.IMU_STUCK_SAMPLES:
-                bits |= _IMU_FLAGS[k]
-        if max(self.torque) > self.over_tension_trip:
-            bits |= F.OVER_TENSION
-        if self.hal.fault_line():
-            bits |= F.ESTOP_LINE
-        return bits
-
-    # ------------------------------------------------------------------------------------------
-    # input
-    # ------------------------------------------------------------------------------------------
-
-    def _note_reply(self, telemetry_seq: int, now: int) -> None:
-        if self._telemetry_pending[telemetry_seq]:
-            self._telemetry_pending[telemetry_seq] = False
-            self.round_trip_us = (now - self._telemetry_sent_us[telemetry_seq]) & U32
-            if telemetry_seq == self.last_telemetry_seq:
-                self.reply_pending = False
-
-    def _feed_watchdog(self, seq: int, now: int) -> None:
-        self._last_feed_us = now
-        self.last_command_seq = seq
-        self._last_command_us = now
 
     def _dispatch(self, seq: int, msg: Message, now: int) -> None:
         mid = msg.MSG_ID
         if msg.DIRECTION is Direction.BOARD_TO_HOST:
             self._nack(mid, seq, E.WRONG_DIRECTION)
             return
-        if isinstance(msg, m.Ping):
-            # R5: telemetry has priority; at most one PONG per PONG_MIN_INTERVAL_US
-            if (now - self._last_pong_us) & U32 >= m.PONG_MIN_INTERVAL_US:
-                self._last_pong_us = now
-                self.pongs_sent += 1
-                self._send(m.Pong(token=msg.token, board_time_us=now))
-            else:
-                self.pongs_dropped += 1
-                self._events |= S.PONG_DROPPED
-            return
-        err = msg.out_of_range()
-        if err is not None:
-            self._nack(mid, seq, E.OUT_OF_RANGE, err.field_index)
-            return
-        if isinstance(msg, m.Hello):
-            self._handle_hello(seq, msg, now)
-            return
-        if not self.session_open:
-            self._nack(mid, seq, E.NO_SESSION)
-            return
-        if isinstance(msg, m.TorqueSetpoint):
-            if self.mode not in TORQUE_SETPOINT_MODES:
-                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+        handler, gate = self._handlers.get(mid, _UNHANDLED)
+        if gate:
+            err = msg.out_of_range()
+            if err is not None:
+                self._nack(mid, seq, E.OUT_OF_RANGE, err.field_index)
                 return
-            self.torque_setpoint = list(msg.tendon_torque)
-            self._feed_watchdog(seq, now)
-            self._note_reply(msg.telemetry_seq, now)
-        elif isinstance(msg, m.VelocityCommand):
-            if self.mode not in VELOCITY_COMMAND_MODES:
-                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+            if gate == _IN_SESSION and not self.session_open:
+                self._nack(mid, seq, E.NO_SESSION)
                 return
-            self.velocity_command = list(msg.motor_velocity)
-            self._feed_watchdog(seq, now)
-            self._note_reply(msg.telemetry_seq, now)
-        elif isinstance(msg, m.Heartbeat):
-            self._feed_watchdog(seq, now)
-            self._note_reply(msg.telemetry_seq, now)
-        elif isinstance(msg, m.SetMode):
-            self._handle_set_mode(seq, msg.mode, now)
-        elif isinstance(msg, m.SetParameters):
-            self._handle_set_parameters(seq, msg, now)
-        elif isinstance(msg, m.Reset):
-            if self.mode == LOCKOUT:  # R3: only a power cycle leaves LOCKOUT
-                self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
-                return
-            if msg.magic != RESET_MAGIC:
-                self._nack(mid, seq, E.BAD_MAGIC)
-                return
-            self._send(m.Ack(command_id=mid, command_seq=seq))
-            self.hal.request_reset()
+        handler(seq, msg, now)
+
+    def _on_ping(self, seq: int, msg: m.Ping, now: int) -> None:
+        # R5: telemetry has priority; at most one PONG per PONG_MIN_INTERVAL_US
+        if (now - self._last_pong_us) & U32 >= m.PONG_MIN_INTERVAL_US:
+            self._last_pong_us = now
+            self.pongs_sent += 1
+            self._send(m.Pong(token=msg.token, board_time_us=now))
+        else:
+            self.pongs_dropped += 1
+            self._events |= S.PONG_DROPPED
+
+    def _on_torque_setpoint(self, seq: int, msg: m.TorqueSetpoint, now: int) -> None:
+        if self.mode not in TORQUE_SETPOINT_MODES:
+            self._nack(msg.MSG_ID, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+            return
+        self.torque_setpoint = list(msg.tendon_torque)
+        self._feed_watchdog(seq, now)
+        self._note_reply(msg.telemetry_seq, now)
+
+    def _on_velocity_command(self, seq: int, msg: m.VelocityCommand, now: int) -> None:
+        if self.mode not in VELOCITY_COMMAND_MODES:
+            self._nack(msg.MSG_ID, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+            return
+        self.velocity_command = list(msg.motor_velocity)
+        self._feed_watchdog(seq, now)
+        self._note_reply(msg.telemetry_seq, now)
+
+    def _on_heartbeat(self, seq: int, msg: m.Heartbeat, now: int) -> None:
+        self._feed_watchdog(seq, now)
+        self._note_reply(msg.telemetry_seq, now)
+
+    def _on_set_mode(self, seq: int, msg: m.SetMode, now: int) -> None:
+        self._handle_set_mode(seq, msg.mode, now)
+
+    def _on_reset(self, seq: int, msg: m.Reset, now: int) -> None:
+        mid = msg.MSG_ID
+        if self.mode == LOCKOUT:  # R3: only a power cycle leaves LOCKOUT
+            self._nack(mid, seq, E.NOT_ALLOWED_IN_MODE, self.mode)
+            return
+        if msg.magic != RESET_MAGIC:
+            self._nack(mid, seq, E.BAD_MAGIC)
+            return
+        self._send(m.Ack(command_id=mid, command_seq=seq))
+        self.hal.request_reset()
+
 
     def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
         mine = (m.PROTOCOL_VERSION_MAJOR << 8) | m.PROTOCOL_VERSION_MINOR
@@ -420,68 +255,6 @@ class Firmware:
         self._feed_watchdog(seq, now)
         self._send(m.Ack(command_id=mid, command_seq=seq))
         self._send(self.parameters_message())
-
-    # ------------------------------------------------------------------------------------------
-    # fault detection
-    # ------------------------------------------------------------------------------------------
-
-    def _check_imus(self, now: int) -> None:
-        """An IMU whose six registers repeat exactly is stuck (a live one always shows noise)."""
-        imu_last = self._imu_last
-        for k, sample in enumerate((self.imu_ee, self.imu_base)):
-            if sample == imu_last[k]:
-                self._imu_same[k] += 1
-                if self._imu_same[k] >= c.IMU_STUCK_SAMPLES:
-                    flag, code = ((F.IMU_EE, m.FaultCode.IMU_EE) if k == 0
-                                  else (F.IMU_BASE, m.FaultCode.IMU_BASE))
-                    self._raise_fault(flag, code, 0, now)
-            else:
-                self._imu_same[k] = 0
-                imu_last[k] = sample
-
-    def _detect_faults(self, adc: list[int], enc: list[int], now: int, ticks: int) -> None:
-        """`ticks`: board ticks since the last run (1, or more after skipped ticks), so the
-        detection windows are board time, as if the skipped ticks had read the same."""
-        same = self._adc_same
-        rail = self._adc_rail
-        last = self._adc_last
-        stuck_ticks = c.SENSOR_STUCK_TICKS
-        for i in range(4):
-            a = adc[i]
-            if a == last[i]:
-                same[i] += ticks
-                if same[i] >= stuck_ticks:
-                    self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
-            else:
-                same[i] = 0
-                last[i] = a
-            if a <= 0 or a >= 4095:
-                rail[i] += ticks
-                if rail[i] >= 10:
-                    self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
-            elif rail[i]:
-                rail[i] = 0
-        torque = self.torque
-        if max(torque) > self.over_tension_trip:
-            i = torque.index(max(torque))
-            self._raise_fault(F.OVER_TENSION, m.FaultCode.OVER_TENSION, i, now)
-        enc_last = self._enc_last
-        moved = enc != enc_last
-        still = self._enc_still
-        cmd = self.motor_command
-        lo, hi = -c.STALL_MIN_COMMAND, c.STALL_MIN_COMMAND
-        for i in range(4):
-            v = cmd[i]
-            if (v >= hi or v <= lo) and enc[i] == enc_last[i]:
-                still[i] += ticks
-                if still[i] >= c.STALL_TICKS:
-                    self._raise_fault(F.MOTOR_STALL, m.FaultCode.MOTOR_STALL, i, now)
-            elif still[i]:
-                still[i] = 0
-        if moved:
-            self._enc_last = list(enc)
-        if self.hal.fault_line():
-            self._raise_fault(F.ESTOP_LINE, m.FaultCode.ESTOP_LINE, 0, now)
 
     # ------------------------------------------------------------------------------------------
     # the tick

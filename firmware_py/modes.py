@@ -4,12 +4,14 @@ Transitions happen only by command (this table), by a detected fault (any mode b
 LOCKOUT -> FAULT; the fault line: any mode but LOCKOUT -> ESTOP), by the lockout (the third
 fault episode within the window: -> LOCKOUT), by the watchdog (INIT, TORQUE, VELOCITY -> HOLD)
 and at boot (BOOT -> IDLE). The table is written out in the spec (protocol/PROTOCOL.md,
-section 5) and in the firmware doc (docs/firmware.md), and tested row by row against both.
+section 5, generated with it from the catalogue) and in the firmware doc (docs/firmware.md),
+and tested row by row against both.
 """
 
 from __future__ import annotations
 
-from protocol.messages import Mode
+from protocol.messages import MODE_TRANSITIONS, Mode
+from protocol.messages import STICKY_MODES as _STICKY_MODES
 
 BOOT, IDLE, INIT, TORQUE, VELOCITY, HOLD, FAULT, ESTOP, LOCKOUT = (
     int(Mode.BOOT), int(Mode.IDLE), int(Mode.INIT), int(Mode.TORQUE), int(Mode.VELOCITY),
@@ -19,22 +21,16 @@ BOOT, IDLE, INIT, TORQUE, VELOCITY, HOLD, FAULT, ESTOP, LOCKOUT = (
 #: ACK where listed. ESTOP is accepted everywhere; FAULT, BOOT and LOCKOUT are never
 #: requested. FAULT and ESTOP are latched (R1): they leave only by SET_MODE IDLE (the clear,
 #: which the firmware also refuses while a fault's cause persists: NACK FAULT_PERSISTS), or
-#: FAULT -> ESTOP. LOCKOUT ACKs ESTOP and stays LOCKOUT (STICKY_MODES).
+#: FAULT -> ESTOP. LOCKOUT ACKs ESTOP and stays LOCKOUT (STICKY_MODES). The table is the
+#: catalogue's `[modes]` (protocol/catalogue.toml), generated into protocol.messages; a C
+#: build would keep it as a const bitmask per mode.
 ALLOWED_TRANSITIONS: dict[int, frozenset[int]] = {
-    BOOT: frozenset({ESTOP}),
-    IDLE: frozenset({IDLE, INIT, TORQUE, VELOCITY, HOLD, ESTOP}),
-    INIT: frozenset({IDLE, INIT, TORQUE, VELOCITY, HOLD, ESTOP}),
-    TORQUE: frozenset({IDLE, INIT, TORQUE, VELOCITY, HOLD, ESTOP}),
-    VELOCITY: frozenset({IDLE, INIT, TORQUE, VELOCITY, HOLD, ESTOP}),
-    HOLD: frozenset({IDLE, INIT, TORQUE, VELOCITY, HOLD, ESTOP}),
-    FAULT: frozenset({IDLE, ESTOP}),
-    ESTOP: frozenset({IDLE, ESTOP}),
-    LOCKOUT: frozenset({ESTOP}),
-}
+    int(current): frozenset(int(x) for x in allowed)
+    for current, allowed in MODE_TRANSITIONS.items()}
 
 #: modes an accepted SET_MODE never leaves (the request is ACKed, the mode stays): only a power
 #: cycle (a new firmware instance) leaves LOCKOUT
-STICKY_MODES = frozenset({LOCKOUT})
+STICKY_MODES: frozenset[int] = frozenset(int(x) for x in _STICKY_MODES)
 #: latched modes: SET_MODE IDLE out of them is the operator's clear (R2)
 LATCHED_MODES = frozenset({FAULT, ESTOP})
 #: modes in which the host watchdog acts (the board is moving on the host's behalf)

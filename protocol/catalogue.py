@@ -144,6 +144,17 @@ class Catalogue:
     schema_hash: int
     parameter_limits: tuple[ParameterLimit, ...] = ()
     constants: tuple[Constant, ...] = ()
+    #: the SET_MODE table: (current mode, the modes a SET_MODE may request), by mode name, in
+    #: the mode enum's order (`[modes.transitions]`)
+    mode_transitions: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    #: modes an accepted SET_MODE does not leave (`[modes] sticky`)
+    sticky_modes: tuple[str, ...] = ()
+
+    def transitions_by_value(self) -> dict[int, frozenset[int]]:
+        """The SET_MODE table by mode value: current -> the requests answered ACK."""
+        values = {x.name: x.value for x in self.enum("mode").members}
+        return {values[cur]: frozenset(values[r] for r in allowed)
+                for cur, allowed in self.mode_transitions}
 
     def limit(self, name: str) -> ParameterLimit:
         for p in self.parameter_limits:
@@ -228,9 +239,12 @@ def schema_hash_of(canonical: dict[str, Any]) -> int:
 def canonical_form(messages: tuple[MessageSpec, ...], enums: tuple[EnumSpec, ...],
                    version_major: int, magic: int, crc_name: str,
                    parameter_limits: tuple[ParameterLimit, ...] = (),
-                   constants: tuple[Constant, ...] = ()) -> dict[str, Any]:
-    """What the schema hash covers: everything that changes bytes or their meaning, and the
-    board design's limits and defaults (both ends judge parameters by them); not the docs."""
+                   constants: tuple[Constant, ...] = (),
+                   mode_transitions: tuple[tuple[str, tuple[str, ...]], ...] = (),
+                   sticky_modes: tuple[str, ...] = ()) -> dict[str, Any]:
+    """What the schema hash covers: everything that changes bytes or their meaning, the
+    board design's limits and defaults (both ends judge parameters by them) and the SET_MODE
+    table (both ends judge a mode request by it); not the docs."""
     out: dict[str, Any] = {
         "version_major": version_major,
         "magic": magic,
@@ -255,6 +269,11 @@ def canonical_form(messages: tuple[MessageSpec, ...], enums: tuple[EnumSpec, ...
                            for p in sorted(parameter_limits, key=lambda p: p.name)],
             "constants": [[k.name, k.value, k.unit, repr(k.scale)]
                           for k in sorted(constants, key=lambda k: k.name)],
+        }
+    if mode_transitions:
+        out["modes"] = {
+            "transitions": [[cur, sorted(allowed)] for cur, allowed in sorted(mode_transitions)],
+            "sticky": sorted(sticky_modes),
         }
     return out
 
@@ -288,16 +307,54 @@ def _limits(raw: dict[str, Any], messages: tuple[MessageSpec, ...]
         params.append(lim)
     order = list(fields)
     params.sort(key=lambda p: order.index(p.name))
+    return tuple(params), _constants("limits.constants", raw.get("constants", {}))
+
+
+def _constants(where: str, raw: dict[str, Any]) -> tuple[Constant, ...]:
+    """A table of named integer constants (`[limits.constants]`, `[constants]`)."""
     consts = []
-    for name, k in raw.get("constants", {}).items():
+    for name, k in raw.items():
         unknown = set(k) - {"value", "unit", "scale", "doc"}
         if unknown:
-            raise CatalogueError(f"limits.constants.{name}: unknown keys {sorted(unknown)}")
+            raise CatalogueError(f"{where}.{name}: unknown keys {sorted(unknown)}")
         if not name.isidentifier() or not name.isupper():
-            raise CatalogueError(f"limits.constants.{name}: names are UPPER_CASE identifiers")
+            raise CatalogueError(f"{where}.{name}: names are UPPER_CASE identifiers")
         consts.append(Constant(name, int(k["value"]), str(k.get("unit", "")),
                                float(k.get("scale", 1.0)), str(k.get("doc", ""))))
-    return tuple(params), tuple(consts)
+    return tuple(consts)
+
+
+def _modes(raw: dict[str, Any], enums: tuple[EnumSpec, ...]
+           ) -> tuple[tuple[tuple[str, tuple[str, ...]], ...], tuple[str, ...]]:
+    """The `[modes]` table: the SET_MODE transitions (a row for every mode of the `mode`
+    enum, naming its modes) and the sticky modes."""
+    if not raw:
+        return (), ()
+    unknown = set(raw) - {"transitions", "sticky", "doc"}
+    if unknown:
+        raise CatalogueError(f"modes: unknown keys {sorted(unknown)}")
+    try:
+        names = [x.name for x in next(e for e in enums if e.name == "mode").members]
+    except StopIteration:
+        raise CatalogueError("modes: the catalogue has no mode enum") from None
+    rows = raw.get("transitions", {})
+    if set(rows) != set(names):
+        raise CatalogueError(f"modes.transitions: need one row per mode, missing "
+                             f"{sorted(set(names) - set(rows))}, unknown "
+                             f"{sorted(set(rows) - set(names))}")
+    table = []
+    for cur in names:
+        allowed = rows[cur]
+        if not isinstance(allowed, list) or any(x not in names for x in allowed):
+            raise CatalogueError(f"modes.transitions.{cur}: a list of mode names "
+                                 f"(one of {names})")
+        if len(set(allowed)) != len(allowed):
+            raise CatalogueError(f"modes.transitions.{cur}: a mode is listed twice")
+        table.append((cur, tuple(sorted(allowed, key=names.index))))
+    sticky = raw.get("sticky", [])
+    if not isinstance(sticky, list) or any(x not in names for x in sticky):
+        raise CatalogueError(f"modes.sticky: a list of mode names (one of {names})")
+    return tuple(table), tuple(sorted(sticky, key=names.index))
 
 
 def load_catalogue(path: Path = CATALOGUE_PATH) -> Catalogue:
@@ -341,11 +398,16 @@ def load_catalogue(path: Path = CATALOGUE_PATH) -> Catalogue:
     magic = int(proto["magic"])
     crc_name = str(proto["crc"])
     limits, constants = _limits(raw.get("limits", {}), msgs)
+    constants += _constants("constants", raw.get("constants", {}))
+    if len({k.name for k in constants}) != len(constants):
+        raise CatalogueError("constants: a name is defined twice")
+    transitions, sticky = _modes(raw.get("modes", {}), ens)
     return Catalogue(
         name=str(proto["name"]), version_major=major, version_minor=int(proto["version_minor"]),
         magic=magic, max_payload_size=max_payload, crc_name=crc_name,
         crc_check=int(proto["crc_check"]), messages=msgs, enums=ens,
         schema_hash=schema_hash_of(canonical_form(msgs, ens, major, magic, crc_name,
-                                                  limits, constants)),
-        parameter_limits=limits, constants=constants,
+                                                  limits, constants, transitions, sticky)),
+        parameter_limits=limits, constants=constants, mode_transitions=transitions,
+        sticky_modes=sticky,
     )

@@ -14,7 +14,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from protocol.catalogue import FIELD_TYPES, Catalogue, EnumSpec, MessageSpec, load_catalogue
+from protocol.catalogue import (
+    FIELD_TYPES,
+    Catalogue,
+    EnumSpec,
+    FieldSpec,
+    MessageSpec,
+    load_catalogue,
+)
 from protocol.generate_c import c_outputs
 
 HERE = Path(__file__).parent
@@ -23,6 +30,8 @@ SPEC_MD = HERE / "PROTOCOL.md"
 VECTORS_JSON = HERE / "vectors" / "golden.json"
 TABLES_BEGIN = "<!-- BEGIN GENERATED TABLES (python -m protocol.generate) -->"
 TABLES_END = "<!-- END GENERATED TABLES -->"
+MODE_TABLE_BEGIN = "<!-- BEGIN GENERATED MODE TABLE (python -m protocol.generate) -->"
+MODE_TABLE_END = "<!-- END GENERATED MODE TABLE -->"
 
 
 def class_name(msg_name: str) -> str:
@@ -113,6 +122,98 @@ def _gen_message(m: MessageSpec) -> list[str]:
     return lines
 
 
+def _const_literal(value: int) -> str:
+    """Hex for a magic word, decimal for a quantity."""
+    return f"0x{value:08X}" if value > 0xFFFF else str(value)
+
+
+def converter_names(m: MessageSpec, f: FieldSpec) -> tuple[str, str]:
+    """The generated physical -> raw and raw -> physical functions of a field with a unit."""
+    base = f"{m.name.lower()}_{f.name}"
+    return f"to_raw_{base}", f"from_raw_{base}"
+
+
+def _gen_converters(cat: Catalogue) -> tuple[list[str], list[str]]:
+    """Per field with a unit: `to_raw_<message>_<field>(x)` (physical -> raw: x / scale,
+    rounded half to even, saturated to the field's range) and `from_raw_<message>_<field>(raw)`
+    (raw * scale), with the constants inlined, and the CONVERTERS table of them."""
+    lines = [
+        "class FieldConverter(NamedTuple):",
+        '    """Physical <-> raw of one field: physical = raw * scale (in unit); to_raw rounds'
+        " (half to even) and saturates to [min, max]; NaN raises ValueError, an infinity"
+        ' OverflowError."""',
+        "",
+        "    to_raw: Callable[[float], int]",
+        "    from_raw: Callable[[int], float]",
+        "    unit: str",
+        "    scale: float",
+        "    min: int",
+        "    max: int",
+        "",
+        "",
+    ]
+    table = ["CONVERTERS: dict[str, dict[str, FieldConverter]] = {"]
+    names: list[str] = ["FieldConverter", "CONVERTERS"]
+    for m in cat.messages:
+        fields = [f for f in m.fields if f.unit]
+        if not fields:
+            continue
+        table.append(f'    "{m.name}": {{')
+        for f in fields:
+            to_raw, from_raw = converter_names(m, f)
+            names += [to_raw, from_raw]
+            lo, hi = f.min, f.max
+            lines += [
+                f"def {to_raw}(x: float) -> int:",
+                f'    """{m.name}.{f.name}: {f.unit} -> raw (1 LSB = {f.scale!r} {f.unit}), '
+                f'saturated to [{lo}, {hi}]."""',
+                f"    v = round(x / {f.scale!r})",
+                f"    return {lo} if v < {lo} else ({hi} if v > {hi} else v)",
+                "",
+                "",
+                f"def {from_raw}(raw: int) -> float:",
+                f'    """{m.name}.{f.name}: raw -> {f.unit}."""',
+                f"    return raw * {f.scale!r}",
+                "",
+                "",
+            ]
+            table.append(f'        "{f.name}": FieldConverter({to_raw}, {from_raw}, '
+                         f'"{f.unit}", {f.scale!r}, {lo}, {hi}),')
+        table.append("    },")
+    table += ["}", '"""Message name -> field -> its converter (every field with a unit)."""', ""]
+    return lines + table, names
+
+
+def _gen_tables(cat: Catalogue) -> tuple[list[str], list[str]]:
+    """The wire types' ranges, each message's flattened wire ranges, the SET_MODE table."""
+    out = ["TYPE_RANGE: dict[str, tuple[int, int]] = {"]
+    for _, (code, _, lo, hi) in FIELD_TYPES.items():
+        out.append(f'    "{code}": ({lo}, {hi}),')
+    out += ["}", '"""struct code -> (min, max) of the wire type (what a frame can carry)."""', ""]
+    out.append("WIRE_RANGES: dict[int, tuple[tuple[int, int], ...]] = {")
+    for m in cat.messages:
+        ranges = []
+        for f in m.fields:
+            _, _, lo, hi = FIELD_TYPES[f.type]
+            ranges += [f"({lo}, {hi})"] * f.count
+        out.append(f"    0x{m.id:02X}: (" + ", ".join(ranges) + ",),")
+    out += ["}", '"""Message id -> the wire type\'s (min, max) of every value (arrays flattened), '
+            'in payload order; the catalogue ranges are VALUE_MIN / VALUE_MAX."""', ""]
+    names = ["TYPE_RANGE", "WIRE_RANGES"]
+    if cat.mode_transitions:
+        out.append("MODE_TRANSITIONS: dict[int, frozenset[int]] = {")
+        for cur, allowed in cat.mode_transitions:
+            inner = ", ".join(f"Mode.{a}" for a in allowed)
+            out.append(f"    Mode.{cur}: frozenset({{{inner}}}),")
+        out += ["}", '"""Current mode -> the modes a SET_MODE may request (ACK); any other: NACK '
+                'INVALID_TRANSITION."""', ""]
+        inner = ", ".join(f"Mode.{x}" for x in cat.sticky_modes)
+        out += [f"STICKY_MODES: frozenset[int] = frozenset({{{inner}}})",
+                '"""Modes an accepted SET_MODE does not leave."""', ""]
+        names += ["MODE_TRANSITIONS", "STICKY_MODES"]
+    return out, names
+
+
 def generate_messages_py(cat: Catalogue) -> str:
     out = [
         f'"""Codecs of the {cat.name} protocol v{cat.version_major}.{cat.version_minor}.',
@@ -123,9 +224,9 @@ def generate_messages_py(cat: Catalogue) -> str:
         "from __future__ import annotations",
         "",
         "import struct",
-        "from collections.abc import Sequence",
+        "from collections.abc import Callable, Sequence",
         "from enum import IntEnum, IntFlag",
-        "from typing import ClassVar",
+        "from typing import ClassVar, NamedTuple",
         "",
         "from protocol.base import Message",
         "from protocol.catalogue import Direction",
@@ -177,15 +278,20 @@ def generate_messages_py(cat: Catalogue) -> str:
                'OUT_OF_RANGE beyond them."""')
     out.append("")
     for k in cat.constants:
-        out.append(f"{k.name} = {k.value}")
+        out.append(f"{k.name} = {_const_literal(k.value)}")
         out.append(f'"""{k.doc}"""')
     out.append("")
+    tables, table_names = _gen_tables(cat)
+    out += tables
+    out.append("")
+    converters, converter_names_ = _gen_converters(cat)
+    out += converters
     out.append("__all__ = [")
     names = ["MESSAGES_BY_ID", "SCHEMA_HASH", "MAGIC", "MAX_PAYLOAD_SIZE", "CRC_NAME",
              "CRC_CHECK", "HEADER_SIZE", "CRC_SIZE", "FRAME_OVERHEAD", "PROTOCOL_NAME",
              "PROTOCOL_VERSION_MAJOR", "PROTOCOL_VERSION_MINOR", "PARAMETER_DEFAULTS",
              "PARAMETER_LIMITS"]
-    names += [k.name for k in cat.constants]
+    names += [k.name for k in cat.constants] + table_names + converter_names_
     names += [enum_class_name(e) for e in cat.enums] + [class_name(m.name) for m in cat.messages]
     out += [f'    "{n}",' for n in sorted(names)]
     out.append("]")
@@ -263,7 +369,7 @@ def generate_tables_md(cat: Catalogue) -> str:
                   "| name | raw value | physical | meaning |", "| --- | ---: | --- | --- |"]
         for k in cat.constants:
             phys = f"{_fmt_num(k.value * k.scale)} {k.unit}" if k.unit else "-"
-            lines.append(f"| `{k.name}` | {k.value} | {phys} | {k.doc} |")
+            lines.append(f"| `{k.name}` | {_const_literal(k.value)} | {phys} | {k.doc} |")
         lines.append("")
     for e in cat.enums:
         lines += [f"### {e.kind} {e.name}", "", e.doc, "",
@@ -276,12 +382,36 @@ def generate_tables_md(cat: Catalogue) -> str:
     return "\n".join(lines)
 
 
-def splice_tables(spec_text: str, tables: str) -> str:
-    if TABLES_BEGIN not in spec_text or TABLES_END not in spec_text:
-        raise SystemExit(f"{SPEC_MD} lacks the generated-table markers")
-    head, rest = spec_text.split(TABLES_BEGIN, 1)
-    _, tail = rest.split(TABLES_END, 1)
+def generate_mode_table_md(cat: Catalogue) -> str:
+    """The SET_MODE table of section 5.1: "yes" where a request is answered ACK."""
+    names = [x.name for x in cat.enum("mode").members]
+    rows = dict(cat.mode_transitions)
+    lines = [MODE_TABLE_BEGIN, "",
+             "| from \\ to | " + " | ".join(f"`{n}`" for n in names) + " |",
+             "| --- |" + " :---: |" * len(names)]
+    for cur in names:
+        lines.append(f"| `{cur}` | " + " | ".join(
+            "yes" if n in rows.get(cur, ()) else "no" for n in names) + " |")
+    lines += ["", MODE_TABLE_END]
+    return "\n".join(lines)
+
+
+def splice_tables(spec_text: str, tables: str, begin: str = TABLES_BEGIN,
+                  end: str = TABLES_END) -> str:
+    if begin not in spec_text or end not in spec_text:
+        raise SystemExit(f"{SPEC_MD} lacks the generated-table markers {begin!r}")
+    head, rest = spec_text.split(begin, 1)
+    _, tail = rest.split(end, 1)
     return head + tables + tail
+
+
+def generate_spec_md(cat: Catalogue, spec_text: str) -> str:
+    """PROTOCOL.md with its generated parts replaced: the tables and the SET_MODE table."""
+    text = splice_tables(spec_text, generate_tables_md(cat))
+    if cat.mode_transitions:
+        text = splice_tables(text, generate_mode_table_md(cat), MODE_TABLE_BEGIN,
+                             MODE_TABLE_END)
+    return text
 
 
 # ------------------------------------------------------------------------------------------------
@@ -342,7 +472,7 @@ def generate_vectors(cat: Catalogue) -> dict[str, Any]:
 def outputs(cat: Catalogue, *, with_vectors: bool = True) -> dict[Path, str]:
     files = {
         MESSAGES_PY: generate_messages_py(cat),
-        SPEC_MD: splice_tables(SPEC_MD.read_text(), generate_tables_md(cat)),
+        SPEC_MD: generate_spec_md(cat, SPEC_MD.read_text()),
     }
     if with_vectors:
         files[VECTORS_JSON] = json.dumps(generate_vectors(cat), indent=1) + "\n"

@@ -41,21 +41,11 @@ from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import SentFrames, StreamDecoder, encode_frame
 
-_TYPE_RANGE = {"B": (0, 0xFF), "b": (-0x80, 0x7F), "H": (0, 0xFFFF), "h": (-0x8000, 0x7FFF),
-               "I": (0, 0xFFFF_FFFF), "i": (-0x8000_0000, 0x7FFF_FFFF)}
-
 
 def wire_ranges(cls: type[Message]) -> list[tuple[int, int]]:
-    """The wire type's range of every flattened value of `cls` (from its struct format)."""
-    fmt = cls.STRUCT.format.lstrip("<")
-    out: list[tuple[int, int]] = []
-    count = ""
-    for ch in fmt:
-        if ch.isdigit():
-            count += ch
-            continue
-        out += [_TYPE_RANGE[ch]] * int(count or "1")
-        count = ""
+    """The wire type's range of every flattened value of `cls` (generated from the catalogue:
+    protocol.messages.WIRE_RANGES)."""
+    out = list(m.WIRE_RANGES[cls.MSG_ID])
     assert len(out) == len(cls.VALUE_MIN), cls.NAME
     return out
 

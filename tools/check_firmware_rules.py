@@ -87,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, UnicodeDecodeError) as exc:
         print(f"check_firmware_rules: {exc}", file=sys.stderr)
         return 2
-    for p in problems:
-        print(p)
+    for line in problems:
+        print(line)
     if not problems:
         print("firmware rules: integers only, imports within protocol and "
               + ", ".join(sorted(ALLOWED_STDLIB)))

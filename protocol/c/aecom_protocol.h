@@ -35,7 +35,7 @@ extern "C" {
 #define AECOM_PROTOCOL_NAME "aecom-serial"
 #define AECOM_PROTOCOL_VERSION_MAJOR 1u
 #define AECOM_PROTOCOL_VERSION_MINOR 1u
-#define AECOM_SCHEMA_HASH UINT32_C(0x5FA84FF4)
+#define AECOM_SCHEMA_HASH UINT32_C(0x6A645AAB)
 #define AECOM_MAGIC 0xA5u
 #define AECOM_MAX_PAYLOAD_SIZE 128u
 #define AECOM_HEADER_SIZE 4u
@@ -424,6 +424,7 @@ extern "C" {
 #define AECOM_PONG_MIN_INTERVAL_US 10000 /**< The board answers at most one PING per this interval of board time (100 PONGs/s); a PING inside it is dropped, counted and flagged PONG_DROPPED, so a PING flood cannot crowd telemetry off the line. [us, 1 LSB = 1.0] */
 #define AECOM_LOCKOUT_FAULTS 3 /**< This many faults (FAULT_EVENT codes other than WATCHDOG) within LOCKOUT_WINDOW_MS put the board in LOCKOUT. */
 #define AECOM_LOCKOUT_WINDOW_MS INT32_C(60000) /**< The window of the lockout count. [ms, 1 LSB = 1.0] */
+#define AECOM_RESET_MAGIC INT32_C(1381192737) /**< RESET's magic word (ASCII 'RST!' little-endian): a RESET with any other value is answered NACK BAD_MAGIC. */
 
 /* ---- message structs ---- */
 
