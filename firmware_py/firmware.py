@@ -76,13 +76,6 @@ _ANYTIME, _NO_SESSION, _IN_SESSION = 0, 1, 2
 Handler = Callable[[int, Any, int], None]
 
 
-def _ignore(seq: int, msg: Message, now: int) -> None:
-    """A host command of the catalogue this firmware has no handler for: checked, ignored."""
-
-
-_UNHANDLED: tuple[Handler, int] = (_ignore, _IN_SESSION)
-
-
 def _sat_u16(x: int) -> int:
     return 0xFFFF if x > 0xFFFF else (0 if x < 0 else x)
 
@@ -92,11 +85,15 @@ class Firmware(FirmwareCore):
 
     def __init__(self, hal: Hal, config: FirmwareConfig | None = None) -> None:
         super().__init__(hal, config)
-        #: message id -> (handler, gate): the host commands this firmware takes. Adding a host
-        #: command is its catalogue entry and one handler here (a test checks that every
-        #: host-to-board message of the catalogue has one). Bound at boot, so a subclass's
-        #: override of a handler is the one dispatched.
-        self._handlers: dict[int, tuple[Handler, int]] = {
+        #: message id -> (handler, gate): the host commands this firmware takes, and every
+        #: board-to-host id (NACK WRONG_DIRECTION). Adding a host command is its catalogue
+        #: entry and one handler here (a test checks that every host-to-board message of the
+        #: catalogue has one). Bound at boot, so a subclass's override of a handler is the one
+        #: dispatched.
+        handlers: dict[int, tuple[Handler, int]] = {
+            cls.MSG_ID: (self._on_board_to_host, _ANYTIME) for cls in m.MESSAGES_BY_ID.values()
+            if cls.DIRECTION is Direction.BOARD_TO_HOST}
+        handlers.update({
             m.Ping.MSG_ID: (self._on_ping, _ANYTIME),
             m.Hello.MSG_ID: (self._handle_hello, _NO_SESSION),
             m.TorqueSetpoint.MSG_ID: (self._on_torque_setpoint, _IN_SESSION),
@@ -105,27 +102,40 @@ class Firmware(FirmwareCore):
             m.SetMode.MSG_ID: (self._on_set_mode, _IN_SESSION),
             m.SetParameters.MSG_ID: (self._handle_set_parameters, _IN_SESSION),
             m.Reset.MSG_ID: (self._on_reset, _IN_SESSION),
-        }
+        })
+        self._handlers = handlers
+        #: a message class outside the table (not of the catalogue): as if it were in it
+        self._unlisted: tuple[Handler, int] = (self._on_unlisted, _ANYTIME)
 
     # ------------------------------------------------------------------------------------------
     # host commands
     # ------------------------------------------------------------------------------------------
 
     def _dispatch(self, seq: int, msg: Message, now: int) -> None:
-        mid = msg.MSG_ID
-        if msg.DIRECTION is Direction.BOARD_TO_HOST:
-            self._nack(mid, seq, E.WRONG_DIRECTION)
-            return
-        handler, gate = self._handlers.get(mid, _UNHANDLED)
+        handler, gate = self._handlers.get(msg.MSG_ID, self._unlisted)
         if gate:
             err = msg.out_of_range()
             if err is not None:
-                self._nack(mid, seq, E.OUT_OF_RANGE, err.field_index)
+                self._nack(msg.MSG_ID, seq, E.OUT_OF_RANGE, err.field_index)
                 return
             if gate == _IN_SESSION and not self.session_open:
-                self._nack(mid, seq, E.NO_SESSION)
+                self._nack(msg.MSG_ID, seq, E.NO_SESSION)
                 return
         handler(seq, msg, now)
+
+    def _on_board_to_host(self, seq: int, msg: Message, now: int) -> None:
+        self._nack(msg.MSG_ID, seq, E.WRONG_DIRECTION)
+
+    def _on_unlisted(self, seq: int, msg: Message, now: int) -> None:
+        """A message class without a table entry: by its direction, then checked and ignored."""
+        if msg.DIRECTION is Direction.BOARD_TO_HOST:
+            self._on_board_to_host(seq, msg, now)
+            return
+        err = msg.out_of_range()
+        if err is not None:
+            self._nack(msg.MSG_ID, seq, E.OUT_OF_RANGE, err.field_index)
+        elif not self.session_open:
+            self._nack(msg.MSG_ID, seq, E.NO_SESSION)
 
     def _on_ping(self, seq: int, msg: m.Ping, now: int) -> None:
         # R5: telemetry has priority; at most one PONG per PONG_MIN_INTERVAL_US

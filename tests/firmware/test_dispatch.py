@@ -11,9 +11,13 @@ from tests.firmware.fakehal import FakeHal
 
 def test_every_host_command_of_the_catalogue_has_a_handler_and_no_board_message_has() -> None:
     fw = Firmware(FakeHal())
-    h2b = {s.id for s in load_catalogue().messages if s.direction is Direction.HOST_TO_BOARD}
-    assert set(fw._handlers) == h2b
-    gates = {mid: gate for mid, (_, gate) in fw._handlers.items()}
+    specs = load_catalogue().messages
+    h2b = {s.id for s in specs if s.direction is Direction.HOST_TO_BOARD}
+    b2h = {s.id for s in specs if s.direction is Direction.BOARD_TO_HOST}
+    wrong_direction = {mid for mid, (h, _) in fw._handlers.items() if h == fw._on_board_to_host}
+    assert wrong_direction == b2h
+    assert set(fw._handlers) - wrong_direction == h2b
+    gates = {mid: gate for mid, (_, gate) in fw._handlers.items() if mid in h2b}
     # PING before the range check and without a session, HELLO without a session, the rest
     # inside a session
     assert gates[m.Ping.MSG_ID] == fw_module._ANYTIME
@@ -47,6 +51,10 @@ def test_a_host_command_without_a_handler_is_checked_then_ignored() -> None:
     fw.session_open = True
     fw._dispatch(5, m.Heartbeat(telemetry_seq=0), 0)
     assert hal.received() == [] and fw.last_command_seq == 0
+    del fw._handlers[m.Ack.MSG_ID]
+    fw._dispatch(6, m.Ack(command_id=1, command_seq=2), 0)
+    (nack,) = hal.received()
+    assert isinstance(nack, m.Nack) and nack.error == m.Error.WRONG_DIRECTION
 
 
 def test_reset_magic_is_the_catalogue_constant() -> None:
