@@ -11,10 +11,11 @@ clean, 1 with one line per violation (`path:line: what`), 2 on a path that canno
 
 from __future__ import annotations
 
-import argparse
 import ast
 import sys
 from pathlib import Path
+
+from protocol.argtypes import ArgumentParser, existing_path
 
 #: stdlib modules with a C equivalent at compile time (annotations, constants, records)
 ALLOWED_STDLIB = frozenset({"__future__", "typing", "dataclasses", "enum", "abc",
@@ -73,15 +74,11 @@ def check_paths(paths: list[Path]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("paths", nargs="*", type=Path, default=[Path("firmware_py")],
+    ap = ArgumentParser(prog="check_firmware_rules", description=__doc__.splitlines()[0])
+    ap.add_argument("paths", nargs="*", type=existing_path, default=[Path("firmware_py")],
                     help="files or folders to check (default: firmware_py)")
     args = ap.parse_args(argv)
     paths: list[Path] = args.paths
-    for p in paths:
-        if not p.exists():
-            print(f"check_firmware_rules: no such file or folder: {p}", file=sys.stderr)
-            return 2
     try:
         problems = check_paths(paths)
     except (OSError, UnicodeDecodeError) as exc:

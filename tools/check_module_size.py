@@ -10,12 +10,13 @@ within the limit or gone: remove the exemption), 2 on a bad configuration.
 
 from __future__ import annotations
 
-import argparse
 import fnmatch
 import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from protocol.argtypes import ArgumentParser, existing_path
 
 
 class ConfigError(ValueError):
@@ -101,8 +102,8 @@ def check(root: Path, rule: SizeRule) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--root", type=Path, default=Path("."),
+    ap = ArgumentParser(prog="check_module_size", description=__doc__.splitlines()[0])
+    ap.add_argument("--root", type=existing_path, default=Path("."),
                     help="the repository (holds pyproject.toml); default: the current folder")
     args = ap.parse_args(argv)
     root: Path = args.root

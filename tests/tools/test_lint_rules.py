@@ -136,8 +136,12 @@ def test_firmware_rules_cli_reports_a_fake_module_and_bad_paths(
     assert fwr.main([str(bad)]) == 1
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 2 and all("loop.py:" in line for line in out)
-    assert fwr.main([str(tmp_path / "missing")]) == 2
-    assert capsys.readouterr().err.startswith("check_firmware_rules: no such file")
+    with pytest.raises(SystemExit) as exc:
+        fwr.main([str(tmp_path / "missing")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("check_firmware_rules: error:") and "no such file" in err
+    assert err.count("\n") == 1
 
 
 def test_the_whole_firmware_passes_the_rules() -> None:
