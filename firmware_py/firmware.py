@@ -31,12 +31,13 @@ from typing import Any
 
 from firmware_py import config as c
 from firmware_py.config import FirmwareConfig
-from firmware_py.core import U32, E, FirmwareCore, S
+from firmware_py.core import _TORQUE_SENSOR_FLAGS, U32, E, F, FirmwareCore, S
 from firmware_py.fixedpoint import div_trunc, mul_shift_round_sat16, sat_q15, wrap_i32
 from firmware_py.hal import Hal
 from firmware_py.modes import (
     BOOT,
     ESTOP,
+    FAULT,
     HOLD,
     IDLE,
     INIT,

@@ -4,6 +4,8 @@ over-tension trip, the PONG rate limit."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from firmware_py import config as c
@@ -544,7 +546,7 @@ def test_over_tension_relief_pays_out_to_the_ceiling_and_never_winds_in() -> Non
     law = mul_shift_round_sat16(fw.inner_gain, fw.torque_ceiling - fw.torque[0], 12)
     # the P law (the fake ADC jitters by a count or two), ramped by the slew limit
     assert abs(min(v[0] for v in seen) - max(law, -fw.velocity_limit)) <= 20 and law < 0
-    steps = [b[0] - a[0] for a, b in zip(seen, seen[1:], strict=False)]
+    steps = [b[0] - a[0] for a, b in itertools.pairwise(seen)]
     assert min(steps) >= -fw.slew_per_tick
     # at the ceiling the relief stops; the clear is accepted
     hal.adc = [counts_for(3490), counts_for(2005), counts_for(105), counts_for(3405)]
