@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
-from host_daemon.transport import SerialTransport, TransportError
+from host_daemon.transport import SerialTransport, Transport, TransportError, TransportFactory
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
@@ -105,7 +105,10 @@ class BoardSession:
                  parameters: m.SetParameters | None = None,
                  handshake_timeout_s: float = 0.5, handshake_attempts: int = 4,
                  reconnect_max_backoff_s: float = 0.5,
-                 fatal_board_change: bool = False) -> None:
+                 fatal_board_change: bool = False,
+                 transport_factory: TransportFactory | None = None) -> None:
+        """`transport_factory` makes the transport of each connection (default:
+        `SerialTransport`, every URL through `serial.serial_for_url`)."""
         self.url = url
         self.baud = baud
         self.log = logger
@@ -136,13 +139,25 @@ class BoardSession:
         #: called once after a read whose bytes held telemetry, when every frame of it has
         #: been handed on (so a reaction answers the newest sample, not the first of a burst)
         self.on_telemetry_read: Callable[[], None] | None = None
-        self._transport: SerialTransport | None = None
+        self.transport_factory: TransportFactory = transport_factory or SerialTransport
+        self._transport: Transport | None = None
         self._pending: dict[tuple[int, int], asyncio.Future[Message]] = {}
         self._info_waiter: asyncio.Future[m.BoardInfo] | None = None
         self._lost = asyncio.Event()
         self._reset = asyncio.Event()
         self._last_board_time: int | None = None
         self._last_tele_seq: int | None = None
+        #: what each board-to-host message does here, by class: (seq, msg, receive time) ->
+        #: True when the frame was a telemetry sample (handed to on_telemetry, not to
+        #: on_message). A class without an entry goes to on_message only.
+        self._handlers: dict[type[Message], Callable[[int, Any, float], bool]] = {
+            m.Telemetry: self._on_telemetry_frame,
+            m.Ack: self._on_reply,
+            m.Nack: self._on_nack,
+            m.BoardInfo: self._on_board_info,
+            m.Parameters: self._on_parameters,
+            m.FaultEvent: self._on_fault_event,
+        }
 
     # ------------------------------------------------------------------------------------------
     # bytes in, frames out
@@ -151,44 +166,58 @@ class BoardSession:
     def _on_bytes(self, data: bytes) -> None:
         now = time.monotonic()
         telemetry = False
+        handlers = self._handlers
         for seq, msg in self.decoder.feed(data):
-            if isinstance(msg, m.Telemetry):
-                self._check_reset(seq, msg.board_time_us)
-                self.last_telemetry_seq = seq
+            handler = handlers.get(type(msg))
+            if handler is not None and handler(seq, msg, now):
                 telemetry = True
-                if self.on_telemetry is not None:
-                    self.on_telemetry(seq, msg, now)
-                continue
-            if isinstance(msg, (m.Ack, m.Nack)):
-                if isinstance(msg, m.Nack):
-                    self.stats.nacks += 1
-                    if msg.error == m.Error.NO_SESSION and self.ready:
-                        # the board's session is closed: it restarted and its BOARD_INFO
-                        # was lost (or came when its sequence looked like a continuation)
-                        self._board_reset("NACK NO_SESSION")
-                fut = self._pending.pop((msg.command_id, msg.command_seq), None)
-                if fut is not None and not fut.done():
-                    fut.set_result(msg)
-            elif isinstance(msg, m.BoardInfo):
-                waiter = self._info_waiter
-                if waiter is not None and not waiter.done():
-                    waiter.set_result(msg)
-                else:
-                    why = version_mismatch(msg)
-                    if why is not None:
-                        self._fail(VersionMismatchError(
-                            f"unsolicited BOARD_INFO from {self.url}: {why}: refusing to talk"))
-                    elif self.ready:
-                        self._board_reset("unsolicited BOARD_INFO")
-                    self.board_info = msg
-            elif isinstance(msg, m.Parameters):
-                self.parameters = msg
-            elif isinstance(msg, m.FaultEvent):
-                self.stats.fault_events += 1
-            if self.on_message is not None:
+            elif self.on_message is not None:
                 self.on_message(msg)
         if telemetry and self.on_telemetry_read is not None:
             self.on_telemetry_read()
+
+    def _on_telemetry_frame(self, seq: int, msg: m.Telemetry, now: float) -> bool:
+        self._check_reset(seq, msg.board_time_us)
+        self.last_telemetry_seq = seq
+        if self.on_telemetry is not None:
+            self.on_telemetry(seq, msg, now)
+        return True
+
+    def _on_reply(self, seq: int, msg: m.Ack | m.Nack, now: float) -> bool:
+        fut = self._pending.pop((msg.command_id, msg.command_seq), None)
+        if fut is not None and not fut.done():
+            fut.set_result(msg)
+        return False
+
+    def _on_nack(self, seq: int, msg: m.Nack, now: float) -> bool:
+        self.stats.nacks += 1
+        if msg.error == m.Error.NO_SESSION and self.ready:
+            # the board's session is closed: it restarted and its BOARD_INFO was lost (or
+            # came when its sequence looked like a continuation)
+            self._board_reset("NACK NO_SESSION")
+        return self._on_reply(seq, msg, now)
+
+    def _on_board_info(self, seq: int, msg: m.BoardInfo, now: float) -> bool:
+        waiter = self._info_waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(msg)
+            return False
+        why = version_mismatch(msg)
+        if why is not None:
+            self._fail(VersionMismatchError(
+                f"unsolicited BOARD_INFO from {self.url}: {why}: refusing to talk"))
+        elif self.ready:
+            self._board_reset("unsolicited BOARD_INFO")
+        self.board_info = msg
+        return False
+
+    def _on_parameters(self, seq: int, msg: m.Parameters, now: float) -> bool:
+        self.parameters = msg
+        return False
+
+    def _on_fault_event(self, seq: int, msg: m.FaultEvent, now: float) -> bool:
+        self.stats.fault_events += 1
+        return False
 
     def _check_reset(self, seq: int, board_time_us: int) -> None:
         """PROTOCOL.md section 4.5: a reset is the board's sequence restarting (a lower
@@ -293,7 +322,7 @@ class BoardSession:
         self._lost.clear()
         self.decoder.reset()
         self._retire_transport()
-        transport = SerialTransport(self.url, self.baud, self._on_bytes, self._on_lost)
+        transport = self.transport_factory(self.url, self.baud, self._on_bytes, self._on_lost)
         transport.open()
         self._transport = transport
 

@@ -1,9 +1,12 @@
-"""Transport: a pyserial port in the asyncio event loop (bytes only, no framing).
+"""Transport: bytes to and from the board in the asyncio event loop (no framing).
 
-Ports open through `serial.serial_for_url`, so `/dev/ttyACM0`, `/dev/pts/N`,
-`socket://host:port`, `rfc2217://host:port` and `loop://` all work. Where the port has a file
-descriptor (ttys, ptys, sockets) it is read from the event loop with `add_reader`, no polling;
-otherwise (rfc2217) a reader thread hands bytes to the loop. The layers above (framing in
+`Transport` is what the session needs; a `TransportFactory` (url, baud, on_bytes, on_lost) makes
+one. The default, `SerialTransport`, opens every URL through `serial.serial_for_url`, so
+`/dev/ttyACM0`, `/dev/pts/N`, `socket://host:port`, `rfc2217://host:port`, `loop://` and the
+project's own handlers (`host_daemon.urlhandlers`: `mem://NAME`, imported here, so registered
+for every user of this module) all work. Where the port has a file descriptor (ttys, ptys,
+sockets, mem://) it is read from the event loop with `add_reader`, no polling; otherwise
+(rfc2217) a reader thread hands bytes to the loop. The layers above (framing in
 `protocol.framing`, the session in `host_daemon.session`) never see pyserial.
 """
 
@@ -14,15 +17,18 @@ import contextlib
 import os
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import serial
 import serial.serialposix
 import serial.urlhandler.protocol_socket
 
+import host_daemon.urlhandlers  # noqa: F401  (registers mem:// and the project's handlers)
+
 #: port classes whose descriptor is non-blocking and carries the bytes themselves, so the
 #: event loop reads it with one `os.read` (pyserial's own read costs an ioctl and a select
-#: more per call); any other port with a descriptor is read through pyserial
+#: more per call); any other port with a descriptor is read through pyserial. A handler class
+#: of our own says so with a class attribute `direct_fd = True` (see `_is_direct`).
 _DIRECT_FD_CLASSES = (serial.serialposix.Serial, serial.urlhandler.protocol_socket.Serial)
 _READ_CHUNK = 4096
 #: bytes a direct descriptor keeps for later when the OS buffer is full (a few frames); a
@@ -34,9 +40,49 @@ class TransportError(ConnectionError):
     """The port cannot be opened or was lost; the message says which and why."""
 
 
-def open_port(url: str, baud: int, *, exclusive: bool = True) -> Any:
-    """Opens a pyserial port by URL with clear errors (missing, busy, bad baud)."""
-    kwargs: dict[str, Any] = {"baudrate": baud, "timeout": 0, "write_timeout": 0}
+OnBytes = Callable[[bytes], None]
+OnLost = Callable[[Exception | None], None]
+
+
+class Transport(Protocol):
+    """A byte stream to the board, driven by the running event loop.
+
+    `open()` (inside the loop; raises TransportError) starts delivery: `on_bytes(data)` in the
+    loop for every read, in order; `on_lost(exc)` once when the link fails, after the
+    transport closed itself. `write` never blocks and never cuts a frame: what cannot go now
+    is kept or dropped whole and counted in `tx_dropped_bytes`. `close()` is idempotent and
+    nothing is delivered after it."""
+
+    url: str
+    bytes_in: int
+    bytes_out: int
+    tx_dropped_bytes: int
+
+    @property
+    def is_open(self) -> bool: ...
+    def open(self) -> None: ...
+    def write(self, data: bytes) -> None: ...
+    def close(self) -> None: ...
+
+
+#: makes the transport of one connection: (url, baud, on_bytes, on_lost) -> Transport
+TransportFactory = Callable[[str, int, OnBytes, OnLost], Transport]
+
+
+def _is_direct(port: Any) -> bool:
+    """The port's descriptor may be read and written with os.read/os.write (exact classes:
+    a subclass may change what read does)."""
+    cls = type(port)
+    return cls in _DIRECT_FD_CLASSES or vars(cls).get("direct_fd") is True
+
+
+def open_port(url: str, baud: int, *, exclusive: bool = True, timeout_s: float | None = 0,
+              write_timeout_s: float | None = 0) -> Any:
+    """Opens a pyserial port by URL (`serial.serial_for_url`, the project's handlers
+    registered) with clear errors (missing, busy, bad baud, unknown scheme). Default: the
+    non-blocking port the event loop wants; a blocking reader passes its timeouts."""
+    kwargs: dict[str, Any] = {"baudrate": baud, "timeout": timeout_s,
+                              "write_timeout": write_timeout_s}
     is_device = "://" not in url
     if is_device:
         kwargs["exclusive"] = exclusive
@@ -62,10 +108,10 @@ def open_port(url: str, baud: int, *, exclusive: bool = True) -> Any:
 
 
 class SerialTransport:
-    """One open port: `on_bytes(data)` for every read, `on_lost(exc)` once when it fails."""
+    """One open pyserial port (a `Transport`, and the default `TransportFactory`):
+    `on_bytes(data)` for every read, `on_lost(exc)` once when it fails."""
 
-    def __init__(self, url: str, baud: int, on_bytes: Callable[[bytes], None],
-                 on_lost: Callable[[Exception | None], None]) -> None:
+    def __init__(self, url: str, baud: int, on_bytes: OnBytes, on_lost: OnLost) -> None:
         self.url = url
         self.baud = baud
         self._on_bytes = on_bytes
@@ -97,7 +143,7 @@ class SerialTransport:
             fd = None
         if fd is not None and fd >= 0:
             self._fd = fd
-            direct = type(self._port) in _DIRECT_FD_CLASSES  # exactly these, no subclass
+            direct = _is_direct(self._port)
             self._direct = direct
             self._backlog.clear()
             self._loop.add_reader(fd, self._on_readable_fd if direct else self._on_readable)

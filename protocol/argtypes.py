@@ -29,7 +29,7 @@ VALIDATOR_ATTR = "__aecom_validator__"
 DELEGATED_ATTR = "aecom_delegated"
 
 #: pyserial URL schemes a host may open (`serial.serial_for_url`)
-PORT_SCHEMES = ("socket", "rfc2217", "loop", "spy", "alt", "hwgrep")
+PORT_SCHEMES: tuple[str, ...] = ("socket", "rfc2217", "loop", "spy", "alt", "hwgrep")
 
 T = TypeVar("T")
 
