@@ -40,6 +40,8 @@ from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
 from host_daemon.trajectory import Hold
+from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
+from host_daemon.urlhandlers.protocol_mem import fresh_url
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import SentFrames, StreamDecoder, encode_frame
@@ -163,27 +165,21 @@ class _BoardStream:
         return bytes(out), intact
 
 
-def make_ready(daemon: Daemon) -> list[bytes]:
-    """The daemon as after a handshake on a board in TORQUE, writing into a list (as
-    bench/bench_host_cycle.py does); returns that list."""
-    sent: list[bytes] = []
-
-    class _Sink:
-        def write(self, data: bytes) -> None:
-            sent.append(data)
-            if len(sent) > 4096:
-                del sent[:2048]
-
-        def close(self) -> None:
-            pass
-
-    daemon._telemetry_driven = True
-    daemon.session._transport = _Sink()  # type: ignore[assignment]
-    daemon.session.ready = True
-    daemon.state.mode = m.Mode.TORQUE
-    daemon.run_mode = "run"
+async def make_ready(daemon: Daemon) -> list[bytes]:
+    """The daemon (on a `mem://` URL, e.g. `fresh_url()`) after a real handshake with a scripted
+    board at the other end (`host_daemon.urlhandlers.peer`), the board in TORQUE, the loop
+    running toward a held bend; returns the frames the daemon writes (as the board reads them,
+    the last few thousand). The board ends with the daemon's tasks."""
+    board = ScriptedBoard(daemon.session.url).open()
+    daemon._spawn(board.serve())
+    await daemon.start()
+    board.send(telemetry(1_000_000, m.Mode.TORQUE))
+    if not await daemon.wait_for(lambda: daemon.state.mode == m.Mode.TORQUE, 2.0):
+        raise RuntimeError(f"the scripted board's telemetry never reached the daemon "
+                           f"({daemon.session.url})")
+    await daemon.set_run_mode("run")
     daemon.set_target(Hold(math.radians(30), 0.0))
-    return sent
+    return board.frames
 
 
 def _finite_state(d: Daemon) -> bool:
@@ -208,9 +204,9 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
     """`frames` fuzz items (board-to-host ids) fed to `BoardSession._on_bytes` of a ready
     daemon, `chunk` per call, yielding to the event loop between calls (so the tasks the
     daemon spawns, e.g. the resume after a watchdog FAULT_EVENT, run too)."""
-    daemon = Daemon("loop://", load_config(), logger=_NullLog(), rate_hz=250,
+    daemon = Daemon(fresh_url("fuzz"), load_config(), logger=_NullLog(), rate_hz=250,
                     clock="telemetry")
-    sent = make_ready(daemon)
+    sent = await make_ready(daemon)
     accepted: list[tuple[int, Message]] = []
 
     class _Checking(StreamDecoder):

@@ -4,13 +4,17 @@ control, encode), p50 and p99, against the 1 kHz period.
     make bench            (or: .venv/bin/python bench/bench_host_cycle.py)
 
 Telemetry comes from an emulated board run in-process beforehand (the frames, not the board,
-are what is timed); the daemon's own code then processes them one by one with no I/O, so the
-figure is the compute a cycle costs, not the link. Target: the whole host cycle under 10 % of
+are what is timed). The daemon runs a real session over `mem://` with a scripted board
+(`host_daemon.urlhandlers.peer`: handshake, parameters, TORQUE), and its session is then handed
+the frames one by one as if just read; each cycle writes its setpoint to the link (one
+non-blocking `os.write`), so the figure is the compute a cycle costs plus that write, not the
+link's latency. Target: the whole host cycle under 10 % of
 a 1 kHz period (100 us).
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 from typing import Any
@@ -18,6 +22,8 @@ from typing import Any
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.trajectory import Hold
+from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
+from host_daemon.urlhandlers.protocol_mem import fresh_url
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
@@ -56,30 +62,38 @@ def recorded_frames() -> list[bytes]:
     return frames
 
 
-def main() -> None:
-    frames = recorded_frames()
-    daemon = Daemon("loop://", load_config(), logger=_NullLog(), rate_hz=1000, clock="telemetry")
-    daemon._telemetry_driven = True
-    sent: list[bytes] = []
-
-    class _Sink:
-        def write(self, data: bytes) -> None:
-            sent.append(data)
-
-        def close(self) -> None:
-            pass
-
-    daemon.session._transport = _Sink()  # type: ignore[assignment]
-    daemon.session.ready = True
-    daemon.state.mode = m.Mode.TORQUE
-    daemon.run_mode = "run"
+async def measure(frames: list[bytes]) -> tuple[list[int], Daemon, list[bytes]]:
+    """The daemon after a real handshake over `mem://` with a scripted board (in TORQUE),
+    then each recorded frame handed to its session as if just read; returns the per-frame
+    times (ns), the daemon and the frames it wrote (as the board read them)."""
+    url = fresh_url("bench-host-cycle")
+    board = ScriptedBoard(url, keep=None).open()
+    daemon = Daemon(url, load_config(), logger=_NullLog(), rate_hz=1000, clock="telemetry")
+    await daemon.start()
+    board.send(telemetry(0, m.Mode.TORQUE))
+    assert await daemon.wait_for(lambda: daemon.state.mode == m.Mode.TORQUE, 2.0)
+    await daemon.set_run_mode("run")
     daemon.set_target(Hold(math.radians(30), 0.0))
+    await asyncio.sleep(0.01)
+    first = len(board.frames)
     feed = daemon.session._on_bytes
     samples = []
-    for f in frames:
+    for k, f in enumerate(frames):
         t0 = time.perf_counter_ns()
-        feed(f)  # decode -> estimation -> cycle -> controller -> encode -> "write"
+        feed(f)  # decode -> estimation -> cycle -> controller -> encode -> write to the link
         samples.append(time.perf_counter_ns() - t0)
+        if k % 64 == 63:
+            await asyncio.sleep(0)  # the board reads what was written (outside the timing)
+    await asyncio.sleep(0.05)
+    sent = board.frames[first:]
+    await daemon.stop()
+    board.close()
+    return samples, daemon, sent
+
+
+def main() -> None:
+    frames = recorded_frames()
+    samples, daemon, sent = asyncio.run(measure(frames))
     samples = sorted(samples[200:])
     p50 = samples[len(samples) // 2] / 1000
     p99 = samples[int(len(samples) * 0.99)] / 1000

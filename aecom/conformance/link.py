@@ -1,5 +1,7 @@
-"""The serial link: pyserial (`serial.serial_for_url`), our frame counter, the decoder and every
-frame received, time-stamped."""
+"""The serial link: pyserial (`serial.serial_for_url`, opened by the daemon's own
+`host_daemon.transport.open_port`, so the same URLs and handlers work here: device paths,
+/dev/pts/N, socket://, rfc2217://, mem://NAME), our frame counter, the decoder and every frame
+received, time-stamped."""
 
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ from typing import Any
 import serial
 
 from aecom.conformance.spec import READ_SLICE_S, REOPEN_TIMEOUT_S, error_name
+from host_daemon.transport import TransportError
+from host_daemon.transport import open_port as open_transport_port
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
@@ -24,8 +28,6 @@ class LinkError(RuntimeError):
 
 class PortError(RuntimeError):
     """The port cannot be opened or nothing on it speaks the protocol (exit 2)."""
-
-
 
 
 @dataclass(frozen=True, slots=True)
@@ -196,15 +198,13 @@ class Link:
 
 
 def open_port(url: str, baud: int) -> Any:
-    """Opens `url` with pyserial (a device path, /dev/pts/N, socket://, rfc2217://)."""
-    kwargs: dict[str, Any] = {"baudrate": baud, "timeout": READ_SLICE_S, "write_timeout": 2.0}
-    if "://" not in url:
-        kwargs["exclusive"] = True  # another host on the same port would garble the checks
+    """Opens `url` as the daemon does (`host_daemon.transport.open_port`: a device path
+    exclusively, /dev/pts/N, socket://, rfc2217://, mem://NAME), with the blocking timeouts
+    the checker reads and writes with."""
     try:
-        ser = serial.serial_for_url(url, **kwargs)
-    except (serial.SerialException, OSError, ValueError) as e:
-        raise PortError(f"cannot open {url}: {e}") from e
+        ser = open_transport_port(url, baud, timeout_s=READ_SLICE_S, write_timeout_s=2.0)
+    except TransportError as e:
+        raise PortError(f"cannot open {e}") from e
     with contextlib.suppress(serial.SerialException, OSError):
         ser.reset_input_buffer()
     return ser
-

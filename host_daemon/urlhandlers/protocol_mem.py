@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import itertools
 import select
 import socket
 import struct
@@ -38,6 +39,13 @@ _lock = threading.Lock()
 #: NAME -> (the Serial that opened it first, the far end of its socket pair, not yet taken)
 _waiting: dict[str, tuple[object, socket.socket]] = {}
 _RETRY = (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR)
+_fresh = itertools.count(1)
+
+
+def fresh_url(tag: str = "link") -> str:
+    """A `mem://` URL no other open in this process has used (`mem://TAG-N`)."""
+    with _lock:
+        return f"mem://{tag}-{next(_fresh)}"
 
 
 def name_of(url: str) -> str:

@@ -14,7 +14,6 @@ Bounds used:
 
 from __future__ import annotations
 
-import asyncio
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -30,9 +29,11 @@ from firmware_py.fixedpoint import mul_shift_round_sat16, sat_q15
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.session import BoardSession, VersionMismatchError, enum_name
+from host_daemon.urlhandlers.peer import ScriptedBoard
+from host_daemon.urlhandlers.protocol_mem import fresh_url
 from protocol import messages as m
 from protocol.base import Message
-from protocol.framing import FrameEncoder, encode_frame
+from protocol.framing import encode_frame
 from protocol.handshake import own_hello
 from sim_board.fuzz import run_board_fuzz
 from tests.firmware.fakehal import FakeHal
@@ -227,8 +228,8 @@ async def test_daemon_survives_fuzzed_board_frames() -> None:
 ])
 async def test_daemon_takes_out_of_range_enums_without_crashing(msg: Message) -> None:
     log = RecordingLogger()
-    d = Daemon("loop://", load_config(), logger=log, rate_hz=250, clock="telemetry")
-    cf.make_ready(d)
+    d = Daemon(fresh_url("enums"), load_config(), logger=log, rate_hz=250, clock="telemetry")
+    await cf.make_ready(d)
     d.session._on_bytes(encode_frame(msg, 0, check=False))
     if isinstance(msg, m.FaultEvent):
         (ev,) = [kw for lv, e, kw in log.records if e == "board_fault"]
@@ -247,42 +248,22 @@ async def test_handshake_with_unknown_reset_cause_and_nack_error() -> None:
     """A newer board may report a reset cause or NACK code this host does not know (a minor
     version addition): the handshake must still succeed, or fail with its own error."""
     log = RecordingLogger()
-    s = BoardSession("loop://", logger=log, handshake_timeout_s=0.2, handshake_attempts=1)
-    board = FrameEncoder()
-    sent: list[bytes] = []
-
-    class Sink:
-        def write(self, data: bytes) -> None:
-            sent.append(data)
-
-        def close(self) -> None:
-            pass
-
-    s._transport = Sink()  # type: ignore[assignment]
+    url = fresh_url("unknown-enums")
     info = m.BoardInfo.from_values((1, 0, m.SCHEMA_HASH, 0, 1, 0, 1000, 250, 100, 200))
+    board = ScriptedBoard(url, info=info).open()
+    s = BoardSession(url, logger=log, handshake_timeout_s=0.2, handshake_attempts=1)
+    try:
+        got = await s.connect()
+        assert got.reset_cause == 200 and s.ready
+        ready = [kw for _, e, kw in log.records if e == "session_ready"]
+        assert ready and ready[0]["reset_cause"] == "UNKNOWN(200)"
 
-    async def answer(ok: bool) -> None:
-        while not sent:
-            await asyncio.sleep(0.001)
-        seq = sent[-1][2]
-        s._on_bytes(board.encode(info, check=False))
-        reply = m.Ack(command_id=m.Hello.MSG_ID, command_seq=seq) if ok else \
-            m.Nack.from_values((m.Hello.MSG_ID, seq, 250, 0))
-        s._on_bytes(board.encode(reply, check=False))
-
-    task = asyncio.create_task(answer(True))
-    got = await s.handshake()
-    await task
-    assert got.reset_cause == 200 and s.ready
-    ready = [kw for _, e, kw in log.records if e == "session_ready"]
-    assert ready and ready[0]["reset_cause"] == "UNKNOWN(200)"
-
-    sent.clear()
-    s.ready = False
-    task = asyncio.create_task(answer(False))
-    with pytest.raises(VersionMismatchError, match="UNKNOWN"):
-        await s.handshake()
-    await task
+        board.nack[m.Hello.MSG_ID] = (250, 0)  # an error code this host does not know
+        with pytest.raises(VersionMismatchError, match="UNKNOWN"):
+            await s.handshake()
+    finally:
+        s.close()
+        board.close()
 
 
 # ---------------------------------------------------------------------------------------------

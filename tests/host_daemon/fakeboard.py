@@ -1,6 +1,8 @@
-"""A scriptable fake board on a pty pair (a thread in the test process): answers HELLO with
-BOARD_INFO, PARAMETERS and ACK, ACKs or NACKs SET_MODE as told, streams telemetry with the mode
-and flags it is given, and records every frame the host writes, in order."""
+"""A scriptable fake board on a pty pair, or on any pyserial URL's far end (`url="mem://NAME"`),
+as a thread in the test process: answers HELLO with BOARD_INFO, PARAMETERS and ACK, ACKs or
+NACKs SET_MODE as told, streams telemetry with the mode and flags it is given, and records every
+frame the host writes, in order. (`host_daemon.urlhandlers.peer.ScriptedBoard` is the same
+board in the event loop, without telemetry of its own.)"""
 
 from __future__ import annotations
 
@@ -13,31 +15,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import serial
+
+from host_daemon.urlhandlers.peer import ONE_G, board_info, telemetry
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
 
-ONE_G = 8192  # accelerometer counts
-
-
-def telemetry(board_time_us: int, mode: int = m.Mode.IDLE, fault_flags: int = 0,
-              status_flags: int = int(m.StatusFlag.SESSION_OPEN),
-              ee_accel: tuple[int, int, int] = (0, 0, -ONE_G),
-              ee_gyro: tuple[int, int, int] = (0, 0, 0)) -> m.Telemetry:
-    return m.Telemetry(
-        board_time_us=board_time_us & 0xFFFF_FFFF, tendon_torque=[300] * 4,
-        motor_position=[0] * 4, motor_velocity=[0] * 4, ee_accel=list(ee_accel),
-        ee_gyro=list(ee_gyro), base_accel=[0, 0, -ONE_G], base_gyro=[0, 0, 0], mode=mode,
-        status_flags=status_flags, fault_flags=fault_flags, last_command_seq=0,
-        last_command_age_us=0, round_trip_us=0, tick_duration_us=0, missed_ticks=0)
-
-
-def board_info(board_id: int = 0x1234, schema_hash: int = m.SCHEMA_HASH,
-               major: int = m.PROTOCOL_VERSION_MAJOR) -> m.BoardInfo:
-    return m.BoardInfo(protocol_major=major, protocol_minor=m.PROTOCOL_VERSION_MINOR,
-                       schema_hash=schema_hash, firmware_version=0x010000, board_id=board_id,
-                       capabilities=0, tick_rate_hz=1000, telemetry_rate_hz=250,
-                       watchdog_timeout_ms=100, reset_cause=0)
+__all__ = ["ONE_G", "FakeBoard", "board_info", "telemetry"]
 
 
 @dataclass
@@ -53,12 +38,21 @@ class FakeBoard:
     received: list[Message] = field(default_factory=list)
     on_frame: Callable[[FakeBoard, int, Message], None] | None = None
     telemetry_fn: Callable[[FakeBoard, int], m.Telemetry] | None = None
+    #: the board's end: None for a new pty (the host opens `path`), or a URL whose far end
+    #: the host opens (mem://NAME: `path` is that URL)
+    url: str | None = None
 
     def __post_init__(self) -> None:
-        self.master, slave = os.openpty()
-        tty.setraw(slave)
-        self.path = os.ttyname(slave)
-        os.close(slave)
+        self._port: Any = None
+        if self.url is None:
+            self.master, slave = os.openpty()
+            tty.setraw(slave)
+            self.path = os.ttyname(slave)
+            os.close(slave)
+        else:
+            self._port = serial.serial_for_url(self.url, timeout=0, write_timeout=0)
+            self.master = self._port.fileno()
+            self.path = self.url
         self.enc, self.dec = FrameEncoder(), StreamDecoder()
         self.board_time_us = 1_000_000
         self._stop = threading.Event()
@@ -75,6 +69,9 @@ class FakeBoard:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
+        if self._port is not None:
+            self._port.close()
+            return
         with contextlib.suppress(OSError):
             os.close(self.master)
 
