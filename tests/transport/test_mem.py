@@ -226,3 +226,20 @@ def test_the_conformance_checker_runs_on_a_mem_port(tmp_path: Path) -> None:
     data = json.loads(report.read_text())
     assert data["board_info"]["board_id"] == 0xC0FFEE and data["checks"][0]["name"] == "ping"
     assert any(isinstance(x, m.Hello) for x in board.received)
+
+
+def test_the_direct_descriptor_path_is_claimed_by_a_handler_class_itself_only() -> None:
+    from host_daemon.transport import _is_direct
+    from host_daemon.urlhandlers import protocol_mem
+
+    class Wrapped(protocol_mem.Serial):  # type: ignore[misc]
+        """A subclass may change what read does: it goes through pyserial."""
+
+    a, b = _pair()
+    try:
+        assert _is_direct(a)
+        assert not _is_direct(Wrapped.__new__(Wrapped))
+        assert not _is_direct(serial.serial_for_url("loop://"))
+    finally:
+        a.close()
+        b.close()
