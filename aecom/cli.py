@@ -17,21 +17,17 @@ This launcher imports neither the board's code nor the daemon's loop: it starts
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
-import shutil
-import signal
 import subprocess
 import sys
-import tempfile
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from aecom import boardproc
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
 from host_daemon.config import config_path, mqtt_url
@@ -62,81 +58,23 @@ def expand(names: list[str]) -> list[Scenario]:
     return out
 
 
-class BoardProcess:
-    """The emulated board of one run, watched: a child process whose pty the daemon side
-    reaches only through a symlink in a private folder (mode 0700, this user's), never a bare
-    /dev/pts/N another process could be handed. A thread waits on the process: if it dies
-    before `stop`, the link is removed at once (a reconnect finds nothing rather than a
-    reused pty), `reason` says why and `on_death` runs (the launcher kills the daemon side).
-    """
+class BoardProcess(boardproc.BoardProcess):
+    """The emulated board of one run (`aecom.boardproc.BoardProcess`): its pty reached only
+    through a link in a private folder, watched (a death runs `on_death`: the launcher kills the
+    daemon side); a board that does not start is one line and exit status 1."""
 
     def __init__(self, cmd: list[str], log_path: Path,
                  on_death: Callable[[], None] | None = None) -> None:
-        self.dir = Path(tempfile.mkdtemp(prefix="aecom-board-"))  # 0700
-        self.link = self.dir / "port"
-        self.log_path = log_path
-        self.reason: str | None = None
-        self.on_death = on_death
-        self._stopping = False
-        self._died = threading.Event()
-        with log_path.open("w") as log:
-            self.proc = subprocess.Popen([*cmd, "--link", str(self.link)],
-                                         stdout=subprocess.PIPE, stderr=log, text=True)
-        assert self.proc.stdout is not None
-        url = self.proc.stdout.readline().strip()
-        if url != str(self.link):
-            self.stop()
-            raise SystemExit(f"aecom: the emulated board did not start ({self.last_words()}; "
-                             f"{' '.join(cmd)})")
-        self.url = url
-        self.pty = os.readlink(self.link)
-        self._watcher = threading.Thread(target=self._watch, name="board-watch", daemon=True)
-        self._watcher.start()
-
-    def last_words(self) -> str:
-        """The board's last stderr line (its counters excluded), or its exit status."""
-        lines = [ln.strip() for ln in self.log_path.read_text(errors="replace").splitlines()
-                 if ln.strip() and not ln.startswith("BOARD_STATS ")]
-        rc = self.proc.poll()
-        status = ("still running" if rc is None else
-                  f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit code {rc}")
-        return f"{status}: {lines[-1]}" if lines else status
-
-    def _watch(self) -> None:
-        self.proc.wait()
-        if self._stopping:
-            return
-        with contextlib.suppress(OSError):
-            os.unlink(self.link)
-        self.reason = "the emulated board died during the run: " \
-                      f"{self.last_words()}"
-        self._died.set()
-        if self.on_death is not None:
-            self.on_death()
-
-    @property
-    def died(self) -> bool:
-        return self._died.is_set()
-
-    def stop(self) -> None:
-        """Ends the board (if still running) and removes its private folder."""
-        self._stopping = not self._died.is_set()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        shutil.rmtree(self.dir, ignore_errors=True)
+        try:
+            super().__init__(cmd, log_path, on_death=on_death, private_link=True)
+        except boardproc.BoardStartError as e:
+            raise SystemExit(f"aecom: {e}") from None
 
 
 def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path) -> list[str]:
-    return [sys.executable, "-m", "sim_board.cli", "--clock",
-            "realtime" if args.realtime else "lockstep", "--seed", str(seed),
-            "--truth", str(out / "truth.jsonl"), *scenario.board_args]
+    return boardproc.board_command("--clock", "realtime" if args.realtime else "lockstep",
+                                   "--seed", str(seed), "--truth", str(out / "truth.jsonl"),
+                                   *scenario.board_args)
 
 
 def _failed(scenario: Scenario, seed: int, out: Path, reason: str) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from host_daemon.control import ArmState
 from host_daemon.daemon import Daemon
 from host_daemon.kinematics import config_from_tendon_lengths, forward_kinematics
+from protocol.truth import TRUTH_KEYS, TruthRecord, read_truth
 
 FloatArray = NDArray[np.float64]
 
@@ -83,15 +84,17 @@ def load_series(path: Path) -> dict[str, FloatArray]:
     return out
 
 
+def truth_arrays(rows: list[TruthRecord]) -> dict[str, FloatArray]:
+    """Truth records as one float array per key of `protocol.truth.TRUTH_FIELDS` ((N,) or
+    (N, k); slack as 0/1, mode as its number)."""
+    plain: list[dict[str, Any]] = [dict(r) for r in rows]
+    return {k: np.asarray([r[k] for r in plain], dtype=float) for k in TRUTH_KEYS}
+
+
 def load_truth(path: Path) -> dict[str, FloatArray] | None:
-    """The emulated board's truth file (JSON lines), or None (a real board has none)."""
-    if not path.exists():
-        return None
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if not rows:
-        return None
-    return {k: np.asarray([r[k] for r in rows], dtype=float)
-            for k in ("t_s", "theta_rad", "phi_rad", "ee_pos_b_m", "tension_n", "payload_kg")}
+    """The emulated board's truth file as arrays, or None (a real board has none)."""
+    rows = read_truth(path)
+    return truth_arrays(rows) if rows else None
 
 
 def truth_at(truth: dict[str, FloatArray], t: FloatArray, key: str) -> FloatArray:

@@ -33,6 +33,7 @@ import tty
 from pathlib import Path
 from typing import Any
 
+from aecom.boardproc import launch_board
 from host_daemon.timing import PeriodicTimer
 from protocol import messages as m
 from protocol.framing import encode_frame
@@ -145,10 +146,8 @@ def echo_rtt(rate: int, duration: float) -> dict[str, Any]:
 
 
 def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
-    board = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--baud", "921600"],
-                             stdout=subprocess.PIPE, text=True)
-    assert board.stdout is not None
-    url = board.stdout.readline().strip()
+    board = launch_board("--baud", "921600")
+    url = board.url
     stats_path = tmp / f"stats_{rate}.json"
     daemon = subprocess.Popen([sys.executable, "-m", "host_daemon.cli", "--port", url,
                                "--rate", str(rate), "--init", "--target-theta-deg", "30",
@@ -173,8 +172,7 @@ def closed_loop(rate: int, duration: float, tmp: Path) -> dict[str, Any]:
                 break
         daemon.wait(timeout=duration + 30)
     finally:
-        board.terminate()
-        board.wait(timeout=10)
+        board.stop()
     bare_beside = json.loads(beside.communicate(timeout=duration + 30)[0])
     stats = json.loads(stats_path.read_text())
     wall = max(1e-9, t1 - t0)
@@ -208,13 +206,8 @@ def line_capacity(baud: int, duration: float) -> dict[str, Any]:
     frame_bytes = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
     computed_hz = baud / (10 * frame_bytes)
     asked_hz = m.SetParameters.VALUE_MAX[m.SetParameters.FIELD_NAMES.index("telemetry_rate_hz")]
-    board = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--baud", str(baud),
-                              "--tick-rate", str(asked_hz)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert board.stdout is not None
-    url = board.stdout.readline().strip()
-    if not url:
-        raise RuntimeError(f"the board did not start: {board.communicate()[1]}")
+    board = launch_board("--baud", str(baud), "--tick-rate", str(asked_hz))
+    url = board.url
     pin(board.pid, BOARD_CPU)
     tick_hz = asked_hz
     arrivals: list[float] = []
@@ -245,12 +238,7 @@ def line_capacity(baud: int, duration: float) -> dict[str, Any]:
     try:
         asyncio.run(main())
     finally:
-        board.terminate()
-        _, err = board.communicate(timeout=10)
-    board_stats: dict[str, Any] = {}
-    for line in err.splitlines():
-        if line.startswith("BOARD_STATS "):
-            board_stats = json.loads(line.split(" ", 1)[1])
+        board_stats = board.stop() or {}
     span = arrivals[-1] - arrivals[0] if len(arrivals) > 1 else float("nan")
     measured_hz = (len(arrivals) - 1) / span
     return {"baud": baud, "frame_bytes": frame_bytes, "computed_hz": computed_hz,

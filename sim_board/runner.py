@@ -35,14 +35,15 @@ from pathlib import Path
 from typing import IO, Any
 
 from protocol import messages as m
+from protocol.truth import TruthRecord, truth_line
 from sim_board.board import FIRMWARE_COUNTERS, EmulatedBoard
 from sim_board.uart import UartPort
 
 CLOCKS = ("realtime", "fast", "lockstep")
 
 
-def truth_record(board: EmulatedBoard) -> dict[str, Any]:
-    """One line of the truth file: the simulator's VICON, SI units."""
+def truth_record(board: EmulatedBoard) -> TruthRecord:
+    """One line of the truth file (`protocol.truth`'s schema): the simulator's VICON, SI units."""
     t = board.truth()
     return {
         "t_s": round(board.time_s, 6),
@@ -51,7 +52,7 @@ def truth_record(board: EmulatedBoard) -> dict[str, Any]:
         "ee_pos_w_m": t.ee_pos_w_m.tolist(), "ee_quat_w_wxyz": t.ee_quat_w_wxyz.tolist(),
         "joint_angles_rad": t.joint_angles_rad.tolist(), "tension_n": t.tension_n.tolist(),
         "slack": t.slack.tolist(), "payload_kg": t.payload_kg,
-        "mode": board.firmware.mode, "resets": board.resets,
+        "mode": int(board.firmware.mode), "resets": board.resets,
     }
 
 
@@ -110,7 +111,7 @@ class BoardRunner:
         elif self.unplugged:
             self._replug()
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
-            self._truth_file.write(json.dumps(truth_record(board)) + "\n")
+            self._truth_file.write(truth_line(truth_record(board)) + "\n")
 
     def _event(self, name: str, **fields: Any) -> None:
         print(json.dumps({"event": name, "t_s": round(self.board.time_s, 6),

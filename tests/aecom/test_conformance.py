@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from aecom import conformance as c
+from aecom.boardproc import launch_board
 from firmware_py import config as fw_config
 from firmware_py.modes import ALLOWED_TRANSITIONS
 from protocol import messages as m
@@ -27,16 +28,10 @@ ROOT = Path(__file__).resolve().parents[2]
 @contextmanager
 def board(*args: str) -> Iterator[str]:
     """An emulated board process; yields the URL it prints first."""
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        assert proc.stdout is not None
-        url = proc.stdout.readline().strip()
+    with launch_board(*args, cwd=ROOT) as proc:
+        url = proc.url
         assert url.startswith(("/dev/", "socket://")), url
         yield url
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
 
 
 def conformance(*args: str, timeout: float = 60) -> tuple[int, dict[str, Any] | None, str]:

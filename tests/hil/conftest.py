@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+from aecom.boardproc import BoardProcess, launch_board
 
 
 @dataclass
@@ -22,19 +23,16 @@ class Board:
     truth: Path | None
 
 
-def _start(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], str]:
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--truth",
-                             str(tmp_path / "truth.jsonl"), *extra], stdout=subprocess.PIPE,
-                            text=True)
-    assert proc.stdout is not None
-    url = proc.stdout.readline().strip()
-    assert url, "the emulated board printed no port"
-    return proc, url
+def _start(tmp_path: Path, *extra: str) -> tuple[BoardProcess, str]:
+    proc = launch_board(*extra, truth=tmp_path / "truth.jsonl")
+    return proc, proc.url
 
 
-def _stop(*procs: subprocess.Popen[str] | None) -> None:
+def _stop(*procs: subprocess.Popen[str] | BoardProcess | None) -> None:
     for p in procs:
-        if p is not None and p.poll() is None:
+        if isinstance(p, BoardProcess):
+            p.stop()
+        elif p is not None and p.poll() is None:
             p.terminate()
             try:
                 p.wait(timeout=10)

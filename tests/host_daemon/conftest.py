@@ -2,39 +2,27 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 import structlog
 
+from aecom import boardproc
 
-@dataclass
-class BoardProcess:
-    url: str
-    truth: Path
-    proc: subprocess.Popen[str]
 
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+class BoardProcess(boardproc.BoardProcess):
+    """`aecom.boardproc.BoardProcess` that always writes a truth file."""
+
+    @property
+    def truth(self) -> Path:
+        assert self.truth_path is not None
+        return self.truth_path
 
 
 def start_board(tmp_path: Path, *args: str, name: str = "truth.jsonl") -> BoardProcess:
-    truth = tmp_path / name
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--truth", str(truth),
-                             *args], stdout=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    url = proc.stdout.readline().strip()
-    assert url, "the board printed no port"
-    return BoardProcess(url, truth, proc)
+    """The emulated board with the truth file `tmp_path/name`."""
+    return BoardProcess(boardproc.board_command("--truth", str(tmp_path / name), *args))
 
 
 @pytest.fixture

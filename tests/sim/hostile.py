@@ -3,13 +3,13 @@ its BOARD_STATS line."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from aecom.boardproc import launch_board
 from protocol import messages as m
+from protocol.truth import TruthRecord, read_truth
 from sim_board.plant_params import load_plant_params
 
 #: the largest torque ceiling of the board design, N*m (0.35)
@@ -26,39 +26,26 @@ class BoardProcess:
     def __init__(self, tmp_path: Path, *args: str, truth_rate_hz: int = 250) -> None:
         self.truth_path = tmp_path / "truth.jsonl"
         self.stderr_path = tmp_path / "board.stderr"
-        self._stderr = self.stderr_path.open("w")
-        cmd = [sys.executable, "-m", "sim_board.cli", "--truth", str(self.truth_path),
-               "--truth-rate", str(truth_rate_hz), *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr, text=True)
-        assert self.proc.stdout is not None
-        self.url = self.proc.stdout.readline().strip()
-        assert self.url, "the board printed no URL"
+        self.board = launch_board("--truth-rate", str(truth_rate_hz), *args,
+                                  truth=self.truth_path, log_path=self.stderr_path)
+        self.proc = self.board.proc
+        self.url = self.board.url
 
     def stop(self) -> dict[str, Any]:
         """Stops the board; its BOARD_STATS (the board's own counters)."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            self.proc.wait(timeout=15)
-        self._stderr.close()
-        for line in self.stderr_path.read_text().splitlines():
-            if line.startswith("BOARD_STATS "):
-                stats: dict[str, Any] = json.loads(line[len("BOARD_STATS "):])
-                return stats
-        raise AssertionError("the board printed no BOARD_STATS")
+        stats = self.board.stop()
+        if stats is None:
+            raise AssertionError("the board printed no BOARD_STATS")
+        return stats
 
     def stderr_lines(self) -> list[str]:
-        return self.stderr_path.read_text().splitlines()
+        return self.board.stderr_lines()
 
-    def truth(self) -> list[dict[str, Any]]:
-        rows = []
-        for line in self.truth_path.read_text().splitlines():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError:  # the last line, cut by the stop
-                continue
-        return rows
+    def truth(self) -> list[TruthRecord]:
+        """The truth file's records (the last line, cut by the stop, skipped)."""
+        return read_truth(self.truth_path)
 
 
-def peak_tension_n(rows: list[dict[str, Any]]) -> float:
+def peak_tension_n(rows: Sequence[Mapping[str, Any]]) -> float:
     """The highest true tendon tension of a truth file."""
     return max(max(r["tension_n"]) for r in rows)

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from aecom.boardproc import launch_board
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
@@ -100,11 +101,8 @@ def test_board_reset_fault_restarts_the_session() -> None:
 
 
 def test_a_line_too_slow_for_the_telemetry_overflows_the_tx_queue() -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", "--baud", "115200"],
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None
-        host = ScriptedHost(proc.stdout.readline().strip(), baud=115200)
+    with launch_board("--baud", "115200") as board:
+        host = ScriptedHost(board.url, baud=115200)
         host.handshake()
         host.send(m.SetParameters(inner_gain=24576, torque_ceiling=3500, pretension_floor=200,
                                   velocity_limit=8000, slew_limit=2000, telemetry_rate_hz=1000,
@@ -119,8 +117,5 @@ def test_a_line_too_slow_for_the_telemetry_overflows_the_tx_queue() -> None:
                 flags |= host.last_telemetry.status_flags
         rate = (host.telemetry_count - count0) / 2.0
         host.close()
-        assert flags & m.StatusFlag.TX_OVERFLOW
-        assert rate < 200  # 115200 baud carries at most 160 telemetry frames a second
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    assert flags & m.StatusFlag.TX_OVERFLOW
+    assert rate < 200  # 115200 baud carries at most 160 telemetry frames a second

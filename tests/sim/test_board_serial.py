@@ -4,13 +4,12 @@ through its pty and through socket://, in real time."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from aecom.boardproc import launch_board
 from protocol import messages as m
 from tests.sim.scripted_host import ScriptedHost
 
@@ -18,19 +17,13 @@ from tests.sim.scripted_host import ScriptedHost
 @pytest.fixture(params=["pty", "tcp"])
 def board(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[tuple[str, Path]]:
     truth = tmp_path / "truth.jsonl"
-    cmd = [sys.executable, "-m", "sim_board.cli", "--truth", str(truth), "--seed", "2",
-           "--payload-kg", "0.26"]
+    args = ["--seed", "2", "--payload-kg", "0.26"]
     if request.param == "tcp":
-        cmd += ["--tcp", "127.0.0.1:0"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout is not None
-        url = proc.stdout.readline().strip()
+        args += ["--tcp", "127.0.0.1:0"]
+    with launch_board(*args, truth=truth) as proc:
+        url = proc.url
         assert url.startswith("/dev/") or url.startswith("socket://"), url
         yield url, truth
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
 
 
 def test_scripted_host_bends_the_arm_with_torques(board: tuple[str, Path]) -> None:
