@@ -1,10 +1,11 @@
-"""The emulated board: `firmware_py` running on simulated hardware (the HAL over `ArmPlant`).
+"""The emulated board: `firmware_py` running on simulated hardware (the HAL over a `Plant`).
 
 `EmulatedBoard.step()` is one firmware tick followed by one plant step of the tick period. The
 board's UART is two byte queues (`feed_rx`, `take_tx`) that `sim_board.uart` bridges to a pty
 or a TCP socket and `sim_board.runner` paces in real time, free-running or in lockstep.
 Ground truth (`truth()`) is reachable here and through the runner's truth file, never through
-the serial protocol.
+the serial protocol. The plant is whatever `sim_board.plant_api.Plant` a factory builds (by
+default `sim_board.plant.ArmPlant`): the board uses nothing else of it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
 from protocol import messages as m
 from sim_board.base_motion import BaseMotion, PushDisturbance
-from sim_board.plant import ArmPlant, GroundTruth
+from sim_board.plant_api import Plant, PlantFactory, PlantTruth, load_plant_factory
 from sim_board.plant_params import PlantParams, load_plant_params
 
 U32 = 0xFFFF_FFFF
@@ -89,7 +90,7 @@ class SensorFaults:
 
 
 class SimHal:
-    """The HAL of `firmware_py.hal.Hal` on an `ArmPlant`."""
+    """The HAL of `firmware_py.hal.Hal` on a `Plant`."""
 
     def __init__(self, board: EmulatedBoard) -> None:
         self._board = board
@@ -186,6 +187,7 @@ class EmulatedBoard:
         wall_clock_tick_timer: bool = False,
         base_motion: BaseMotion | None = None,
         board_uid: int | None = None,
+        plant_factory: PlantFactory | None = None,
     ) -> None:
         if tick_rate_hz < 1 or 1_000_000 % tick_rate_hz:
             raise ValueError("tick_rate_hz must divide 1 000 000 (e.g. 500, 1000, 2000)")
@@ -204,7 +206,8 @@ class EmulatedBoard:
         self._base_every = max(1, tick_rate_hz // 100)
         #: BOARD_INFO's board_id: given, or derived from the seed (nothing random per boot)
         self.board_uid = board_uid_for_seed(seed) if board_uid is None else board_uid & U32
-        self.plant = ArmPlant(self.params, seed=seed)
+        factory = plant_factory if plant_factory is not None else load_plant_factory()
+        self.plant: Plant = factory(self.params, seed)
         self.time_us = 0
         self.ticks = 0
         self.resets = 0
@@ -378,7 +381,7 @@ class EmulatedBoard:
         else:
             self.plant.clear_disturbance()
 
-    def truth(self) -> GroundTruth:
+    def truth(self) -> PlantTruth:
         """The simulator's ground truth (the paper's VICON)."""
         return self.plant.truth()
 
@@ -404,7 +407,7 @@ class EmulatedBoard:
             self.reset(int(args.get("cause", m.ResetCause.BROWNOUT)))
         elif kind == "stuck_torque":
             self.sensor_faults.stuck_torque[channel] = int(
-                args.get("count", self.plant.read_torque_adc()[channel]))
+                args.get("count", self.plant.read_torque_adc_counts()[channel]))
         elif kind == "noisy_torque":
             self.sensor_faults.noisy_torque[channel] = int(args.get("amplitude", 200))
         elif kind == "stuck_imu":

@@ -4,6 +4,7 @@
     aecom-board --tcp 127.0.0.1:5760  # pyserial: socket://127.0.0.1:5760
     aecom-board --clock lockstep --seed 3 --payload-kg 0.26 --truth truth.jsonl
     aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
+    aecom-board --plant mypkg.myplant:make_plant   # another plant (sim_board.plant_api.Plant)
 
 The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
 socket://HOST:PORT); --port-file writes it to a file as well. The TCP server takes one host at
@@ -47,6 +48,7 @@ from protocol.argtypes import (
 )
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
+from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS
@@ -126,6 +128,15 @@ def board_id_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+@validator(f"a plant: {', '.join(PLANTS)} or MODULE:FACTORY (sim_board.plant_api)")
+def plant_arg(text: str) -> PlantFactory:
+    """--plant: a registered plant's name or MODULE:FACTORY, imported now."""
+    try:
+        return load_plant_factory(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-board", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -146,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--board-id", metavar="HEX", type=board_id_arg,
                     help="BOARD_INFO's board_id, 32-bit hex (default: derived from --seed, so "
                     "two seeds differ and a seed repeats)")
+    ap.add_argument("--plant", type=plant_arg, default=DEFAULT_PLANT, metavar="NAME|MODULE:FACTORY",
+                    help=f"the plant behind the HAL (default {DEFAULT_PLANT}: the 5-segment arm; "
+                    "MODULE:FACTORY builds a sim_board.plant_api.Plant from (params, seed))")
     ap.add_argument("--params", type=existing_file,
                     help="plant parameter TOML (default: the shipped one)")
     ap.add_argument("--payload-kg", type=finite_float(0, 0.5, unit="kg"),
@@ -173,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         params = load_plant_params(args.params) if args.params else None
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
                            lockstep=args.clock == "lockstep",
-                           wall_clock_tick_timer=args.clock == "realtime", board_uid=args.board_id)
+                           wall_clock_tick_timer=args.clock == "realtime", board_uid=args.board_id,
+                           plant_factory=args.plant)
     except (ValueError, OSError) as e:
         ap.error(str(e))
     if args.payload_kg is not None:
