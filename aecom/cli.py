@@ -9,9 +9,12 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom replay out/demo/recording.mcap  # figures from a recording
     aecom campaign --quick         # the fault campaign (docs/campaign.md)
 
-This launcher imports neither the board's code nor the daemon's loop: it starts
-`python -m sim_board.cli` (unless --port names a real board) and
-`python -m aecom.scenario_process` as child processes and reads their outputs.
+This launcher never imports the board's code and does not run the daemon's loop: it starts
+`python -m sim_board.cli` (unless --port names a real board; `aecom.boardproc`) and
+`python -m aecom.scenario_process` (which runs the daemon) as child processes and reads their
+outputs. It does import the daemon's public module (`host_daemon.api`, today still
+host_daemon.config and, through aecom.scenarios, host_daemon.daemon and .trajectory) for the
+scenario table and the validation of --config and --mqtt.
 """
 
 from __future__ import annotations
