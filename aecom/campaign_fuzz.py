@@ -36,12 +36,11 @@ from typing import Any, Protocol
 
 import aiomqtt
 
+from host_daemon.api import ScriptedBoard, fresh_url, telemetry
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
 from host_daemon.trajectory import Hold
-from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
-from host_daemon.urlhandlers.protocol_mem import fresh_url
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import SentFrames, StreamDecoder, encode_frame

@@ -25,6 +25,9 @@ from host_daemon.kinematics import (
 from host_daemon.logs import configure_logging
 from host_daemon.session import SessionError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
+from host_daemon.transport import TransportError, open_port
+from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
+from host_daemon.urlhandlers.protocol_mem import fresh_url
 
 __all__ = [
     "ArmState",
@@ -33,18 +36,23 @@ __all__ = [
     "DualSwing",
     "Hold",
     "PointToPoint",
+    "ScriptedBoard",
     "SessionError",
     "Swing",
     "Target",
+    "TransportError",
     "attach_mqtt",
     "config_error",
     "config_from_tendon_lengths",
     "config_path",
     "configure_logging",
     "forward_kinematics",
+    "fresh_url",
     "load_config",
     "mqtt_url",
+    "open_port",
     "rotation_b_e",
+    "telemetry",
     "transform_v_b",
     "transform_w_v",
 ]

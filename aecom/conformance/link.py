@@ -15,8 +15,8 @@ from typing import Any
 import serial
 
 from aecom.conformance.spec import READ_SLICE_S, REOPEN_TIMEOUT_S, error_name
-from host_daemon.transport import TransportError
-from host_daemon.transport import open_port as open_transport_port
+from host_daemon.api import TransportError
+from host_daemon.api import open_port as open_transport_port
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
