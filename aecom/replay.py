@@ -1,4 +1,4 @@
-"""Turns a recording (`aecom.recording`) back into arrays and the paper's figures.
+"""Turns a recording (`host_daemon.recording`) back into arrays and the paper's figures.
 
     python -m aecom.replay out/run.mcap --out figures/      # or a rosbag2 directory
     aecom replay out/run.mcap --out figures/                # the same, from the aecom CLI
@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from mcap_ros2.decoder import DecoderFactory
 
-from aecom.recording import ScanResult, iter_messages, resolve_paths
+from host_daemon.recording import ScanResult, iter_messages, resolve_paths
 from protocol import argtypes
 
 Arrays = dict[str, np.ndarray]

@@ -43,7 +43,7 @@ async def run(args: argparse.Namespace) -> int:
     await daemon.start()
     try:
         with contextlib.suppress(ImportError):
-            from aecom.recording import Recorder
+            from host_daemon.recording import Recorder
 
             recorder = Recorder(out / "recording.mcap")
             recorder.attach(daemon)

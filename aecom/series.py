@@ -13,16 +13,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from host_daemon.control import ArmState
+from host_daemon.control import tendon_model_config
 from host_daemon.daemon import Daemon
-from host_daemon.kinematics import config_from_tendon_lengths, forward_kinematics
+from host_daemon.kinematics import forward_kinematics
+from host_daemon.sample import CycleSample
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass
 class SeriesRecorder:
-    """Samples the daemon's state at `rate_hz` (board time) into lists."""
+    """Samples the daemon's `CycleSample`s at `rate_hz` (board time) into lists."""
 
     daemon: Daemon
     rate_hz: float = 50.0
@@ -34,37 +35,31 @@ class SeriesRecorder:
     phase: str = ""
 
     def attach(self) -> None:
-        self.daemon.state_listeners.append(self.sample)
+        self.daemon.subscribe(self.sample)
         self.daemon.event_listeners.append(self._on_event)
 
     def _on_event(self, name: str, payload: dict[str, Any]) -> None:
         if name == "initialized":
             self.tendon_zero = self.daemon.state.motor_angle_rad
 
-    def sample(self, st: ArmState) -> None:
+    def sample(self, s: CycleSample) -> None:
+        st = s.state
         if st.time_s < self._next_t:
             return
         self._next_t = st.time_s + 1.0 / self.rate_hz
-        d = self.daemon
-        if d.run_mode == "run":
-            theta_d, phi_d = d.target.at(st.time_s - d.target_t0)
-        elif d.run_mode == "init":
-            theta_d, phi_d = 0.0, 0.0
-        else:
-            theta_d, phi_d = math.nan, math.nan
-        length = d.cfg.arm.length_m
+        theta_d, phi_d = s.target_or_nan
+        arm = self.daemon.cfg.arm
         tm = (math.nan, math.nan, math.nan)
         if self.tendon_zero is not None:
-            dl = [d.cfg.arm.pulley_radius_m * (st.motor_angle_rad[i] - self.tendon_zero[i])
-                  for i in range(4)]
-            t_theta, t_phi = config_from_tendon_lengths(dl, d.cfg.arm.disk_radius_m)
-            tm = forward_kinematics(t_theta, t_phi, length)
+            t_theta, t_phi = tendon_model_config(st, self.tendon_zero, arm.pulley_radius_m,
+                                                 arm.disk_radius_m)
+            tm = forward_kinematics(t_theta, t_phi, arm.length_m)
         row = {
             "t_s": st.time_s, "theta_rad": st.theta_rad, "phi_rad": st.phi_rad,
             "theta_d_rad": theta_d, "phi_d_rad": phi_d,
             "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
-            "slack": [bool(st.status_flags & (1 << i)) for i in range(4)],
-            "board_mode": st.mode, "run_mode": d.run_mode, "phase": self.phase,
+            "slack": list(s.slack),
+            "board_mode": st.mode, "run_mode": s.run_mode, "phase": self.phase,
             "ee_pos_imu_m": list(st.ee_pos_b_m), "ee_pos_tendon_m": list(tm),
             "ee_roll_rad": st.ee_roll_rad, "ee_pitch_rad": st.ee_pitch_rad,
         }

@@ -31,6 +31,10 @@ from typing import Any, ClassVar, Final, Literal
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError, best_match
 
+import host_daemon.control  # noqa: F401  (registers the built-in controllers)
+from host_daemon import controllers
+from host_daemon.modes import RunMode
+
 __all__ = [
     "COMMAND_KINDS",
     "COMMAND_SCHEMAS",
@@ -65,25 +69,19 @@ MAX_PAYLOAD_BYTES: Final = 4096
 _DRAFT: Final = "https://json-schema.org/draft/2020-12/schema"
 
 
-class Mode(StrEnum):
-    """Operating modes the daemon can be asked to enter."""
+#: operating modes the daemon can be asked to enter: the daemon's own run modes
+Mode = RunMode
 
-    IDLE = "idle"
-    INIT = "init"
-    RUN = "run"
-    HOLD = "hold"
-    ESTOP = "estop"
-    CLEAR_FAULT = "clear_fault"
-    """The operator's explicit clear of a FAULT or ESTOP latch (SET_MODE IDLE on the wire);
-    nothing else ever clears it."""
+#: the registered controllers (host_daemon.controllers) when this module was imported, as an
+#: enum; a controller registered later parses too (ControllerCommand.controller is its name)
+ControllerKind = StrEnum(  # type: ignore[misc]
+    "ControllerKind", [(n.upper(), n) for n in controllers.names()])
 
 
-class ControllerKind(StrEnum):
-    """Manipulator controllers (paper, Sec. IV)."""
-
-    CASCADED = "cascaded"  # eq. 23 outer configuration PI + eq. 25 inner torque loop
-    OPEN_LOOP = "open_loop"  # eq. 20 conventional tendon-length (open-loop) control
-    CONFIG_PI = "config_pi"  # eq. 21 configuration-feedback PI, no torque loop
+def _controller_description() -> str:
+    parts = [f"{s.name} ({s.description})" for s in controllers.specs()]
+    listed = ", ".join(parts[:-1]) + f" or {parts[-1]}" if len(parts) > 1 else "".join(parts)
+    return f"Select the manipulator controller: {listed}."
 
 
 # --------------------------------------------------------------------------------------
@@ -196,12 +194,9 @@ CONTROLLER_SCHEMA: Final[dict[str, Any]] = {
     "$schema": _DRAFT,
     "$id": "urn:aecom:host:command:controller",
     "title": "controller",
-    "description": (
-        "Select the manipulator controller: cascaded (eq. 23 + eq. 25), open_loop "
-        "(eq. 20) or config_pi (eq. 21)."
-    ),
+    "description": _controller_description(),
     "type": "object",
-    "properties": {"controller": {"enum": [c.value for c in ControllerKind]}},
+    "properties": {"controller": {"enum": list(controllers.names())}},
     "required": ["controller"],
     "additionalProperties": False,
 }
@@ -261,6 +256,15 @@ COMMAND_SCHEMAS: Final[Mapping[str, dict[str, Any]]] = MappingProxyType(
 """One JSON Schema per command topic kind, in documentation order."""
 
 COMMAND_KINDS: Final[tuple[str, ...]] = tuple(COMMAND_SCHEMAS)
+
+
+def _refresh_controller_schema() -> None:
+    """The controller schema follows the registry (the validators read it live)."""
+    CONTROLLER_SCHEMA["description"] = _controller_description()
+    CONTROLLER_SCHEMA["properties"]["controller"]["enum"] = list(controllers.names())
+
+
+controllers.on_change(_refresh_controller_schema)
 
 for _schema in COMMAND_SCHEMAS.values():
     Draft202012Validator.check_schema(_schema)
@@ -391,11 +395,13 @@ class ModeCommand:
 
 @dataclass(frozen=True, slots=True)
 class ControllerCommand:
+    """Select a registered controller by name (a `ControllerKind` member equals its name)."""
+
     kind: ClassVar[str] = "controller"
-    controller: ControllerKind
+    controller: str
 
     def to_payload(self) -> dict[str, Any]:
-        return {"controller": self.controller.value}
+        return {"controller": str(self.controller)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -537,6 +543,9 @@ def parse_command(kind: str, payload: bytes) -> Command:
     return _build(kind, doc)
 
 
+_BUILT_IN = frozenset(c.value for c in ControllerKind)
+
+
 def _num(value: Any) -> float:
     return float(value)
 
@@ -545,7 +554,8 @@ def _build(kind: str, doc: dict[str, Any]) -> Command:
     if kind == "mode":
         return ModeCommand(Mode(doc["mode"]))
     if kind == "controller":
-        return ControllerCommand(ControllerKind(doc["controller"]))
+        name = doc["controller"]
+        return ControllerCommand(ControllerKind(name) if name in _BUILT_IN else name)
     if kind == "gains":
         return GainsCommand(**{name: _num(value) for name, value in doc.items()})
     if kind == "uav_pose":

@@ -5,12 +5,21 @@ from __future__ import annotations
 import argparse
 import math
 import tomllib
-from dataclasses import dataclass, fields
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from host_daemon import controllers
+from host_daemon.control import CascadedConfig, ConfigPiConfig, OpenLoopConfig
+from host_daemon.rules import TORQUE_MAX_NM, Rule, hw_rule
 from protocol import messages as m
 from protocol.argtypes import validator
+
+__all__ = ["CONTROLLERS", "DEFAULT_CONFIG_PATH", "ERROR_FORMS", "RULES", "SECTIONS",
+           "TORQUE_MAX_NM", "ArmConfig", "BoardConfig", "CascadedConfig", "ConfigError",
+           "ConfigPiConfig", "DaemonConfig", "FilterConfig", "InitConfig", "LoopConfig",
+           "OpenLoopConfig", "Rule", "check_value", "config_path", "load_config", "mqtt_url"]
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("default_config.toml")
 
@@ -38,28 +47,6 @@ class LoopConfig:
 class FilterConfig:
     k_p: float
     k_i: float
-
-
-@dataclass(frozen=True)
-class CascadedConfig:
-    k_cp: float
-    k_ci: float
-    bias_torque_nm: float
-    max_torque_nm: float
-    integral_limit_nm: float
-
-
-@dataclass(frozen=True)
-class OpenLoopConfig:
-    k_lambda_m: float
-    k_position: float
-
-
-@dataclass(frozen=True)
-class ConfigPiConfig:
-    k_cp: float
-    k_ci: float
-    integral_limit: float
 
 
 @dataclass(frozen=True)
@@ -94,84 +81,105 @@ class InitConfig:
 
 @dataclass(frozen=True)
 class DaemonConfig:
+    """The whole configuration. The controllers' sections (one per registered controller,
+    `host_daemon.controllers`) are in `controllers` and read as attributes too
+    (`cfg.cascaded`)."""
+
     arm: ArmConfig
     loop: LoopConfig
     filter: FilterConfig
-    cascaded: CascadedConfig
-    open_loop: OpenLoopConfig
-    config_pi: ConfigPiConfig
     board: BoardConfig
     init: InitConfig
+    controllers: Mapping[str, Any] = field(default_factory=dict)
+
+    def __getattr__(self, name: str) -> Any:
+        if name != "controllers" and not name.startswith("__"):
+            sections = self.__dict__.get("controllers", {})
+            if name in sections:
+                return sections[name]
+        raise AttributeError(name)
+
+    def with_section(self, name: str, section: Any) -> DaemonConfig:
+        """A copy with controller section `name` replaced."""
+        return DaemonConfig(self.arm, self.loop, self.filter, self.board, self.init,
+                            {**self.controllers, name: section})
 
 
-CONTROLLERS = ("cascaded", "open_loop", "config_pi")
+#: the registered controllers' names (a live view: a controller registered later is in it)
+CONTROLLERS = controllers.NAMES
 ERROR_FORMS = ("projection", "rotation")
 
+#: the sections that are not a controller's, in file order: the controllers' sit between
+#: [filter] and [board]
+_FIXED_BEFORE: dict[str, type[Any]] = {"arm": ArmConfig, "loop": LoopConfig,
+                                       "filter": FilterConfig}
+_FIXED_AFTER: dict[str, type[Any]] = {"board": BoardConfig, "init": InitConfig}
 
-@dataclass(frozen=True)
-class Rule:
-    """What one config key accepts: a type, a range (or choices), a unit; for [board] keys the
-    SET_PARAMETERS field whose hardware limit (protocol.messages.PARAMETER_LIMITS) bounds it."""
-
-    kind: type
-    lo: float = -math.inf
-    hi: float = math.inf
-    lo_open: bool = False
-    unit: str = ""
-    choices: tuple[str, ...] = ()
-    field: str | None = None
-
-    def span(self) -> str:
-        u = f" {self.unit}" if self.unit else ""
-        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]{u}"
-
-
-def _hw(field_name: str, unit: str) -> Rule:
-    """A [board] key bounded by the board design's hardware limit of `field_name`."""
-    lo, hi = m.PARAMETER_LIMITS[field_name]
-    s = m.SetParameters.SCALE[field_name]
-    kind = int if s == 1.0 else float
-    return Rule(kind, lo * s, hi * s, unit=unit, field=field_name)
-
-
-#: the largest tendon torque this board design allows, N*m (the torque ceiling's limit)
-TORQUE_MAX_NM = m.PARAMETER_LIMITS["torque_ceiling"][1] * m.SetParameters.SCALE["torque_ceiling"]
-
-#: section -> key -> rule. Every key of the config dataclasses (and default_config.toml) has
-#: one; tests/cli/test_coverage.py fails on a key without it.
-RULES: dict[str, dict[str, Rule]] = {
+_FIXED_RULES: dict[str, dict[str, Rule]] = {
     "arm": {"length_m": Rule(float, 0, 2.0, lo_open=True, unit="m"),
             "disk_radius_m": Rule(float, 0, 0.2, lo_open=True, unit="m"),
             "pulley_radius_m": Rule(float, 0, 0.05, lo_open=True, unit="m"),
             "base_offset_m": Rule(float, 0, 1.0, unit="m")},
     "loop": {"rate_hz": Rule(float, 1, 1000, unit="Hz"),
-             "controller": Rule(str, choices=CONTROLLERS),
+             "controller": Rule(str),  # choices: the registry's names, at lookup
              "error_form": Rule(str, choices=ERROR_FORMS)},
     "filter": {"k_p": Rule(float, 0, 100), "k_i": Rule(float, 0, 10)},
-    "cascaded": {"k_cp": Rule(float, 0, 100), "k_ci": Rule(float, 0, 100),
-                 "bias_torque_nm": Rule(float, 0, TORQUE_MAX_NM, unit="N*m"),
-                 "max_torque_nm": Rule(float, 0, TORQUE_MAX_NM, lo_open=True, unit="N*m"),
-                 "integral_limit_nm": Rule(float, 0, TORQUE_MAX_NM, unit="N*m")},
-    "open_loop": {"k_lambda_m": Rule(float, 0, 1.0, unit="m"),
-                  "k_position": Rule(float, 0, 1000, unit="1/s")},
-    "config_pi": {"k_cp": Rule(float, 0, 1000), "k_ci": Rule(float, 0, 1000),
-                  "integral_limit": Rule(float, 0, 100)},
-    "board": {"inner_gain": _hw("inner_gain", "(rad/s)/(N*m)"),
-              "torque_ceiling_nm": _hw("torque_ceiling", "N*m"),
-              "pretension_floor_nm": _hw("pretension_floor", "N*m"),
-              "velocity_limit_rad_s": _hw("velocity_limit", "rad/s"),
-              "slew_limit_rad_s2": _hw("slew_limit", "rad/s^2"),
-              "watchdog_timeout_ms": _hw("watchdog_timeout_ms", "ms")},
+    "board": {"inner_gain": hw_rule("inner_gain", "(rad/s)/(N*m)"),
+              "torque_ceiling_nm": hw_rule("torque_ceiling", "N*m"),
+              "pretension_floor_nm": hw_rule("pretension_floor", "N*m"),
+              "velocity_limit_rad_s": hw_rule("velocity_limit", "rad/s"),
+              "slew_limit_rad_s2": hw_rule("slew_limit", "rad/s^2"),
+              "watchdog_timeout_ms": hw_rule("watchdog_timeout_ms", "ms")},
     "init": {"torque_tolerance_nm": Rule(float, 0, TORQUE_MAX_NM, lo_open=True, unit="N*m"),
              "level_tolerance_deg": Rule(float, 0, 90, lo_open=True, unit="deg"),
              "settle_s": Rule(float, 0, 60, unit="s"),
              "timeout_s": Rule(float, 0, 600, lo_open=True, unit="s")},
 }
 
-SECTIONS: dict[str, type[Any]] = {
-    "arm": ArmConfig, "loop": LoopConfig, "filter": FilterConfig, "cascaded": CascadedConfig,
-    "open_loop": OpenLoopConfig, "config_pi": ConfigPiConfig, "board": BoardConfig,
-    "init": InitConfig}
+
+class _Sections(Mapping[str, type[Any]]):
+    """section -> its dataclass: the fixed ones and one per registered controller (live)."""
+
+    def _all(self) -> dict[str, type[Any]]:
+        return {**_FIXED_BEFORE, **{s.name: s.config_cls for s in controllers.specs()},
+                **_FIXED_AFTER}
+
+    def __getitem__(self, name: str) -> type[Any]:
+        return self._all()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+class _Rules(Mapping[str, Mapping[str, Rule]]):
+    """section -> key -> rule (live, as `_Sections`)."""
+
+    def __getitem__(self, name: str) -> Mapping[str, Rule]:
+        if name == "loop":
+            return {**_FIXED_RULES["loop"], "controller": Rule(str, choices=controllers.names())}
+        if name in _FIXED_RULES:
+            return _FIXED_RULES[name]
+        for spec in controllers.specs():
+            if spec.name == name:
+                return spec.rules
+        raise KeyError(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(SECTIONS)
+
+    def __len__(self) -> int:
+        return len(SECTIONS)
+
+
+#: section -> dataclass of the section, in file order
+SECTIONS: Mapping[str, type[Any]] = _Sections()
+#: section -> key -> rule. Every key of the config dataclasses (and default_config.toml) has
+#: one; tests/cli/test_coverage.py fails on a key without it. The controllers' sections come
+#: from their registry entries.
+RULES: Mapping[str, Mapping[str, Rule]] = _Rules()
 
 
 def check_value(section: str, key: str, v: Any, source: str) -> Any:
@@ -243,23 +251,25 @@ def load_config(path: Path | None = None) -> DaemonConfig:
             raise ConfigError(f"config file {path}: {e.strerror}") from None
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"config file {path}: {e}") from None
-        unknown = set(user) - set(raw)
+        unknown = set(user) - set(raw) - set(SECTIONS)
         if unknown:
             raise ConfigError(f"{path}: unknown section(s) {sorted(unknown)}")
         raw = _merge(raw, user)
         source = str(path)
+    for spec in controllers.specs():
+        if spec.name not in raw and spec.defaults:
+            raw[spec.name] = dict(spec.defaults)
     sections = {name: _section(cls, name, raw, source) for name, cls in SECTIONS.items()}
-    cfg = DaemonConfig(**sections)
-    b, c = cfg.board, cfg.cascaded
+    ctl = {spec.name: sections.pop(spec.name) for spec in controllers.specs()}
+    cfg = DaemonConfig(**sections, controllers=ctl)
+    b = cfg.board
     if b.pretension_floor_nm > b.torque_ceiling_nm:
         raise ConfigError(f"{source}: [board] pretension_floor_nm = {b.pretension_floor_nm} "
                           f"is above torque_ceiling_nm = {b.torque_ceiling_nm}")
-    if c.max_torque_nm > b.torque_ceiling_nm:
-        raise ConfigError(f"{source}: [cascaded] max_torque_nm = {c.max_torque_nm} is above "
-                          f"[board] torque_ceiling_nm = {b.torque_ceiling_nm}")
-    if c.bias_torque_nm > c.max_torque_nm:
-        raise ConfigError(f"{source}: [cascaded] bias_torque_nm = {c.bias_torque_nm} is above "
-                          f"max_torque_nm = {c.max_torque_nm}")
+    for spec in controllers.specs():
+        problems = spec.checks(ctl[spec.name], cfg)
+        if problems:
+            raise ConfigError(f"{source}: {problems[0]}")
     return cfg
 
 

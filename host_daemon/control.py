@@ -23,17 +23,70 @@ asked to go slack, and the difference (what bends the arm) is what the PI sets.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
-from host_daemon.config import CascadedConfig, ConfigPiConfig, OpenLoopConfig
+from host_daemon import controllers
+from host_daemon.controllers import Controller, ControllerSpec, Vec4
 from host_daemon.kinematics import (
     ERROR_FORMS,
     config_from_tendon_lengths,
     error_to_tendons,
 )
+from host_daemon.rules import TORQUE_MAX_NM, Rule
 from protocol import messages as m
 
-Vec4 = tuple[float, float, float, float]
+__all__ = [
+    "SLACK_MASK",
+    "ArmState",
+    "CascadedConfig",
+    "CascadedController",
+    "ConfigPiConfig",
+    "ConfigPiController",
+    "Controller",
+    "OpenLoopConfig",
+    "OpenLoopController",
+    "slack_bits",
+    "split_pair",
+    "tendon_model_config",
+]
+
+#: the four tendons' slack bits of Telemetry.status_flags
+SLACK_MASK = int(m.StatusFlag.SLACK_T1 | m.StatusFlag.SLACK_T2 | m.StatusFlag.SLACK_T3
+                 | m.StatusFlag.SLACK_T4)
+_SLACK_FLAGS = (m.StatusFlag.SLACK_T1, m.StatusFlag.SLACK_T2, m.StatusFlag.SLACK_T3,
+                m.StatusFlag.SLACK_T4)
+_NAN2 = (math.nan, math.nan)
+
+
+def slack_bits(status_flags: int) -> tuple[bool, bool, bool, bool]:
+    """Tendon i slack (m.StatusFlag.SLACK_T1..T4) of a telemetry's status flags."""
+    f = status_flags
+    return (bool(f & _SLACK_FLAGS[0]), bool(f & _SLACK_FLAGS[1]), bool(f & _SLACK_FLAGS[2]),
+            bool(f & _SLACK_FLAGS[3]))
+
+
+@dataclass(frozen=True)
+class CascadedConfig:
+    k_cp: float
+    k_ci: float
+    bias_torque_nm: float
+    max_torque_nm: float
+    integral_limit_nm: float
+
+
+@dataclass(frozen=True)
+class OpenLoopConfig:
+    k_lambda_m: float
+    k_position: float
+
+
+@dataclass(frozen=True)
+class ConfigPiConfig:
+    k_cp: float
+    k_ci: float
+    integral_limit: float
 
 
 @dataclass
@@ -57,7 +110,7 @@ class ArmState:
 
     @property
     def slack(self) -> bool:
-        return bool(self.status_flags & 0b1111)
+        return bool(self.status_flags & SLACK_MASK)
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -83,12 +136,14 @@ class CascadedController:
     error_form: str = "rotation"
     board_mode: int = int(m.Mode.TORQUE)
     integral: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    error: tuple[float, float] = _NAN2
 
     def reset(self, state: ArmState) -> None:
         self.integral = [0.0, 0.0]
 
     def update(self, state: ArmState, theta_d: float, phi_d: float, dt_s: float) -> Vec4:
-        e_x, e_y = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad, theta_d, phi_d)
+        e_x, e_y = self.error = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad,
+                                                             theta_d, phi_d)
         # the pairs (T1, T3) and (T2, T4) are antagonistic: E_lambda[2] = -E_lambda[0] and
         # E_lambda[3] = -E_lambda[1], so the pair outputs follow T1's and T2's components
         e_tendon = error_to_tendons(e_x, e_y)
@@ -122,13 +177,16 @@ class OpenLoopController:
     error_form: str = "rotation"
     board_mode: int = int(m.Mode.VELOCITY)
     zero: Vec4 = (0.0, 0.0, 0.0, 0.0)
+    error: tuple[float, float] = _NAN2
 
     def reset(self, state: ArmState) -> None:
         """The motor angles now are the straight, pretensioned arm (after initialization)."""
         self.zero = state.motor_angle_rad
 
     def target_motor_angles(self, theta_d: float, phi_d: float) -> Vec4:
-        e_x, e_y = ERROR_FORMS[self.error_form](0.0, 0.0, theta_d, phi_d)
+        """The motor angles of eq. 20 for the target; `error` is the error used (the target
+        against the straight arm: open loop, no configuration feedback)."""
+        e_x, e_y = self.error = ERROR_FORMS[self.error_form](0.0, 0.0, theta_d, phi_d)
         e = error_to_tendons(e_x, e_y)
         k = self.cfg.k_lambda_m
         r = self.pulley_radius_m
@@ -155,12 +213,14 @@ class ConfigPiController:
     error_form: str = "rotation"
     board_mode: int = int(m.Mode.VELOCITY)
     integral: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    error: tuple[float, float] = _NAN2
 
     def reset(self, state: ArmState) -> None:
         self.integral = [0.0, 0.0, 0.0, 0.0]
 
     def update(self, state: ArmState, theta_d: float, phi_d: float, dt_s: float) -> Vec4:
-        e_x, e_y = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad, theta_d, phi_d)
+        e_x, e_y = self.error = ERROR_FORMS[self.error_form](state.theta_rad, state.phi_rad,
+                                                             theta_d, phi_d)
         e = error_to_tendons(e_x, e_y)
         c = self.cfg
         vmax = self.velocity_limit_rad_s
@@ -172,9 +232,6 @@ class ConfigPiController:
         return (out[0], out[1], out[2], out[3])
 
 
-Controller = CascadedController | OpenLoopController | ConfigPiController
-
-
 def tendon_model_config(state: ArmState, zero: Vec4, pulley_radius_m: float,
                         disk_radius_m: float) -> tuple[float, float]:
     """The conventional tendon-length model (eq. 3) from the encoders: the comparison model of
@@ -182,3 +239,44 @@ def tendon_model_config(state: ArmState, zero: Vec4, pulley_radius_m: float,
     dl = [pulley_radius_m * (state.motor_angle_rad[i] - zero[i]) for i in range(4)]
     return config_from_tendon_lengths(dl, disk_radius_m)
 
+
+
+# ------------------------------------------------------------------------------------------------
+# the built-in controllers in the registry (host_daemon.controllers)
+# ------------------------------------------------------------------------------------------------
+
+def _cascaded_checks(c: CascadedConfig, cfg: Any) -> list[str]:
+    b = cfg.board
+    out = []
+    if c.max_torque_nm > b.torque_ceiling_nm:
+        out.append(f"[cascaded] max_torque_nm = {c.max_torque_nm} is above "
+                   f"[board] torque_ceiling_nm = {b.torque_ceiling_nm}")
+    elif c.bias_torque_nm > c.max_torque_nm:
+        out.append(f"[cascaded] bias_torque_nm = {c.bias_torque_nm} is above "
+                   f"max_torque_nm = {c.max_torque_nm}")
+    return out
+
+
+controllers.register(ControllerSpec(
+    "cascaded", "eq. 23 + eq. 25", CascadedConfig,
+    {"k_cp": Rule(float, 0, 100), "k_ci": Rule(float, 0, 100),
+     "bias_torque_nm": Rule(float, 0, TORQUE_MAX_NM, unit="N*m"),
+     "max_torque_nm": Rule(float, 0, TORQUE_MAX_NM, lo_open=True, unit="N*m"),
+     "integral_limit_nm": Rule(float, 0, TORQUE_MAX_NM, unit="N*m")},
+    lambda c: CascadedController(c.controllers["cascaded"], c.board.pretension_floor_nm,
+                                 c.loop.error_form),
+    gains={"k_cp": "k_cp", "k_ci": "k_ci"}, checks=_cascaded_checks))
+controllers.register(ControllerSpec(
+    "open_loop", "eq. 20", OpenLoopConfig,
+    {"k_lambda_m": Rule(float, 0, 1.0, unit="m"), "k_position": Rule(float, 0, 1000, unit="1/s")},
+    lambda c: OpenLoopController(c.controllers["open_loop"], c.arm.pulley_radius_m,
+                                 c.arm.disk_radius_m, c.board.velocity_limit_rad_s,
+                                 c.loop.error_form),
+    gains={"k_lambda": "k_lambda_m"}))
+controllers.register(ControllerSpec(
+    "config_pi", "eq. 21", ConfigPiConfig,
+    {"k_cp": Rule(float, 0, 1000), "k_ci": Rule(float, 0, 1000),
+     "integral_limit": Rule(float, 0, 100)},
+    lambda c: ConfigPiController(c.controllers["config_pi"], c.board.velocity_limit_rad_s,
+                                 c.loop.error_form),
+    gains={"k_cp": "k_cp", "k_ci": "k_ci"}))

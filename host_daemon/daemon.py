@@ -1,9 +1,10 @@
 """The daemon: session + estimation + the outer loop + telemetry, on one asyncio loop.
 
-Per telemetry frame: raw IMU counts -> both Mahony filters (eq. 5-8) -> configuration
-(eq. 9-11) -> FK (eq. 12) -> `ArmState`. Per control cycle: target (eq. 13 / trajectories)
--> controller (eq. 20, 21 or 23) -> one TORQUE_SETPOINT or VELOCITY_COMMAND naming the
-telemetry it answers.
+Per telemetry frame: raw IMU counts -> SI (`sample.imu_si`) -> both Mahony filters (eq. 5-8)
+-> configuration (eq. 9-11) -> FK (eq. 12) -> `ArmState`. Per control cycle: target (eq. 13 /
+trajectories) -> controller (a registered `controllers.Controller`: eq. 20, 21 or 23) -> one
+TORQUE_SETPOINT or VELOCITY_COMMAND naming the telemetry it answers. Per frame, once its
+cycle has run, one `CycleSample` to every subscriber (`subscribe`).
 
 On the wall clock the cycle runs once per period of a timerfd at absolute deadlines: as soon as
 the period's telemetry has been read (the answer is as fresh as the link allows), or, when no
@@ -12,130 +13,68 @@ The deadlines are phase-locked midway between telemetry arrivals, so the timer's
 stays out of the way of the telemetry it waits for. When the board runs its clock in
 lockstep, the cycle runs once per telemetry frame and there is no timer (deterministic,
 faster than real time).
+
+The run modes, the latch and what resets and reconnects mean are `policy.RunModePolicy`; the
+plausibility of a frame `plausibility`; the statistics `stats`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import gc
-import itertools
 import math
 import time
-from collections import deque
-from collections.abc import Awaitable, Callable, Iterable
-from dataclasses import dataclass, field
-from typing import Any, SupportsIndex, overload
+from collections.abc import Callable, Mapping
+from typing import Any
 
+from host_daemon import controllers
 from host_daemon.config import DaemonConfig
-from host_daemon.control import (
-    ArmState,
-    CascadedController,
-    ConfigPiController,
-    Controller,
-    OpenLoopController,
-)
+from host_daemon.control import ArmState
+from host_daemon.controllers import Controller
 from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
 from host_daemon.kinematics import ee_pose_world, forward_kinematics
-from host_daemon.session import BoardSession, NackError, SessionError, enum_name
+from host_daemon.modes import (
+    DRIVING,
+    LATCHED_MODES,
+    BoardLatchedError,
+    FaultPersistsError,
+    RunMode,
+    fault_names,
+    latched_message,
+)
+from host_daemon.plausibility import (
+    ACCEL_LSB_PER_G,
+    ACCEL_NORM_MAX_G,
+    ACCEL_NORM_MIN_G,
+    IMPLAUSIBLE_HOLD_S,
+    PlausibilityWatch,
+    implausible,
+)
+from host_daemon.policy import RUN_MODES, RunModePolicy
+from host_daemon.sample import CycleSample, ImuSI, Subscriber, imu_si
+from host_daemon.session import BoardSession, SessionError
+from host_daemon.stats import STATS_WINDOW, CycleStats, Ring
 from host_daemon.timing import PeriodicTimer
 from host_daemon.trajectory import Hold, Target
+from host_daemon.util import enum_name
 from protocol import messages as m
+from protocol.base import Message
+
+__all__ = ["ACCEL_LSB_PER_G", "ACCEL_NORM_MAX_G", "ACCEL_NORM_MIN_G", "IMPLAUSIBLE_HOLD_S",
+           "LATCHED_MODES", "RUN_MODES", "STATS_WINDOW", "BoardLatchedError", "BoardLostError",
+           "CycleSample", "CycleStats", "Daemon", "FaultPersistsError", "Ring", "RunMode",
+           "fault_names", "implausible", "latched_message"]
 
 U32 = 0xFFFF_FFFF
 TORQUE_SCALE = m.Telemetry.SCALE["tendon_torque"]
 POSITION_SCALE = m.Telemetry.SCALE["motor_position"]
 VELOCITY_SCALE = m.Telemetry.SCALE["motor_velocity"]
-RUN_MODES = ("idle", "init", "run", "hold", "estop", "clear_fault")
-#: board modes that only an explicit clear (FAULT, ESTOP) or a power cycle (LOCKOUT) leave
-LATCHED_MODES = (m.Mode.FAULT, m.Mode.ESTOP, m.Mode.LOCKOUT)
-#: samples kept per statistic (the percentiles of `summary` are over the newest ones):
-#: one minute at 1 kHz
-STATS_WINDOW = 60_000
-#: plausibility of a telemetry frame (see `implausible`): an accelerometer whose norm is
-#: outside these bounds cannot be on this arm, even on a flying base (free fall is 0 g; a
-#: multirotor's hardest manoeuvres stay well under 3 g)
-ACCEL_NORM_MIN_G = 0.2
-ACCEL_NORM_MAX_G = 3.5
-#: board time implausible frames must last, without one plausible frame between, before the
-#: daemon puts the arm in HOLD (as the board does for a stuck sensor)
-IMPLAUSIBLE_HOLD_S = 0.1
-ACCEL_LSB_PER_G = 8192  # MPU-6050 at +-4 g (PROTOCOL.md section 3)
-_MODE_MAX = max(int(x) for x in m.Mode)
-_STATUS_BITS = sum(int(f) for f in m.StatusFlag)
-_FAULT_BITS = sum(int(f) for f in m.FaultFlag)
-
-
-def fault_names(flags: int) -> str:
-    """The names of the fault flags set in `flags` (m.FaultFlag), or "none"."""
-    names = [f.name or str(int(f)) for f in m.FaultFlag if flags & f]
-    unknown = flags & ~_FAULT_BITS
-    if unknown:
-        names.append(f"UNKNOWN(0x{unknown:04X})")
-    return "+".join(names) if names else "none"
-
-
-def implausible(t: m.Telemetry) -> str | None:
-    """Why this telemetry frame cannot be physical, or None: an IMU axis at its rail
-    (+-32767 / -32768), an accelerometer norm outside ACCEL_NORM_MIN_G..ACCEL_NORM_MAX_G,
-    a mode beyond the catalogue's, or status/fault bits the catalogue does not define."""
-    for name, accel, gyro in (("ee", t.ee_accel, t.ee_gyro), ("base", t.base_accel,
-                                                               t.base_gyro)):
-        for v in itertools.chain(accel, gyro):
-            if v >= 32767 or v <= -32768:
-                return f"{name}_imu_saturated"
-        norm_g = math.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) / ACCEL_LSB_PER_G
-        if not ACCEL_NORM_MIN_G <= norm_g <= ACCEL_NORM_MAX_G:
-            return f"{name}_accel_norm"
-    if t.mode > _MODE_MAX:
-        return "mode"
-    if t.status_flags & ~_STATUS_BITS or t.fault_flags & ~_FAULT_BITS:
-        return "flags"
-    return None
-
-
-class BoardLatchedError(RuntimeError):
-    """A command the board's latch forbids (FAULT, ESTOP or LOCKOUT); the message says what
-    to do (clear_fault first, or power-cycle the board)."""
-
-
-class FaultPersistsError(BoardLatchedError):
-    """clear_fault refused by the board (NACK FAULT_PERSISTS): the flags' causes persist."""
 
 
 class BoardLostError(SessionError):
     """The board stayed gone past the daemon's board_lost_timeout_s."""
-
-
-def latched_message(mode: int, fault_flags: int, what: str) -> str:
-    """The one-line refusal of `what` on a board latched in `mode`."""
-    name = enum_name(m.Mode, mode)
-    if mode == m.Mode.LOCKOUT:
-        return (f"{what} refused: the board is in LOCKOUT (latched faults: "
-                f"{fault_names(fault_flags)}): no command leaves it, power-cycle the board")
-    return (f"{what} refused: the board is in {name} (latched faults: "
-            f"{fault_names(fault_flags)}): send clear_fault first")
-
-
-class Ring(deque[Any]):
-    """A bounded ring of samples (collections.deque with maxlen) that also slices."""
-
-    def __init__(self, maxlen: int = STATS_WINDOW, items: Iterable[Any] = ()) -> None:
-        super().__init__(items, maxlen)
-
-    @overload
-    def __getitem__(self, i: SupportsIndex) -> Any: ...
-    @overload
-    def __getitem__(self, i: slice) -> list[Any]: ...
-
-    def __getitem__(self, i: SupportsIndex | slice) -> Any:
-        if isinstance(i, slice):
-            return list(self)[i]
-        return super().__getitem__(i)
-
-
-def _ring() -> Ring:
-    return Ring()
 
 
 def _raw16(x: float, scale: float) -> int:
@@ -143,68 +82,21 @@ def _raw16(x: float, scale: float) -> int:
     return -32768 if v < -32768 else (32767 if v > 32767 else v)
 
 
-@dataclass
-class CycleStats:
-    cycles: int = 0
-    sent: int = 0
-    #: wall clock: cycles run as their period's telemetry was read, and cycles run at a
-    #: deadline because no telemetry came in its period (on the last sample)
-    arrival_cycles: int = 0
-    deadline_cycles: int = 0
-    #: host compute per cycle (estimation is per telemetry and counted separately), us
-    compute_us: Ring = field(default_factory=_ring)
-    estimate_us: Ring = field(default_factory=_ring)
-    #: the board's own measurement of telemetry-out to command-in, per telemetry frame, us
-    round_trip_us: Ring = field(default_factory=_ring)
-    #: wall clock: from the read that brought a period's telemetry to the write of its answer
-    #: (the host's share of the round trip), us
-    answer_us: Ring = field(default_factory=_ring)
-    #: rising edges of a tendon's slack flag; from the board's start (its tendons start
-    #: slack, and their flags flicker while INIT takes them up) and after initialization
-    slack_events: int = 0
-    slack_events_after_init: int = 0
-    watchdog_holds: int = 0
-    #: telemetry frames that cannot be physical (`implausible`), by reason, and the HOLDs
-    #: they caused (sustained for IMPLAUSIBLE_HOLD_S)
-    implausible_frames: int = 0
-    implausible_by_reason: dict[str, int] = field(default_factory=dict)
-    implausible_holds: int = 0
-
-    def keep_last(self) -> None:
-        """(The rings are bounded by construction; kept for callers.)"""
-
-    def rings(self) -> dict[str, Ring]:
-        return {"compute_us": self.compute_us, "estimate_us": self.estimate_us,
-                "round_trip_us": self.round_trip_us, "answer_us": self.answer_us}
-
-    def summary(self) -> dict[str, Any]:
-        def pct(xs: Ring, q: float) -> float | None:
-            if not xs:
-                return None
-            ys = sorted(xs)
-            return float(ys[min(len(ys) - 1, int(q * len(ys)))])
-
-        return {
-            "cycles": self.cycles, "sent": self.sent, "arrival_cycles": self.arrival_cycles,
-            "deadline_cycles": self.deadline_cycles, "slack_events": self.slack_events,
-            "slack_events_after_init": self.slack_events_after_init,
-            "watchdog_holds": self.watchdog_holds,
-            "implausible_frames": self.implausible_frames,
-            "implausible_by_reason": dict(self.implausible_by_reason),
-            "implausible_holds": self.implausible_holds,
-            "stats_window": STATS_WINDOW,
-            "compute_us": {"p50": pct(self.compute_us, 0.5), "p99": pct(self.compute_us, 0.99)},
-            "estimate_us": {"p50": pct(self.estimate_us, 0.5),
-                            "p99": pct(self.estimate_us, 0.99)},
-            "answer_us": {"p50": pct(self.answer_us, 0.5), "p99": pct(self.answer_us, 0.99)},
-            "round_trip_us": {"n": len(self.round_trip_us),
-                              "p50": pct(self.round_trip_us, 0.5),
-                              "p99": pct(self.round_trip_us, 0.99),
-                              "p999": pct(self.round_trip_us, 0.999)},
-        }
+#: what a frame's sample needs from the moment its telemetry was handled: (seq, telemetry,
+#: rx time, state, IMU in SI, q_ee, q_base, run mode, controller, initialized, UAV pose)
+_Frame = tuple[int, m.Telemetry, float, ArmState, ImuSI, Any, Any, RunMode, str, bool, Any, Any]
+#: what the cycle did for a frame: (its state, the target, the error used, the frame sent)
+_Answer = tuple[ArmState, "tuple[float, float] | None", "tuple[float, float] | None", Message]
 
 
-class Daemon:
+@dataclasses.dataclass
+class _Waiter:
+    predicate: Callable[[], bool]
+    board_deadline_s: float
+    future: asyncio.Future[bool]
+
+
+class Daemon(RunModePolicy):
     """One arm behind one port."""
 
     def __init__(self, url: str, cfg: DaemonConfig, *, logger: Any, baud: int = 921600,
@@ -233,7 +125,7 @@ class Daemon:
         self._lost_timer: asyncio.TimerHandle | None = None
         #: bumped by every estop: a mode change queued before it is not applied after it
         self._estops = 0
-        self._implausible_since_s: float | None = None
+        self._plausibility = PlausibilityWatch()
         self._board_changed = False
         self.session.on_telemetry = self._on_telemetry
         self.session.on_message = self._on_message
@@ -243,9 +135,10 @@ class Daemon:
         self.state = ArmState()
         self.controller_name = controller or cfg.loop.controller
         self.controller: Controller = self._make_controller(self.controller_name)
+        self.controller_kind = self.controller_name
         self.target: Target = Hold()
         self.target_t0 = 0.0
-        self.run_mode = "idle"
+        self._run_mode = RunMode.IDLE
         self.stats = CycleStats()
         self.initialized = False
         self._init_since: float | None = None
@@ -261,13 +154,19 @@ class Daemon:
         self._resets_seen = 0
         self._rx_time = 0.0
         self._tasks: list[asyncio.Task[Any]] = []
-        self._last_slack = 0
         #: the SET_MODE that takes the board out of a watchdog HOLD (one at a time)
         self._resuming: asyncio.Task[None] | None = None
         self._resume_sent_s = -math.inf
         self._arrival_phases: list[float] = []
-        #: listeners: called with every new ArmState (recorders, MQTT, tests)
+        #: subscribers to one CycleSample per telemetry frame (recorder, series, MQTT)
+        self._subscribers: list[Subscriber] = []
+        #: wall clock: the frames read since the last cycle, published after it
+        self._pending: list[_Frame] = []
+        self._answer: _Answer | None = None
+        self._waiters: list[_Waiter] = []
+        #: called with every new ArmState, before its cycle (tests; new code subscribes)
         self.state_listeners: list[Callable[[ArmState], None]] = []
+        #: called with every event `emit` logs
         self.event_listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self._mode_lock = asyncio.Lock()
         self.uav_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -276,20 +175,13 @@ class Daemon:
         self.mqtt_bridge: Any = None
 
     # ------------------------------------------------------------------------------------------
-    # set-up
+    # set-up and tear-down
     # ------------------------------------------------------------------------------------------
 
-    def _make_controller(self, name: str) -> Controller:
-        c = self.cfg
-        if name == "cascaded":
-            return CascadedController(c.cascaded, c.board.pretension_floor_nm, c.loop.error_form)
-        if name == "open_loop":
-            return OpenLoopController(c.open_loop, c.arm.pulley_radius_m, c.arm.disk_radius_m,
-                                      c.board.velocity_limit_rad_s, c.loop.error_form)
-        if name == "config_pi":
-            return ConfigPiController(c.config_pi, c.board.velocity_limit_rad_s,
-                                      c.loop.error_form)
-        raise ValueError(f"unknown controller {name!r} (cascaded, open_loop, config_pi)")
+    @property
+    def telemetry_driven(self) -> bool:
+        """The cycle runs once per telemetry frame (a lockstep board), not on a timer."""
+        return self._telemetry_driven
 
     async def start(self) -> m.BoardInfo:
         """Connects (raises on a missing/busy port, a silent board or a version mismatch),
@@ -359,6 +251,55 @@ class Daemon:
             listener(name, payload)
 
     # ------------------------------------------------------------------------------------------
+    # subscribers: one CycleSample per telemetry frame
+    # ------------------------------------------------------------------------------------------
+
+    def subscribe(self, callback: Subscriber) -> Callable[[], None]:
+        """`callback(sample)` for every telemetry frame from now on, once its cycle has run;
+        returns the function that unsubscribes it. A callback that raises is unsubscribed
+        (and logged): a subscriber never takes the loop down."""
+        self._subscribers.append(callback)
+        return lambda: self.unsubscribe(callback)
+
+    def unsubscribe(self, callback: Subscriber) -> None:
+        with contextlib.suppress(ValueError):
+            self._subscribers.remove(callback)
+
+    def _frame(self, seq: int, t: m.Telemetry, rx_time: float, st: ArmState,
+               imu: ImuSI) -> _Frame:
+        est = self.estimator
+        return (seq, t, rx_time, st, imu, est.ee.q, est.base.q, self._run_mode,
+                self.controller_name, self.initialized, self.uav_position_m, self.uav_quat_wxyz)
+
+    def _publish(self, f: _Frame, answer: _Answer | None) -> None:
+        seq, t, rx_time, st, imu, q_ee, q_base, mode, controller, initialized, pos, quat = f
+        if answer is not None and answer[0] is st:
+            target, error, command = answer[1], answer[2], answer[3]
+        else:
+            target, error, command = self.target_at(mode, st.time_s), None, None
+        arm = self.cfg.arm
+        sample = CycleSample(t, seq, rx_time, st.time_s, st, imu, q_ee, q_base, mode.value,
+                             controller, initialized, target, error, command, pos, quat,
+                             arm.base_offset_m, arm.length_m)
+        for callback in list(self._subscribers):
+            try:
+                callback(sample)
+            except Exception as exc:
+                self.unsubscribe(callback)
+                self.log.error("subscriber_failed", subscriber=repr(callback), error=repr(exc))
+
+    def target_at(self, mode: RunMode, time_s: float) -> tuple[float, float] | None:
+        """The target (theta_d, phi_d) the loop steers toward in `mode` at board time
+        `time_s`: level in INIT, the trajectory in RUN, none otherwise. (The cycle, and every
+        sample, take it from here.)"""
+        if mode == RunMode.INIT:
+            return (0.0, 0.0)
+        if mode == RunMode.RUN:
+            theta_d, phi_d = self.target.at(time_s - self.target_t0)
+            return (theta_d, phi_d)
+        return None
+
+    # ------------------------------------------------------------------------------------------
     # estimation (per telemetry frame)
     # ------------------------------------------------------------------------------------------
 
@@ -388,12 +329,18 @@ class Daemon:
                 timer.shift_phase(error)
 
     def _on_telemetry_read(self) -> None:
-        """Wall clock: the first telemetry read in a period runs that period's cycle."""
+        """Wall clock: the first telemetry read in a period runs that period's cycle; the
+        frames read are then published (the one the cycle answered with its answer)."""
         if self._timer is not None and not self._cycled_this_period:
             self._cycled_this_period = True
             self.stats.arrival_cycles += 1
+            self._answer = None
             self.cycle()
             self.stats.answer_us.append((time.monotonic() - self._rx_time) * 1e6)
+        if self._pending:
+            frames, self._pending = self._pending, []
+            for f in frames:
+                self._publish(f, self._answer)
 
     def _on_deadline(self) -> None:
         """Wall clock: a period ended; if no telemetry ran its cycle, run it now on the last
@@ -421,79 +368,63 @@ class Daemon:
             if not 0.0 < dt < 0.5:  # a reset or a gap: keep the clock continuous
                 dt = 1.0 / self.rate_hz
             self._board_time_s += dt
-        theta, phi = self.estimator.update_raw(t.ee_gyro, t.ee_accel, t.base_gyro, t.base_accel,
-                                               dt)
-        roll, pitch = euler_roll_pitch(self.estimator.ee.q)
+        imu = imu_si(t)
+        est = self.estimator
+        theta, phi = est.update(imu[0], imu[1], imu[2], imu[3], dt)
+        roll, pitch = euler_roll_pitch(est.ee.q)
         tq = t.tendon_torque
         mp = t.motor_position
         mv = t.motor_velocity
-        st = self.state
-        st.time_s = self._board_time_s
-        st.theta_rad, st.phi_rad = theta, phi
-        st.torque_nm = (tq[0] * TORQUE_SCALE, tq[1] * TORQUE_SCALE, tq[2] * TORQUE_SCALE,
-                        tq[3] * TORQUE_SCALE)
-        st.motor_angle_rad = (mp[0] * POSITION_SCALE, mp[1] * POSITION_SCALE,
-                              mp[2] * POSITION_SCALE, mp[3] * POSITION_SCALE)
-        st.motor_velocity_rad_s = (mv[0] * VELOCITY_SCALE, mv[1] * VELOCITY_SCALE,
-                                   mv[2] * VELOCITY_SCALE, mv[3] * VELOCITY_SCALE)
-        st.mode, st.status_flags, st.fault_flags = t.mode, t.status_flags, t.fault_flags
-        st.ee_pos_b_m = forward_kinematics(theta, phi, self.cfg.arm.length_m)
-        st.ee_roll_rad, st.ee_pitch_rad = roll, pitch
-        st.telemetry_seq = seq
-        st.samples += 1
-        if t.round_trip_us:
-            self.stats.round_trip_us.append(t.round_trip_us)
-        slack = t.status_flags & 0b1111
-        if slack & ~self._last_slack:
-            self.stats.slack_events += 1
-            if self.initialized:
-                self.stats.slack_events_after_init += 1
-        self._last_slack = slack
+        # a new state per frame: a sample that holds one keeps what it saw
+        st = self.state = ArmState(
+            self._board_time_s, theta, phi,
+            (tq[0] * TORQUE_SCALE, tq[1] * TORQUE_SCALE, tq[2] * TORQUE_SCALE,
+             tq[3] * TORQUE_SCALE),
+            (mp[0] * POSITION_SCALE, mp[1] * POSITION_SCALE, mp[2] * POSITION_SCALE,
+             mp[3] * POSITION_SCALE),
+            (mv[0] * VELOCITY_SCALE, mv[1] * VELOCITY_SCALE, mv[2] * VELOCITY_SCALE,
+             mv[3] * VELOCITY_SCALE),
+            t.mode, t.status_flags, t.fault_flags,
+            forward_kinematics(theta, phi, self.cfg.arm.length_m), roll, pitch, seq,
+            self.state.samples + 1)
+        self.stats.observe(t, self.initialized)
         why = implausible(t)
-        if why is not None:
-            self._on_implausible(why)
-        else:
-            self._implausible_since_s = None
-        if t.mode in LATCHED_MODES and self.run_mode in ("run", "init", "hold"):
+        log_it, hold = self._plausibility.observe(why, st.time_s, self.stats)
+        if log_it:
+            self.log.warning("implausible_telemetry", reason=why,
+                             frames=self.stats.implausible_frames)
+        if hold and self.run_mode in DRIVING and st.mode not in LATCHED_MODES:
+            since = self._plausibility.since_s or st.time_s
+            self.stats.implausible_holds += 1
+            self.emit("implausible_hold", {"reason": why, "for_s": round(st.time_s - since, 3),
+                                           "frames": self.stats.implausible_frames})
+            self._spawn(self._hold_quietly())
+        if t.mode in LATCHED_MODES and self.run_mode in (RunMode.RUN, RunMode.INIT,
+                                                         RunMode.HOLD):
             # the board latched (a fault, an estop from elsewhere, a lockout): the daemon
             # stops driving it and waits for the operator (clear_fault, then a new start)
-            previous, self.run_mode = self.run_mode, "idle"
+            previous, self.run_mode = self.run_mode, RunMode.IDLE
             self.emit("board_latched", {"mode": enum_name(m.Mode, t.mode),
                                         "fault_flags": fault_names(t.fault_flags),
-                                        "run_mode_was": previous})
+                                        "run_mode_was": previous.value})
         self.stats.estimate_us.append((time.perf_counter() - t0) * 1e6)
         for listener in self.state_listeners:
             listener(st)
-        if t.mode == m.Mode.HOLD and self.run_mode in ("run", "init"):
+        if t.mode == m.Mode.HOLD and self.run_mode in DRIVING:
             self._resume_if_held()
         if self._telemetry_driven:
+            frame = self._frame(seq, t, rx_time, st, imu) if self._subscribers else None
+            self._answer = None
             self.cycle()
-
-    def _on_implausible(self, why: str) -> None:
-        """Counts a frame that cannot be physical; IMPLAUSIBLE_HOLD_S of them in a row (board
-        time) put a running arm in HOLD, once per episode."""
-        st = self.stats
-        st.implausible_frames += 1
-        st.implausible_by_reason[why] = st.implausible_by_reason.get(why, 0) + 1
-        now = self.state.time_s
-        if self._implausible_since_s is None:
-            self._implausible_since_s = now
-            if st.implausible_frames == 1 or st.implausible_frames % 1000 == 0:
-                self.log.warning("implausible_telemetry", reason=why,
-                                 frames=st.implausible_frames)
-            return
-        if now - self._implausible_since_s < IMPLAUSIBLE_HOLD_S:
-            return
-        if self.run_mode in ("run", "init") and self.state.mode not in LATCHED_MODES:
-            st.implausible_holds += 1
-            self.emit("implausible_hold", {"reason": why,
-                                           "for_s": round(now - self._implausible_since_s, 3),
-                                           "frames": st.implausible_frames})
-            self._spawn(self._hold_quietly())
-
-    async def _hold_quietly(self) -> None:
-        with contextlib.suppress(BoardLatchedError, NackError, TimeoutError, ConnectionError):
-            await self.set_run_mode("hold")
+            if frame is not None:
+                self._publish(frame, self._answer)
+        elif self._subscribers:
+            if self._timer is None:  # not running (yet): no cycle answers it
+                self._publish(self._frame(seq, t, rx_time, st, imu), None)
+            else:
+                self._pending.append(self._frame(seq, t, rx_time, st, imu))
+        if self._waiters:
+            self._resolve_waiters()
 
     def _on_message(self, msg: Any) -> None:
         if isinstance(msg, m.FaultEvent):
@@ -503,7 +434,7 @@ class Daemon:
                                       "detail": msg.detail})
             if msg.fault_code == m.FaultCode.WATCHDOG:
                 self.stats.watchdog_holds += 1
-                if self.run_mode in ("run", "init") and msg.mode_after == m.Mode.HOLD:
+                if self.run_mode in DRIVING and msg.mode_after == m.Mode.HOLD:
                     self._resume_if_held(m.Mode.HOLD)
 
     def _on_session_state(self, what: str) -> None:
@@ -527,7 +458,7 @@ class Daemon:
             self.initialized = False
             self._last_board_us = None
             self.estimator = ConfigEstimator(self.cfg.filter.k_p, self.cfg.filter.k_i)
-        if what == "ready" and again and self.run_mode in ("run", "init"):
+        if what == "ready" and again and self.run_mode in DRIVING:
             resets = self.session.stats.resets_detected
             if changed:
                 self._start_over("board_changed")
@@ -542,75 +473,6 @@ class Daemon:
         if what == "ready":
             self._resets_seen = self.session.stats.resets_detected
 
-    def _start_over(self, why: str, board_mode: int | None = None) -> None:
-        """A reset board is IDLE with its defaults: start over from INIT. Never on a latched
-        board (`board_mode`, default the last telemetry's): the operator clears it."""
-        mode = self.state.mode if board_mode is None else board_mode
-        if mode in LATCHED_MODES:
-            self.run_mode = "idle"
-            self.emit("reinitializing_refused", {"why": why, "mode": enum_name(m.Mode, mode)})
-            return
-        self.emit("reinitializing", {"why": why})
-        self.initialized = False
-        self._spawn(self._init_quietly(why))
-
-    async def _init_quietly(self, why: str) -> None:
-        try:
-            await self.set_run_mode("init")
-        except BoardLatchedError as e:
-            self.emit("reinitializing_refused", {"why": why, "error": str(e)})
-        except (NackError, TimeoutError, ConnectionError) as e:
-            self.emit("reinitializing_failed", {"why": why, "error": str(e)})
-
-    def _check_reconnected_board(self, t: m.Telemetry, last_board_us: int | None) -> None:
-        """The first telemetry after a reconnect: the same boot (its clock went on, and it
-        holds or still runs the controller's mode) resumes; anything else starts over."""
-        self._check_after_reconnect = False
-        went_on = last_board_us is not None and \
-            0 < ((t.board_time_us - last_board_us) & U32) < 0x8000_0000
-        if went_on and t.mode in (m.Mode.HOLD, self.controller.board_mode):
-            self.emit("resuming_after_reconnect", {"mode": enum_name(m.Mode, t.mode)})
-        else:
-            self._start_over("board_restarted_while_away", t.mode)
-
-    def _spawn(self, coro: Awaitable[Any]) -> None:
-        task = asyncio.ensure_future(coro)
-        self._tasks.append(task)
-        task.add_done_callback(self._forget_task)
-
-    def _forget_task(self, task: asyncio.Future[Any]) -> None:
-        with contextlib.suppress(ValueError):
-            self._tasks.remove(task)  # type: ignore[arg-type]
-
-    def _resume_if_held(self, board_mode: int | None = None) -> None:
-        """Resumes from a watchdog HOLD while running. The board says HOLD once with
-        FAULT_EVENT WATCHDOG, but a stall or a lossy link eats that frame as easily as the
-        commands whose absence caused it, so telemetry showing HOLD resumes too: one SET_MODE
-        in flight at a time, and not again within 50 ms of board time (the telemetry already
-        on its way still shows HOLD)."""
-        mode = self.state.mode if board_mode is None else board_mode
-        if mode != m.Mode.HOLD or self.run_mode not in ("run", "init"):
-            return  # only out of a watchdog HOLD, never out of a latch
-        if self._resuming is not None and not self._resuming.done():
-            return
-        if 0.0 <= self.state.time_s - self._resume_sent_s < 0.05:
-            return  # (a board clock that went back, a reset, does not wait)
-        self._resume_sent_s = self.state.time_s
-        task = asyncio.ensure_future(self._resume_after_hold(mode))
-        self._resuming = task
-        self._tasks.append(task)
-        task.add_done_callback(self._forget_task)
-
-    async def _resume_after_hold(self, seen_mode: int) -> None:
-        await asyncio.sleep(0)
-        mode = self.state.mode
-        if mode in LATCHED_MODES or seen_mode != m.Mode.HOLD:
-            return
-        if self.run_mode in ("run", "init"):
-            with contextlib.suppress(NackError, TimeoutError, ConnectionError):
-                await self.session.request(m.SetMode(mode=self.controller.board_mode))
-                self.emit("resumed_after_hold", {"mode": m.Mode(self.controller.board_mode).name})
-
     # ------------------------------------------------------------------------------------------
     # the cycle
     # ------------------------------------------------------------------------------------------
@@ -623,18 +485,18 @@ class Daemon:
         st = self.state
         seq = st.telemetry_seq
         self.stats.cycles += 1
-        mode = self.run_mode
+        mode = self._run_mode
         dt = 1.0 / self.rate_hz
-        if mode == "init":
+        if mode == RunMode.INIT:
             self._init_step(st)
-        if mode in ("run", "init") and st.mode == self.controller.board_mode and st.samples:
-            if mode == "init":
-                theta_d, phi_d = 0.0, 0.0
-            else:
-                theta_d, phi_d = self.target.at(st.time_s - self.target_t0)
-            u = self.controller.update(st, theta_d, phi_d, dt)
-            if self.controller.board_mode == m.Mode.TORQUE:
-                msg: m.TorqueSetpoint | m.VelocityCommand | m.Heartbeat = m.TorqueSetpoint(
+        target = self.target_at(mode, st.time_s)
+        error = None
+        c = self.controller
+        if target is not None and st.mode == c.board_mode and st.samples:
+            u = c.update(st, target[0], target[1], dt)
+            error = c.error
+            if c.board_mode == m.Mode.TORQUE:
+                msg: Message = m.TorqueSetpoint(
                     telemetry_seq=seq, tendon_torque=[_raw16(x, TORQUE_SCALE) for x in u])
             else:
                 msg = m.VelocityCommand(telemetry_seq=seq,
@@ -642,153 +504,13 @@ class Daemon:
         else:
             msg = m.Heartbeat(telemetry_seq=seq)
         self.session.send(msg)
+        self._answer = (st, target, error, msg)
         self.stats.sent += 1
         self.stats.compute_us.append((time.perf_counter() - t0) * 1e6)
-
-    def _init_step(self, st: ArmState) -> None:
-        """Sec. V-A: converged when the torques agree and the EE is level, for settle_s."""
-        ic = self.cfg.init
-        mean = sum(st.torque_nm) / 4
-        spread = max(abs(x - mean) for x in st.torque_nm)
-        tilt = math.degrees(math.hypot(st.ee_roll_rad, st.ee_pitch_rad))
-        taut = st.mode == m.Mode.TORQUE and mean >= self.cfg.board.pretension_floor_nm
-        if taut and spread <= ic.torque_tolerance_nm and tilt <= ic.level_tolerance_deg:
-            if self._init_since is None:
-                self._init_since = st.time_s
-            elif st.time_s - self._init_since >= ic.settle_s:
-                self.initialized = True
-                self.run_mode = "run"  # the cascaded loop carries on toward the target...
-                self.target_t0 = st.time_s
-                if self.controller_name != "cascaded":  # ...or hands over to a baseline
-                    self._spawn(self.set_run_mode("run"))
-                self.emit("initialized", {"after_s": round(st.time_s - self._init_t0, 3),
-                                          "torque_nm": [round(x, 4) for x in st.torque_nm],
-                                          "tilt_deg": round(tilt, 2)})
-        else:
-            self._init_since = None
-        if self.run_mode == "init" and st.time_s - self._init_t0 > ic.timeout_s:
-            self.emit("init_timeout", {"spread_nm": round(spread, 4), "tilt_deg": round(tilt, 2)})
-            self._init_t0 = st.time_s
 
     # ------------------------------------------------------------------------------------------
     # commands (CLI, MQTT, scenarios)
     # ------------------------------------------------------------------------------------------
-
-    def estop_now(self, source: str = "api") -> asyncio.Future[Any]:
-        """SET_MODE ESTOP written to the board now, synchronously, ahead of anything queued
-        (from any mode, never through IDLE); returns the future of its ACK. Any mode change
-        still waiting (for the mode lock) when this runs is not applied after it."""
-        self._estops += 1
-        fut = self.session.send_request(m.SetMode(mode=m.Mode.ESTOP))
-        previous, self.run_mode = self.run_mode, "estop"
-        self.emit("run_mode", {"from": previous, "to": "estop", "source": source})
-        fut.add_done_callback(self._estop_answered)
-        return fut
-
-    def _estop_answered(self, fut: asyncio.Future[Any]) -> None:
-        if fut.cancelled():
-            return
-        exc = fut.exception()
-        reply = None if exc is not None else fut.result()
-        if exc is not None:
-            self.emit("estop_not_acknowledged", {"error": str(exc)})
-        elif isinstance(reply, m.Nack):
-            self.emit("estop_not_acknowledged", {"error": enum_name(m.Error, reply.error)})
-
-    def latched(self) -> bool:
-        """The board's last telemetry shows FAULT, ESTOP or LOCKOUT."""
-        return self.state.mode in LATCHED_MODES
-
-    async def set_run_mode(self, mode: str) -> None:
-        """idle | init | run | hold | estop | clear_fault.
-
-        Never clears a latch implicitly: on a board in FAULT, ESTOP or LOCKOUT, idle, init,
-        run and hold raise BoardLatchedError (clear_fault first; LOCKOUT: power-cycle).
-        clear_fault is SET_MODE IDLE out of FAULT/ESTOP (FaultPersistsError when the board
-        answers NACK FAULT_PERSISTS); estop goes straight to ESTOP from anywhere."""
-        if mode not in RUN_MODES:
-            raise ValueError(f"mode must be one of {RUN_MODES}")
-        if mode == "estop":
-            fut = self.estop_now()
-            reply = await asyncio.wait_for(fut, 0.5)
-            if isinstance(reply, m.Nack):
-                raise NackError(reply, "SET_MODE ESTOP")
-            return
-        estops = self._estops
-        async with self._mode_lock:
-            if self._estops != estops:
-                raise BoardLatchedError(f"{mode} refused: an estop arrived meanwhile")
-            if mode == "clear_fault":
-                await self._clear_fault()
-                return
-            st = self.state
-            if st.mode in LATCHED_MODES:
-                raise BoardLatchedError(latched_message(st.mode, st.fault_flags, mode))
-            if self.run_mode == "estop":  # commanded; the board's telemetry may lag behind
-                raise BoardLatchedError(latched_message(m.Mode.ESTOP, st.fault_flags, mode))
-            board_mode = {"idle": m.Mode.IDLE, "hold": m.Mode.HOLD}.get(mode)
-            if mode == "init":
-                # initialization always runs the cascaded loop toward a level EE
-                if not isinstance(self.controller, CascadedController):
-                    self.controller = self._make_controller("cascaded")
-                board_mode = m.Mode.TORQUE
-                self._init_t0 = self.state.time_s
-                self._init_since = None
-            changed = False
-            if mode == "run":
-                wanted = self._make_controller(self.controller_name)
-                if type(wanted) is not type(self.controller):
-                    self.controller = wanted
-                    changed = True
-                board_mode = m.Mode(self.controller.board_mode)
-                self.target_t0 = self.state.time_s
-            assert board_mode is not None
-            if changed or mode == "init" or self.state.mode != board_mode:
-                # a new controller (or a new start) begins from the state there is; the same
-                # controller carrying on (init -> run) keeps its integral: no bump
-                self.controller.reset(self.state)
-            if self.state.mode != board_mode or mode == "init":
-                try:
-                    await self.session.request(m.SetMode(mode=board_mode))
-                except NackError as e:
-                    # the board latched after our last telemetry: say so in the same words
-                    if e.nack.error == m.Error.INVALID_TRANSITION and \
-                            e.nack.detail in LATCHED_MODES:
-                        raise BoardLatchedError(latched_message(
-                            e.nack.detail, self.state.fault_flags, mode)) from None
-                    raise
-            if self._estops != estops:  # an estop went out while this waited for its ACK
-                raise BoardLatchedError(f"{mode} superseded: an estop arrived meanwhile")
-            previous, self.run_mode = self.run_mode, mode
-            self.emit("run_mode", {"from": previous, "to": mode})
-
-    async def _clear_fault(self) -> None:
-        """The operator's explicit clear: SET_MODE IDLE out of FAULT or ESTOP."""
-        st = self.state
-        if st.mode == m.Mode.LOCKOUT:
-            raise BoardLatchedError(latched_message(st.mode, st.fault_flags, "clear_fault"))
-        if st.mode not in LATCHED_MODES and self.run_mode != "estop":
-            self.emit("clear_fault", {"needed": False, "mode": enum_name(m.Mode, st.mode)})
-            return
-        try:
-            await self.session.request(m.SetMode(mode=m.Mode.IDLE))
-        except NackError as e:
-            if e.nack.error == m.Error.FAULT_PERSISTS:
-                self.emit("clear_fault_refused", {"persisting": fault_names(e.nack.detail)})
-                raise FaultPersistsError(
-                    f"clear_fault refused by the board: the cause of "
-                    f"{fault_names(e.nack.detail)} persists") from None
-            if e.nack.error == m.Error.INVALID_TRANSITION and e.nack.detail == m.Mode.LOCKOUT:
-                raise BoardLatchedError(latched_message(
-                    m.Mode.LOCKOUT, st.fault_flags, "clear_fault")) from None
-            raise
-        cleared, from_mode = st.fault_flags, enum_name(m.Mode, st.mode)
-        # the ACK means the board is IDLE now (its next telemetry will say so)
-        st.mode, st.fault_flags = m.Mode.IDLE, 0
-        previous, self.run_mode = self.run_mode, "idle"
-        self.emit("clear_fault", {"needed": True, "from_mode": from_mode,
-                                  "cleared": fault_names(cleared)})
-        self.emit("run_mode", {"from": previous, "to": "idle"})
 
     def set_uav_pose(self, position_m: tuple[float, float, float],
                      quat_wxyz: tuple[float, float, float, float]) -> None:
@@ -797,7 +519,7 @@ class Daemon:
         self.uav_quat_wxyz = quat_wxyz
 
     def ee_pose_world(self) -> Any:
-        """T_E^W = T_V^W T_B^V T_E^B (eq. 1-2) for the current configuration, 4x4."""
+        """T_E^W = T_W^V T_V^B T_B^E (eq. 1-2) for the current configuration, 4x4."""
         st = self.state
         return ee_pose_world(self.uav_position_m, self.uav_quat_wxyz, self.cfg.arm.base_offset_m,
                              st.theta_rad, st.phi_rad, self.cfg.arm.length_m)
@@ -809,18 +531,56 @@ class Daemon:
                              "duration_s": None if math.isinf(target.duration_s)
                              else round(target.duration_s, 3)})
 
-    async def set_controller(self, name: str) -> None:
-        self.controller_name = name
-        self.controller = self._make_controller(name)
-        self.emit("controller", {"controller": name})
-        if self.run_mode == "run":
-            await self.set_run_mode("run")
+    def set_gains(self, gains: Mapping[str, float]) -> dict[str, float]:
+        """Sets the running controller's settable gains (`controllers.ControllerSpec.gains`;
+        the others are ignored) in its config section, the one place they live: `cfg` and
+        the controller's own `cfg` are that section. Returns the fields set."""
+        spec = controllers.get(self.controller_kind)
+        values = {spec.gains[g]: float(v) for g, v in gains.items() if g in spec.gains}
+        if values:
+            section = dataclasses.replace(self.controller.cfg, **values)
+            self.cfg = self.cfg.with_section(spec.name, section)
+            self.controller.cfg = section
+        return values
 
     async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Waits (in board time when telemetry-driven, else wall time) until predicate()."""
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            await asyncio.sleep(0.005)
-        return predicate()
+        """Waits until predicate(); False after timeout_s. Telemetry-driven (a lockstep
+        board), predicate is checked after every telemetry frame and timeout_s counts board
+        time (the wait also ends when no telemetry came for timeout_s of wall time);
+        otherwise it is polled every 5 ms of wall time."""
+        if predicate():
+            return True
+        if not self._telemetry_driven:
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end:
+                await asyncio.sleep(0.005)
+                if predicate():
+                    return True
+            return predicate()
+        waiter = _Waiter(predicate, self.state.time_s + timeout_s,
+                         asyncio.get_running_loop().create_future())
+        self._waiters.append(waiter)
+        try:
+            while not waiter.future.done():
+                frames = self.state.samples
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.shield(waiter.future), timeout_s)
+                if not waiter.future.done() and self.state.samples == frames:
+                    return predicate()  # the board went silent
+            return waiter.future.result()
+        finally:
+            with contextlib.suppress(ValueError):
+                self._waiters.remove(waiter)
+
+    def _resolve_waiters(self) -> None:
+        now = self.state.time_s
+        for w in list(self._waiters):
+            if w.future.done():
+                continue
+            try:
+                if w.predicate():
+                    w.future.set_result(True)
+                elif now >= w.board_deadline_s:
+                    w.future.set_result(False)
+            except Exception as exc:  # the waiter's own bug: raised in wait_for, not here
+                w.future.set_exception(exc)

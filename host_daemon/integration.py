@@ -24,31 +24,27 @@ from host_daemon.commands import (
     SwingTrajectory,
     UavPoseCommand,
 )
-from host_daemon.control import (
-    ArmState,
-    CascadedController,
-    ConfigPiController,
-    OpenLoopController,
-)
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.kinematics import inverse_kinematics
 from host_daemon.mqtt import MqttBridge, MqttSettings
+from host_daemon.sample import CycleSample
 from host_daemon.session import NackError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
 
 
-def state_payload(daemon: Daemon, st: ArmState) -> dict[str, Any]:
-    """The published state (SI units, degrees where the key says so)."""
+def state_payload(daemon: Daemon, sample: CycleSample) -> dict[str, Any]:
+    """The published state of one frame (SI units, degrees where the key says so)."""
+    st = sample.state
     return {
         "t_s": round(st.time_s, 4),
-        "run_mode": daemon.run_mode,
+        "run_mode": sample.run_mode,
         "board_mode": st.mode,
-        "controller": daemon.controller_name,
-        "initialized": daemon.initialized,
+        "controller": sample.controller,
+        "initialized": sample.initialized,
         "theta_deg": round(math.degrees(st.theta_rad), 3),
         "phi_deg": round(math.degrees(st.phi_rad), 3),
         "ee_pos_b_m": [round(x, 5) for x in st.ee_pos_b_m],
-        "ee_pos_w_m": [round(x, 5) for x in daemon.ee_pose_world()[:3, 3]],
+        "ee_pos_w_m": [round(x, 5) for x in sample.ee_pose_w()[:3, 3]],
         "ee_roll_deg": round(math.degrees(st.ee_roll_rad), 3),
         "ee_pitch_deg": round(math.degrees(st.ee_pitch_rad), 3),
         "torque_nm": [round(x, 5) for x in st.torque_nm],
@@ -113,22 +109,12 @@ async def apply_command(daemon: Daemon, cmd: Command) -> None:
 
 
 def apply_gains(daemon: Daemon, cmd: GainsCommand) -> None:
-    cfg = daemon.cfg
+    """The running controller's settable gains (its registry entry says which) from `cmd`;
+    the others are ignored. k_tp is the board's, set at the handshake: refused."""
     if cmd.k_tp is not None:
         raise CommandError("gains", "k_tp is the board's inner gain: set it in the config "
                            "file ([board] inner_gain); it is sent at the handshake")
-    c = daemon.controller
-    if isinstance(c, CascadedController):
-        c.cfg = dataclasses.replace(c.cfg, k_cp=c.cfg.k_cp if cmd.k_cp is None else cmd.k_cp,
-                                    k_ci=c.cfg.k_ci if cmd.k_ci is None else cmd.k_ci)
-        daemon.cfg = dataclasses.replace(cfg, cascaded=c.cfg)
-    elif isinstance(c, ConfigPiController):
-        c.cfg = dataclasses.replace(c.cfg, k_cp=c.cfg.k_cp if cmd.k_cp is None else cmd.k_cp,
-                                    k_ci=c.cfg.k_ci if cmd.k_ci is None else cmd.k_ci)
-        daemon.cfg = dataclasses.replace(cfg, config_pi=c.cfg)
-    if isinstance(c, OpenLoopController) and cmd.k_lambda is not None:
-        c.cfg = dataclasses.replace(c.cfg, k_lambda_m=cmd.k_lambda)
-        daemon.cfg = dataclasses.replace(cfg, open_loop=c.cfg)
+    daemon.set_gains(cmd.changed())
     daemon.emit("gains", {k: v for k, v in dataclasses.asdict(cmd).items() if v is not None})
 
 
@@ -147,12 +133,12 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
     period = 1.0 / s.state_rate_hz
     last = [-math.inf]
 
-    def on_state(st: ArmState) -> None:
-        if st.time_s - last[0] >= period:  # the bridge keeps only the newest anyway
-            last[0] = st.time_s
-            bridge.offer_state(state_payload(daemon, st))
+    def on_sample(sample: CycleSample) -> None:
+        if sample.board_time_s - last[0] >= period:  # the bridge keeps only the newest anyway
+            last[0] = sample.board_time_s
+            bridge.offer_state(state_payload(daemon, sample))
 
-    daemon.state_listeners.append(on_state)
+    daemon.subscribe(on_sample)
     daemon.event_listeners.append(lambda name, payload: bridge.offer_event(name, payload))
     daemon.mqtt_bridge = bridge
 

@@ -45,6 +45,7 @@ from aiomqtt.exceptions import MqttConnectError
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from host_daemon.commands import Command, CommandError, Mode, ModeCommand, parse_command
+from host_daemon.util import finite, json_default
 
 __all__ = [
     "BACKOFF_INITIAL_S",
@@ -307,32 +308,13 @@ class _Outgoing:
     qos: int
 
 
-def _json_default(obj: Any) -> Any:
-    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
-    if callable(tolist):
-        return tolist()
-    if isinstance(obj, (set, frozenset, tuple)):
-        return list(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
-
-
 def encode_json(payload: Mapping[str, Any]) -> bytes:
     """Compact JSON; NaN/inf become ``null`` (JSON has no such numbers)."""
     try:
-        text = json.dumps(payload, separators=(",", ":"), allow_nan=False, default=_json_default)
+        text = json.dumps(payload, separators=(",", ":"), allow_nan=False, default=json_default)
     except ValueError:
         text = json.dumps(
-            _finite(json.loads(json.dumps(payload, default=_json_default))),
+            finite(json.loads(json.dumps(payload, default=json_default))),
             separators=(",", ":"),
             allow_nan=False,
         )
