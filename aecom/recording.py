@@ -2,7 +2,7 @@
 too); this name stays for aecom's tools and older imports."""
 
 from host_daemon.recording import *  # noqa: F403
-from host_daemon.recording import (  # noqa: F401  (the tests' encoders)
+from host_daemon.ros2msgs import (  # noqa: F401  (the tests' encoders)
     _DICT_BUILDERS,
     _FAST_ENCODERS,
     _Frame,

@@ -16,6 +16,7 @@ angles, as in the figures; metres in the arm base frame ``B``; rad/s for rates).
 control side converts to radians.
 
 Run ``python -m host_daemon.commands`` to print the schema section of ``docs/mqtt.md``.
+The controller vocabulary is the registry's (`host_daemon.controllers`).
 """
 
 from __future__ import annotations
@@ -35,33 +36,12 @@ import host_daemon.control  # noqa: F401  (registers the built-in controllers)
 from host_daemon import controllers
 from host_daemon.modes import RunMode
 
-__all__ = [
-    "COMMAND_KINDS",
-    "COMMAND_SCHEMAS",
-    "CONTROLLER_SCHEMA",
-    "GAINS_SCHEMA",
-    "MAX_PAYLOAD_BYTES",
-    "MODE_SCHEMA",
-    "TARGET_SCHEMA",
-    "UAV_POSE_SCHEMA",
-    "Command",
-    "CommandError",
-    "ConfigTarget",
-    "ControllerCommand",
-    "ControllerKind",
-    "DualSwingTrajectory",
-    "GainsCommand",
-    "Mode",
-    "ModeCommand",
-    "PointToPointTrajectory",
-    "PositionTarget",
-    "SwingTrajectory",
-    "TargetCommand",
-    "UavPoseCommand",
-    "parse_command",
-    "schema_json",
-    "schemas_markdown",
-]
+__all__ = ["COMMAND_KINDS", "COMMAND_SCHEMAS", "CONTROLLER_SCHEMA", "GAINS_SCHEMA",
+           "MAX_PAYLOAD_BYTES", "MODE_SCHEMA", "TARGET_SCHEMA", "UAV_POSE_SCHEMA", "Command",
+           "CommandError", "ConfigTarget", "ControllerCommand", "ControllerKind",
+           "DualSwingTrajectory", "GainsCommand", "Mode", "ModeCommand", "PointToPointTrajectory",
+           "PositionTarget", "SwingTrajectory", "TargetCommand", "UavPoseCommand",
+           "parse_command", "schema_json", "schemas_markdown"]
 
 MAX_PAYLOAD_BYTES: Final = 4096
 """Largest accepted command payload (4 KiB); anything larger is refused unparsed."""
@@ -79,9 +59,8 @@ ControllerKind = StrEnum(  # type: ignore[misc]
 
 
 def _controller_description() -> str:
-    parts = [f"{s.name} ({s.description})" for s in controllers.specs()]
-    listed = ", ".join(parts[:-1]) + f" or {parts[-1]}" if len(parts) > 1 else "".join(parts)
-    return f"Select the manipulator controller: {listed}."
+    *rest, last = [f"{s.name} ({s.description})" for s in controllers.specs()]
+    return f"Select the manipulator controller: {', '.join(rest)} or {last}."
 
 
 # --------------------------------------------------------------------------------------
@@ -258,8 +237,7 @@ COMMAND_SCHEMAS: Final[Mapping[str, dict[str, Any]]] = MappingProxyType(
 COMMAND_KINDS: Final[tuple[str, ...]] = tuple(COMMAND_SCHEMAS)
 
 
-def _refresh_controller_schema() -> None:
-    """The controller schema follows the registry (the validators read it live)."""
+def _refresh_controller_schema() -> None:  # the validators read the schema live
     CONTROLLER_SCHEMA["description"] = _controller_description()
     CONTROLLER_SCHEMA["properties"]["controller"]["enum"] = list(controllers.names())
 
@@ -543,9 +521,6 @@ def parse_command(kind: str, payload: bytes) -> Command:
     return _build(kind, doc)
 
 
-_BUILT_IN = frozenset(c.value for c in ControllerKind)
-
-
 def _num(value: Any) -> float:
     return float(value)
 
@@ -554,8 +529,7 @@ def _build(kind: str, doc: dict[str, Any]) -> Command:
     if kind == "mode":
         return ModeCommand(Mode(doc["mode"]))
     if kind == "controller":
-        name = doc["controller"]
-        return ControllerCommand(ControllerKind(name) if name in _BUILT_IN else name)
+        return ControllerCommand(doc["controller"])
     if kind == "gains":
         return GainsCommand(**{name: _num(value) for name, value in doc.items()})
     if kind == "uav_pose":

@@ -238,6 +238,9 @@ def load_config(path: Path | None = None) -> DaemonConfig:
     """The defaults, overridden by `path` (any subset of keys)."""
     with DEFAULT_CONFIG_PATH.open("rb") as fh:
         raw = tomllib.load(fh)
+    for spec in controllers.specs():  # a registered controller's own defaults
+        if spec.name not in raw and spec.defaults:
+            raw[spec.name] = dict(spec.defaults)
     source = str(DEFAULT_CONFIG_PATH)
     if path is not None:
         try:
@@ -256,9 +259,6 @@ def load_config(path: Path | None = None) -> DaemonConfig:
             raise ConfigError(f"{path}: unknown section(s) {sorted(unknown)}")
         raw = _merge(raw, user)
         source = str(path)
-    for spec in controllers.specs():
-        if spec.name not in raw and spec.defaults:
-            raw[spec.name] = dict(spec.defaults)
     sections = {name: _section(cls, name, raw, source) for name, cls in SECTIONS.items()}
     ctl = {spec.name: sections.pop(spec.name) for spec in controllers.specs()}
     cfg = DaemonConfig(**sections, controllers=ctl)

@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 from jsonschema import Draft202012Validator
 
+from host_daemon import controllers
 from host_daemon.commands import (
     COMMAND_KINDS,
     COMMAND_SCHEMAS,
@@ -25,6 +26,8 @@ from host_daemon.commands import (
     SwingTrajectory,
     parse_command,
 )
+from host_daemon.modes import RunMode
+from host_daemon.policy import RUN_MODES
 
 
 def parse(kind: str, doc: Any) -> Any:
@@ -104,8 +107,10 @@ def test_all_modes_and_controllers() -> None:
         assert parse("mode", {"mode": mode.value}) == ModeCommand(mode)
     for c in ControllerKind:
         assert parse("controller", {"controller": c.value}) == ControllerCommand(c)
-    assert {m.value for m in Mode} == {"idle", "init", "run", "hold", "estop", "clear_fault"}
-    assert {c.value for c in ControllerKind} == {"cascaded", "open_loop", "config_pi"}
+    # the vocabularies are the daemon's own: its run modes and its controller registry
+    assert {m.value for m in Mode} == set(RUN_MODES) and Mode is RunMode
+    assert {c.value for c in ControllerKind} == set(controllers.names())
+    assert {"cascaded", "open_loop", "config_pi"} <= set(controllers.names())
 
 
 def test_gains_changed_and_radians() -> None:

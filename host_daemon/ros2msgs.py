@@ -1,0 +1,437 @@
+"""ROS 2 messages of a recording: the topics and their `.msg` schemas (as `ros2 bag record`
+writes them), the per-frame `Snapshot`, and its messages both as dicts (for a generic CDR
+encoder) and as hand-written CDR encoders that produce the same bytes ~10x faster."""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from host_daemon.control import ArmState, slack_bits
+from host_daemon.sample import CycleSample
+from host_daemon.util import enum_name
+from protocol import messages as m
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+# ------------------------------------------------------------------------------------------------
+# schemas (ROS 2 .msg text, concatenated with their dependencies as `ros2 bag record` writes them)
+# ------------------------------------------------------------------------------------------------
+
+_SEP = "=" * 80 + "\n"
+_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+_VECTOR3 = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+_POINT = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+_QUATERNION = "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+
+
+def _msgdef(main: str, *deps: str) -> str:
+    return main + "".join(_SEP + d for d in deps)
+
+
+IMU_MSGDEF = _msgdef(
+    "std_msgs/Header header\n"
+    "geometry_msgs/Quaternion orientation\n"
+    "float64[9] orientation_covariance\n"
+    "geometry_msgs/Vector3 angular_velocity\n"
+    "float64[9] angular_velocity_covariance\n"
+    "geometry_msgs/Vector3 linear_acceleration\n"
+    "float64[9] linear_acceleration_covariance\n",
+    _HEADER, _TIME, _QUATERNION, _VECTOR3)
+
+POSE_STAMPED_MSGDEF = _msgdef(
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
+    _HEADER, _TIME,
+    "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\n"
+    "geometry_msgs/Quaternion orientation\n",
+    _POINT, _QUATERNION)
+
+TF_MESSAGE_MSGDEF = _msgdef(
+    "geometry_msgs/TransformStamped[] transforms\n",
+    "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n"
+    "geometry_msgs/Transform transform\n",
+    _HEADER, _TIME,
+    "MSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\n"
+    "geometry_msgs/Quaternion rotation\n",
+    _VECTOR3, _QUATERNION)
+
+STRING_MSGDEF = "string data\n"
+
+TENDON_STATE_MSGDEF = _msgdef(
+    "# The tendon loop at one telemetry frame (SI). Tendon i sits at (i-1) pi/2 in B.\n"
+    "std_msgs/Header header\n"
+    "uint32 telemetry_seq\n"
+    "uint32 board_time_us  # the board's raw clock (wraps at 2^32)\n"
+    "float64[4] torque_nm\n"
+    "float64[4] motor_angle_rad\n"
+    "float64[4] motor_velocity_rad_s\n"
+    "bool[4] slack  # status_flags bits 0-3\n"
+    "uint16 status_flags\n"
+    "uint16 fault_flags\n"
+    "uint8 mode  # protocol Mode: 0 IDLE ...\n"
+    "string mode_name\n",
+    _HEADER, _TIME)
+
+CONTROLLER_STATE_MSGDEF = _msgdef(
+    "# The outer loop at one telemetry frame. Angles in rad; targets NaN when no target runs.\n"
+    "std_msgs/Header header\n"
+    "float64 time_s  # the daemon's clock (ArmState.time_s)\n"
+    "float64 theta\n"
+    "float64 phi\n"
+    "float64 theta_d\n"
+    "float64 phi_d\n"
+    "float64 e_x  # eq. 17-19 as the controller used it ([loop] error_form), on x_B (T1/T3)\n"
+    "float64 e_y  # on y_B (T2/T4); NaN when the controller did not run\n"
+    "float64 ee_roll\n"
+    "float64 ee_pitch\n"
+    "string controller\n"
+    "string run_mode\n"
+    "bool initialized\n",
+    _HEADER, _TIME)
+
+GROUND_TRUTH_MSGDEF = _msgdef(
+    "# The emulated board's ground truth (its VICON), one line of `aecom-board --truth`.\n"
+    "std_msgs/Header header\n"
+    "float64 t_s  # board time\n"
+    "float64 theta\n"
+    "float64 phi\n"
+    "float64[3] ee_pos_b_m\n"
+    "float64[4] ee_quat_b_wxyz\n"
+    "float64[3] ee_pos_w_m\n"
+    "float64[4] ee_quat_w_wxyz\n"
+    "float64[] joint_angles_rad\n"
+    "float64[4] tension_n\n"
+    "bool[4] slack\n"
+    "float64 payload_kg\n"
+    "uint8 mode\n"
+    "uint32 resets\n",
+    _HEADER, _TIME)
+
+#: topic -> (schema name, schema text)
+TOPICS: dict[str, tuple[str, str]] = {
+    "/aecom/imu/ee": ("sensor_msgs/msg/Imu", IMU_MSGDEF),
+    "/aecom/imu/base": ("sensor_msgs/msg/Imu", IMU_MSGDEF),
+    "/aecom/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
+    "/aecom/ee_pose_world": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
+    "/tf": ("tf2_msgs/msg/TFMessage", TF_MESSAGE_MSGDEF),
+    "/aecom/tendons": ("aecom_msgs/msg/TendonState", TENDON_STATE_MSGDEF),
+    "/aecom/controller": ("aecom_msgs/msg/ControllerState", CONTROLLER_STATE_MSGDEF),
+    "/aecom/events": ("std_msgs/msg/String", STRING_MSGDEF),
+    "/aecom/truth": ("aecom_msgs/msg/GroundTruth", GROUND_TRUTH_MSGDEF),
+    "/aecom/truth/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
+}
+
+#: frame ids
+FRAME_W, FRAME_V, FRAME_B, FRAME_E = "W", "V", "B", "E"
+FRAME_IMU_EE, FRAME_IMU_BASE = "imu_ee", "imu_base"
+#: R_V^B = Rx(pi) as [w, x, y, z]; the EE IMU frame is E Rx(pi); the base IMU frame is V
+Q_RX_PI: Quat = (0.0, 1.0, 0.0, 0.0)
+Q_IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+
+_ZERO9 = [0.0] * 9
+
+
+# ------------------------------------------------------------------------------------------------
+# small helpers
+# ------------------------------------------------------------------------------------------------
+
+def quat_from_rot(r: Any) -> Quat:
+    """[w, x, y, z] of a rotation matrix (Shepperd's method, w >= 0)."""
+    r00, r01, r02 = float(r[0][0]), float(r[0][1]), float(r[0][2])
+    r10, r11, r12 = float(r[1][0]), float(r[1][1]), float(r[1][2])
+    r20, r21, r22 = float(r[2][0]), float(r[2][1]), float(r[2][2])
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def stamp(t_ns: int) -> dict[str, int]:
+    """builtin_interfaces/Time of a nanosecond count."""
+    t_ns = max(0, int(t_ns))
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def seconds_to_ns(t_s: float) -> int:
+    return max(0, round(t_s * 1e9))
+
+
+def _quat_msg(q_wxyz: Sequence[float]) -> dict[str, float]:
+    return {"x": float(q_wxyz[1]), "y": float(q_wxyz[2]), "z": float(q_wxyz[3]),
+            "w": float(q_wxyz[0])}
+
+
+def _vec_msg(v: Sequence[float]) -> dict[str, float]:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+def _pose_msg(t_ns: int, frame: str, pos: Sequence[float], q_wxyz: Sequence[float]
+              ) -> dict[str, Any]:
+    return {"header": {"stamp": stamp(t_ns), "frame_id": frame},
+            "pose": {"position": _vec_msg(pos), "orientation": _quat_msg(q_wxyz)}}
+
+
+def _tf(t_ns: int, parent: str, child: str, pos: Sequence[float], q_wxyz: Sequence[float]
+        ) -> dict[str, Any]:
+    return {"header": {"stamp": stamp(t_ns), "frame_id": parent}, "child_frame_id": child,
+            "transform": {"translation": _vec_msg(pos), "rotation": _quat_msg(q_wxyz)}}
+
+
+@dataclass
+class Snapshot:
+    """Everything one telemetry frame records. `Recorder.attach` builds these from a daemon;
+    tests and offline converters can build them by hand."""
+
+    state: ArmState
+    #: the recording clock (board time, s); None: `state.time_s`
+    board_time_s: float | None = None
+    ee_gyro_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    ee_accel_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    base_gyro_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    base_accel_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    #: the filters' attitudes R_W^S, [w, x, y, z]
+    q_ee_wxyz: Quat = Q_IDENTITY
+    q_base_wxyz: Quat = Q_IDENTITY
+    theta_d: float = math.nan
+    phi_d: float = math.nan
+    controller: str = ""
+    run_mode: str = ""
+    initialized: bool = False
+    uav_position_m: Vec3 = (0.0, 0.0, 0.0)
+    uav_quat_wxyz: Quat = Q_IDENTITY
+    #: the board's raw clock of the frame (0 when unknown)
+    board_time_us: int = 0
+    #: the configuration error (e_x, e_y) the controller used (NaN: it did not run); None:
+    #: computed here from the target in `error_form` (a snapshot made by hand)
+    error: tuple[float, float] | None = None
+    error_form: str = "projection"
+
+    @classmethod
+    def of(cls, sample: CycleSample, board_time_s: float | None = None) -> Snapshot:
+        """The snapshot of a daemon's `CycleSample` (what the controller used, as it was)."""
+        imu = sample.imu
+        theta_d, phi_d = sample.target_or_nan
+        return cls(state=sample.state, board_time_s=board_time_s,
+                   ee_gyro_rad_s=imu.ee_gyro_rad_s, ee_accel_m_s2=imu.ee_accel_m_s2,
+                   base_gyro_rad_s=imu.base_gyro_rad_s, base_accel_m_s2=imu.base_accel_m_s2,
+                   q_ee_wxyz=sample.q_ee_wxyz, q_base_wxyz=sample.q_base_wxyz,
+                   theta_d=float(theta_d), phi_d=float(phi_d), controller=sample.controller,
+                   run_mode=sample.run_mode, initialized=sample.initialized,
+                   uav_position_m=sample.uav_position_m, uav_quat_wxyz=sample.uav_quat_wxyz,
+                   board_time_us=int(sample.telemetry.board_time_us),
+                   error=sample.error_or_nan)
+
+
+# ------------------------------------------------------------------------------------------------
+# per-frame messages: as dicts for mcap_ros2's encoder, and hand-written CDR encoders that
+# produce the same bytes ~10x faster (tests/aecom checks that both agree byte for byte)
+# ------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Frame:
+    t: int
+    snap: Snapshot
+    q_b_e: Quat
+    p_w_e: Vec3
+    q_w_e: Quat
+    e_x: float
+    e_y: float
+    base_offset_m: float
+
+
+def _xyzw(q: Sequence[float]) -> tuple[float, float, float, float]:
+    return (float(q[1]), float(q[2]), float(q[3]), float(q[0]))
+
+
+_ZERO9T = (0.0,) * 9
+_I32U32 = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_F64 = {n: struct.Struct(f"<{n}d") for n in (7, 9, 12, 37)}
+
+
+class _Cdr:
+    """Little-endian CDR (encapsulation 0x0001), alignment counted after the 4-byte header."""
+
+    __slots__ = ("b",)
+
+    def __init__(self) -> None:
+        self.b = bytearray(b"\x00\x01\x00\x00")
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.b) - 4) % n
+        if pad:
+            self.b += bytes(pad)
+
+    def string(self, s: str) -> None:
+        d = s.encode("utf-8")
+        self.align(4)
+        self.b += _U32.pack(len(d) + 1)
+        self.b += d
+        self.b += b"\x00"
+
+    def header(self, t_ns: int, frame: str) -> None:
+        self.align(4)
+        self.b += _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+        self.string(frame)
+
+    def f64(self, vals: Sequence[float]) -> None:
+        self.align(8)
+        self.b += _F64[len(vals)].pack(*vals)
+
+
+def _imu_values(f: _Frame, base: bool) -> tuple[str, Quat, Vec3, Vec3]:
+    s = f.snap
+    if base:
+        return FRAME_IMU_BASE, s.q_base_wxyz, s.base_gyro_rad_s, s.base_accel_m_s2
+    return FRAME_IMU_EE, s.q_ee_wxyz, s.ee_gyro_rad_s, s.ee_accel_m_s2
+
+
+def _imu_dict(f: _Frame, base: bool) -> dict[str, Any]:
+    frame, q, g, a = _imu_values(f, base)
+    return {"header": {"stamp": stamp(f.t), "frame_id": frame}, "orientation": _quat_msg(q),
+            "orientation_covariance": _ZERO9, "angular_velocity": _vec_msg(g),
+            "angular_velocity_covariance": _ZERO9, "linear_acceleration": _vec_msg(a),
+            "linear_acceleration_covariance": _ZERO9}
+
+
+def _imu_cdr(f: _Frame, base: bool) -> bytes:
+    frame, q, g, a = _imu_values(f, base)
+    c = _Cdr()
+    c.header(f.t, frame)
+    c.f64((*_xyzw(q), *_ZERO9T, *g, *_ZERO9T, *a, *_ZERO9T))
+    return bytes(c.b)
+
+
+def _pose_cdr(t_ns: int, frame: str, p: Sequence[float], q: Sequence[float]) -> bytes:
+    c = _Cdr()
+    c.header(t_ns, frame)
+    c.f64((float(p[0]), float(p[1]), float(p[2]), *_xyzw(q)))
+    return bytes(c.b)
+
+
+def _tf_list(f: _Frame) -> list[tuple[str, str, Sequence[float], Quat]]:
+    s = f.snap
+    return [(FRAME_W, FRAME_V, s.uav_position_m, s.uav_quat_wxyz),
+            (FRAME_V, FRAME_B, (0.0, 0.0, -f.base_offset_m), Q_RX_PI),
+            (FRAME_B, FRAME_E, s.state.ee_pos_b_m, f.q_b_e),
+            (FRAME_E, FRAME_IMU_EE, (0.0, 0.0, 0.0), Q_RX_PI),
+            (FRAME_V, FRAME_IMU_BASE, (0.0, 0.0, 0.0), Q_IDENTITY)]
+
+
+def _tf_dict(f: _Frame) -> dict[str, Any]:
+    return {"transforms": [_tf(f.t, a, b, p, q) for a, b, p, q in _tf_list(f)]}
+
+
+def _tf_cdr(f: _Frame) -> bytes:
+    tfs = _tf_list(f)
+    c = _Cdr()
+    c.b += _U32.pack(len(tfs))
+    for parent, child, p, q in tfs:
+        c.header(f.t, parent)
+        c.string(child)
+        c.f64((float(p[0]), float(p[1]), float(p[2]), *_xyzw(q)))
+    return bytes(c.b)
+
+
+def _tendon_dict(f: _Frame) -> dict[str, Any]:
+    st, flags = f.snap.state, f.snap.state.status_flags
+    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B},
+            "telemetry_seq": st.telemetry_seq & 0xFFFF_FFFF,
+            "board_time_us": f.snap.board_time_us & 0xFFFF_FFFF,
+            "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
+            "motor_velocity_rad_s": list(st.motor_velocity_rad_s),
+            "slack": list(slack_bits(flags)),
+            "status_flags": flags & 0xFFFF, "fault_flags": st.fault_flags & 0xFFFF,
+            "mode": st.mode & 0xFF, "mode_name": _mode_name(st.mode)}
+
+
+def _mode_name(mode: int) -> str:
+    """The mode's name; an unknown value as its number (the schema's string)."""
+    name = enum_name(m.Mode, mode)
+    return str(mode) if name.startswith("UNKNOWN") else name
+
+
+_TENDON_MID = struct.Struct("<4BHHB")
+
+
+def _tendon_cdr(f: _Frame) -> bytes:
+    st, flags = f.snap.state, f.snap.state.status_flags
+    c = _Cdr()
+    c.header(f.t, FRAME_B)
+    c.align(4)
+    c.b += _U32.pack(st.telemetry_seq & 0xFFFF_FFFF)
+    c.b += _U32.pack(f.snap.board_time_us & 0xFFFF_FFFF)
+    c.f64((*st.torque_nm, *st.motor_angle_rad, *st.motor_velocity_rad_s))
+    # four bools, then uint16 (offset is 4-aligned + 4: already 2-aligned), uint16, uint8
+    c.b += _TENDON_MID.pack(*slack_bits(flags), flags & 0xFFFF, st.fault_flags & 0xFFFF,
+                            st.mode & 0xFF)
+    c.string(_mode_name(st.mode))
+    return bytes(c.b)
+
+
+def _controller_values(f: _Frame) -> tuple[float, ...]:
+    st, s = f.snap.state, f.snap
+    return (float(st.time_s), float(st.theta_rad), float(st.phi_rad), float(s.theta_d),
+            float(s.phi_d), float(f.e_x), float(f.e_y), float(st.ee_roll_rad),
+            float(st.ee_pitch_rad))
+
+
+def _controller_dict(f: _Frame) -> dict[str, Any]:
+    v = _controller_values(f)
+    s = f.snap
+    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B}, "time_s": v[0],
+            "theta": v[1], "phi": v[2], "theta_d": v[3], "phi_d": v[4], "e_x": v[5],
+            "e_y": v[6], "ee_roll": v[7], "ee_pitch": v[8], "controller": s.controller,
+            "run_mode": s.run_mode, "initialized": s.initialized}
+
+
+def _controller_cdr(f: _Frame) -> bytes:
+    s = f.snap
+    c = _Cdr()
+    c.header(f.t, FRAME_B)
+    c.f64(_controller_values(f))
+    c.string(s.controller)
+    c.string(s.run_mode)
+    c.b += b"\x01" if s.initialized else b"\x00"
+    return bytes(c.b)
+
+
+_FAST_ENCODERS: list[tuple[str, Callable[[_Frame], bytes]]] = [
+    ("/aecom/imu/ee", lambda f: _imu_cdr(f, False)),
+    ("/aecom/imu/base", lambda f: _imu_cdr(f, True)),
+    ("/aecom/ee_pose", lambda f: _pose_cdr(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
+    ("/aecom/ee_pose_world", lambda f: _pose_cdr(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
+    ("/tf", _tf_cdr),
+    ("/aecom/tendons", _tendon_cdr),
+    ("/aecom/controller", _controller_cdr),
+]
+
+_DICT_BUILDERS: list[tuple[str, Callable[[_Frame], dict[str, Any]]]] = [
+    ("/aecom/imu/ee", lambda f: _imu_dict(f, False)),
+    ("/aecom/imu/base", lambda f: _imu_dict(f, True)),
+    ("/aecom/ee_pose", lambda f: _pose_msg(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
+    ("/aecom/ee_pose_world", lambda f: _pose_msg(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
+    ("/tf", _tf_dict),
+    ("/aecom/tendons", _tendon_dict),
+    ("/aecom/controller", _controller_dict),
+]
+
+
