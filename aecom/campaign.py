@@ -38,9 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from host_daemon.config import load_config
-from host_daemon.daemon import Daemon
-from host_daemon.trajectory import Hold
+from host_daemon.api import Daemon, Hold, load_config
 from protocol import argtypes
 from protocol import messages as m
 

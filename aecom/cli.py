@@ -33,7 +33,7 @@ from typing import Any
 from aecom import boardproc
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
-from host_daemon.config import config_path, mqtt_url
+from host_daemon.api import config_path, mqtt_url
 from protocol.argtypes import (
     ArgumentParser,
     delegated,

@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from aecom.series import FloatArray, tracking_error_deg, truth_at
-from host_daemon.daemon import Daemon
-from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
+from host_daemon.api import Daemon, DualSwing, Hold, PointToPoint, Swing, Target
 
 Progress = Callable[[str, dict[str, Any]], None]
 Steps = Callable[[Daemon, "RunContext"], Awaitable[None]]
@@ -336,7 +335,7 @@ def _grasp_eval(series: dict[str, FloatArray], truth: dict[str, FloatArray] | No
         "final_orientation_error_deg": round(abs(math.degrees(
             float(series["theta_rad"][last]) - theta_d)), 3)}
     if truth is not None:
-        from host_daemon.kinematics import forward_kinematics
+        from host_daemon.api import forward_kinematics
 
         t = series["t_s"][last:last + 1]
         p_true = truth_at(truth, t, "ee_pos_b_m")[0]

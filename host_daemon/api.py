@@ -11,7 +11,7 @@ more.
 from __future__ import annotations
 
 from host_daemon.config import config_path, load_config, mqtt_url
-from host_daemon.control import ArmState
+from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
@@ -23,6 +23,8 @@ from host_daemon.kinematics import (
     transform_w_v,
 )
 from host_daemon.logs import configure_logging
+from host_daemon.recording import Recorder, ScanResult, iter_messages, resolve_paths
+from host_daemon.sample import CycleSample
 from host_daemon.session import SessionError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
 from host_daemon.transport import TransportError, open_port
@@ -32,10 +34,13 @@ from host_daemon.urlhandlers.protocol_mem import fresh_url
 __all__ = [
     "ArmState",
     "BoardLatchedError",
+    "CycleSample",
     "Daemon",
     "DualSwing",
     "Hold",
     "PointToPoint",
+    "Recorder",
+    "ScanResult",
     "ScriptedBoard",
     "SessionError",
     "Swing",
@@ -48,11 +53,14 @@ __all__ = [
     "configure_logging",
     "forward_kinematics",
     "fresh_url",
+    "iter_messages",
     "load_config",
     "mqtt_url",
     "open_port",
+    "resolve_paths",
     "rotation_b_e",
     "telemetry",
+    "tendon_model_config",
     "transform_v_b",
     "transform_w_v",
 ]
