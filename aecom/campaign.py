@@ -3,6 +3,7 @@
     aecom campaign                    # the full campaign into ./out/campaign (~3.5 min)
     aecom campaign --quick            # one or two levels per fault (~1.5 min)
     aecom campaign --update-docs      # also rewrite the table in docs/campaign.md
+    aecom campaign --only latch       # one fault (repeatable), a safety row's name too
 
 Each case starts the emulated board as a process (`python -m sim_board.cli`, with its
 `--fault` schedule, a `--link` path and a truth file) and runs the real `Daemon` on the
@@ -18,8 +19,10 @@ A row: fault, level, what was lost (host decoder and board counters), tracking e
 max over the case's window, deg, from the ground truth), recovery time (s) and the outcome
 (pass / degraded / fail with the reason, or skipped:
 `aecom.campaign_model.OUTCOMES`). `aecom.campaign_fuzz.fuzz_rows`, when that module
-exists, adds the fuzzing and MQTT rows in the same format. The method and the bounds are in
-docs/campaign.md.
+exists, adds the fuzzing and MQTT rows in the same format, and
+`aecom.campaign_safety.safety_rows` the attacks of docs/safety.md (latch, estop under a flood,
+retained commands, a foreign board, a killed board, a PING flood, absurd parameters). The
+method and the bounds are in docs/campaign.md.
 """
 
 from __future__ import annotations
@@ -62,6 +65,7 @@ from aecom.campaign_model import (
     parse_board_stderr,
     read_truth,
 )
+from aecom.campaign_safety import SAFETY_FAULTS, safety_rows
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.trajectory import Hold
@@ -325,9 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=argtypes.int_range(0, 2**31 - 1), default=1,
                     help="board seed (default 1)")
     ap.add_argument("--only", action="append", default=[], metavar="FAULT",
-                    choices=sorted({c.fault for c in all_cases()}),
-                    help="run only this fault (repeatable)")
+                    choices=sorted({c.fault for c in all_cases()} | set(SAFETY_FAULTS)),
+                    help="run only this fault (repeatable; the safety rows' names too)")
     ap.add_argument("--no-fuzz", action="store_true", help="leave out aecom.campaign_fuzz")
+    ap.add_argument("--no-safety", action="store_true",
+                    help="leave out the safety rows (aecom.campaign_safety, docs/safety.md)")
     ap.add_argument("--update-docs", action="store_true",
                     help="write the table into docs/campaign.md")
     return ap
@@ -337,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     cases = [c for c in all_cases() if (c.quick or not args.quick)
              and (not args.only or c.fault in args.only)]
+    safety = [f for f in SAFETY_FAULTS if not args.only or f in args.only]
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -344,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [r.row() for r in results]
     if not args.no_fuzz and not args.only:
         rows += fuzz_rows(args.quick)
+    if safety and not args.no_safety:
+        rows += safety_rows(args.quick, safety)
     wall = time.monotonic() - t0
     table = markdown_table(rows)
     meta = (f"`aecom campaign{' --quick' if args.quick else ''}`, seed {args.seed}, "
