@@ -54,9 +54,12 @@ def find_mosquitto() -> str | None:
 class Mosquitto:
     """A mosquitto on a free loopback port, started and killed by its PID."""
 
-    def __init__(self, tmp: Path, users: dict[str, str] | None = None) -> None:
+    def __init__(self, tmp: Path, users: dict[str, str] | None = None,
+                 extra: tuple[str, ...] = ()) -> None:
         self.tmp = tmp
         self.users = users or {}
+        #: more lines of mosquitto.conf (e.g. "set_tcp_nodelay true")
+        self.extra = extra
         self.port = _free_port()
         self.proc: subprocess.Popen[bytes] | None = None
         exe = find_mosquitto()
@@ -69,7 +72,7 @@ class Mosquitto:
         return f"mqtt://127.0.0.1:{self.port}"
 
     def start(self) -> None:
-        lines = [f"listener {self.port} 127.0.0.1", "persistence false"]
+        lines = [f"listener {self.port} 127.0.0.1", "persistence false", *self.extra]
         if os.geteuid() == 0:
             lines.append("user root")
         if self.users:

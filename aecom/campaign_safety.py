@@ -215,16 +215,16 @@ def killed_under_daemon_row(tmp: Path) -> Row:
 # --------------------------------------------------------------------------------- ping flood
 
 
-async def ping_flood_row(tmp: Path, quick: bool) -> Row:
+async def ping_flood_run(tmp: Path, span_s: float) -> dict[str, Any]:
+    """PINGs at line rate injected toward the board for `span_s` beside a running daemon
+    holding 30 deg: telemetry delivered (frames forwarded to the daemon against those the
+    board's clock says were due), watchdog HOLDs, the board's PONG counters."""
     board = Board(tmp, "--seed", "12")
     relay = Relay(board.link).start()
-    fail: list[str] = []
-    span_s = 2.0 if quick else 5.0
     per_s = BAUD / 10 / len(encode_frame(m.Ping(token=0), 0))  # 8N1: 10 bits a byte
     d = await started(relay.path)
     try:
-        if not await init_and_hold(d):
-            fail.append("not initialized")
+        initialized = await init_and_hold(d)
         holds0 = d.stats.watchdog_holds
         n0 = len(relay.stats.telemetry)
         relay.start_flood(per_s, lambda k: m.Ping(token=k & 0xFFFF_FFFF))
@@ -239,18 +239,28 @@ async def ping_flood_row(tmp: Path, quick: bool) -> Row:
         stats = board.stop()
     period_us = 1_000_000 // m.PARAMETER_DEFAULTS["telemetry_rate_hz"]
     expected = (tele[-1][1] - tele[0][1]) // period_us + 1 if len(tele) > 1 else 1
-    delivered = len(tele) / expected
     fw = stats.get("firmware", {})
-    if delivered < TELEMETRY_DELIVERED_MIN:
-        fail.append(f"telemetry delivered {delivered:.1%} < 95 %")
-    if holds or not ready:
-        fail.append(f"{holds} watchdog HOLDs, session ready {ready}")
-    return safety_row("ping-flood", f"line rate ({per_s:.0f} PINGs/s at {BAUD} baud)",
-                lost=f"telemetry {len(tele)}/{expected} delivered ({delivered:.1%})",
-                fail=fail, worse=[],
-                notes=[f"{relay.stats.injected} PINGs over {span_s:g} s beside the running "
-                       f"daemon; board PONGs sent {fw.get('pongs_sent')}, dropped "
-                       f"{fw.get('pongs_dropped')}; watchdog HOLDs {holds}"])
+    return {"per_s": per_s, "span_s": span_s, "injected": relay.stats.injected,
+            "telemetry": len(tele), "expected": expected, "delivered": len(tele) / expected,
+            "holds": holds, "ready": ready, "initialized": initialized,
+            "pongs_sent": fw.get("pongs_sent"), "pongs_dropped": fw.get("pongs_dropped")}
+
+
+async def ping_flood_row(tmp: Path, quick: bool) -> Row:
+    r = await ping_flood_run(tmp, 2.0 if quick else 5.0)
+    fail: list[str] = []
+    if not r["initialized"]:
+        fail.append("not initialized")
+    if r["delivered"] < TELEMETRY_DELIVERED_MIN:
+        fail.append(f"telemetry delivered {r['delivered']:.1%} < 95 %")
+    if r["holds"] or not r["ready"]:
+        fail.append(f"{r['holds']} watchdog HOLDs, session ready {r['ready']}")
+    return safety_row("ping-flood", f"line rate ({r['per_s']:.0f} PINGs/s at {BAUD} baud)",
+                      lost=f"telemetry {r['telemetry']}/{r['expected']} delivered "
+                      f"({r['delivered']:.1%})", fail=fail, worse=[],
+                      notes=[f"{r['injected']} PINGs over {r['span_s']:g} s beside the running "
+                             f"daemon; board PONGs sent {r['pongs_sent']}, dropped "
+                             f"{r['pongs_dropped']}; watchdog HOLDs {r['holds']}"])
 
 
 # -------------------------------------------------------------------------- absurd parameters

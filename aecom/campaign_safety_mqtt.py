@@ -7,6 +7,8 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -107,11 +109,11 @@ def flood_payloads() -> list[tuple[str, bytes]]:
             ("gains", json.dumps({"k_cp": -1}).encode())]
 
 
-async def flood(client: aiomqtt.Client, base: str, per_s: float, stop: asyncio.Event) -> int:
-    """Publishes `per_s` commands a second (QoS 0, in 10 ms batches) until `stop`."""
+async def flood(client: aiomqtt.Client, base: str, per_s: float, seconds: float) -> int:
+    """Publishes `per_s` commands a second (QoS 0, in 10 ms batches) for `seconds`."""
     payloads = flood_payloads()
     t0, sent = time.monotonic(), 0
-    while not stop.is_set():
+    while time.monotonic() - t0 < seconds:
         due = int((time.monotonic() - t0) * per_s) - sent
         for k in range(max(0, due)):
             kind, data = payloads[(sent + k) % len(payloads)]
@@ -121,27 +123,55 @@ async def flood(client: aiomqtt.Client, base: str, per_s: float, stop: asyncio.E
     return sent
 
 
-async def estop_trial(d: Daemon, op: Commander, flood_client: aiomqtt.Client | None,
-                      base: str, flood_s: float) -> dict[str, Any]:
-    """One estop (after `flood_s` of flood when a flood client is given): the latency from the
-    publish to the daemon's first telemetry with mode ESTOP; then clear_fault and run again."""
+def flood_process(port: int, base: str, per_s: float, seconds: float) -> None:
+    """The flooding client as its own process (it must not share the daemon's event loop):
+    prints how many commands it published."""
+
+    async def go() -> int:
+        async with aiomqtt.Client("127.0.0.1", port, timeout=5,
+                                  protocol=aiomqtt.ProtocolVersion.V5) as c:
+            return await flood(c, base, per_s, seconds)
+
+    print(asyncio.run(go()), flush=True)
+
+
+class Flooder:
+    """`flood_process` started as a subprocess; `wait()` returns the commands it sent."""
+
+    def __init__(self, port: int, base: str, per_s: float, seconds: float) -> None:
+        code = (f"from aecom.campaign_safety_mqtt import flood_process; "
+                f"flood_process({port}, {base!r}, {per_s}, {seconds})")
+        self.proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                     stderr=subprocess.DEVNULL, text=True)
+
+    async def wait(self) -> int:
+        loop = asyncio.get_running_loop()
+        out, _ = await loop.run_in_executor(None, self.proc.communicate)
+        try:
+            return int(out.strip() or 0)
+        except ValueError:
+            return 0
+
+
+async def estop_trial(d: Daemon, op: Commander, flooded: bool, flood_s: float = 1.0
+                      ) -> dict[str, Any]:
+    """One estop, after `flood_s` of quiet or of a flood (FLOOD_PER_S commands/s, valid and
+    invalid, from one client in its own process, going on through the estop): the latency
+    from the publish to the daemon's first telemetry with mode ESTOP; then clear_fault and run
+    again."""
     seen: list[float] = []
 
     def on_state(st: ArmState) -> None:
         if st.mode == M.ESTOP and not seen:
             seen.append(time.monotonic())
 
-    stop = asyncio.Event()
-    task = None
-    if flood_client is not None:
-        task = asyncio.create_task(flood(flood_client, base, FLOOD_PER_S, stop))
-        await asyncio.sleep(flood_s)
+    flooder = Flooder(op.port, op.base, FLOOD_PER_S, flood_s + 0.5) if flooded else None
+    await asyncio.sleep(flood_s + (0.3 if flooded else 0.0))  # its start-up, then 1 s of it
     d.state_listeners.append(on_state)
     t_pub = time.monotonic()
     await op.publish("mode", {"mode": "estop"}, qos=0)
     landed = await wait_until(lambda: bool(seen), ESTOP_LAND_BOUND_S * 5)
-    stop.set()
-    sent = await task if task is not None else 0
+    sent = await flooder.wait() if flooder is not None else 0
     d.state_listeners.remove(on_state)
     await asyncio.sleep(0.2)
     out = {"latency_s": seen[0] - t_pub if landed else None, "flooded": sent,
@@ -168,10 +198,8 @@ async def estop_flood_row(tmp: Path, broker: Mosquitto, quick: bool) -> Row:
             fail.append("not initialized")
 
         async def body(op: Commander) -> None:
-            async with aiomqtt.Client("127.0.0.1", broker.port, timeout=5,
-                                      protocol=aiomqtt.ProtocolVersion.V5) as fc:
-                for _ in range(2 if quick else 5):
-                    trials.append(await estop_trial(d, op, fc, op.base, 1.0))
+            for _ in range(2 if quick else 5):
+                trials.append(await estop_trial(d, op, True))
 
         await with_mqtt(d, broker, body)
         bridge = d.mqtt_bridge.stats
@@ -192,8 +220,8 @@ async def estop_flood_row(tmp: Path, broker: Mosquitto, quick: bool) -> Row:
                      f"({target * 1e3:.0f} ms)")
     flooded = sum(t["flooded"] for t in trials)
     notes = [f"{len(trials)} estops, each after 1 s of {FLOOD_PER_S} commands/s (valid and "
-             f"invalid, QoS 0, one client); latency publish -> the daemon's first telemetry "
-             f"in ESTOP: p50 {_pct(lat, 0.5) * 1e3:.1f} ms, max "
+             f"invalid, QoS 0, one client in its own process); latency publish -> the "
+             f"daemon's first telemetry in ESTOP: p50 {_pct(lat, 0.5) * 1e3:.1f} ms, max "
              f"{max(lat) * 1e3 if lat else math.nan:.1f} ms (loop period "
              f"{period_s * 1e3:.0f} ms, telemetry every 4 ms)",
              f"{flooded} flood commands: {limited} rate-limited, {dropped} dropped"]
