@@ -1,0 +1,219 @@
+"""Issue 10's measured figures, each beside its peer measured in the same run (never asserted).
+
+    make bench            (or: .venv/bin/python bench/bench_safety.py [--trials 20] [--soak])
+
+The emulated board in real time (a process, 1 kHz tick, 921600 baud, pty), the real daemon
+in this process (wall-clock loop at 250 Hz, holding a 30 deg bend after its initialization),
+a real mosquitto on a free loopback port (started and stopped by its PID), the flooding
+client in its own process:
+
+(a) estop latency: from the MQTT publish of {"mode": "estop"} (QoS 0, an operator's client)
+    to the daemon's first telemetry showing the board in ESTOP (the daemon's view; the
+    telemetry comes every 4 ms, so this includes up to one telemetry period after the board's
+    mode change), `--trials` times idle and `--trials` times under a flood of 1000 commands/s
+    (valid and invalid, one client), against the loop period measured in the same run (the
+    daemon timer's cycles over the wall time). Target: p99 <= one loop period + 20 ms.
+(b) the loop's missed cycles (the daemon's timer) over `--window` seconds under the flood,
+    as a ratio to the same window without it (counts + 1, so a clean run is 1.0).
+    Target: <= 1.5.
+(c) telemetry delivered to the daemon under a PING flood at line rate (a relay on the line
+    injects them): target >= 95 %.
+(d) the soak: daemon and board RSS over `--soak-s` seconds (default 60; `--soak`: 600) at a
+    1 kHz loop (and 1 kHz telemetry): first, last, max - min and the least-squares slope
+    (MB/min), sampled every 5 s. Target: flat within 5 MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from aecom.campaign_board import (
+    ESTOP_MARGIN_S,
+    FLOOD_PER_S,
+    Board,
+    init_and_hold,
+    started,
+    with_mqtt,
+)
+from aecom.campaign_mqtt import Mosquitto, find_mosquitto
+from aecom.campaign_safety import ping_flood_run
+from aecom.campaign_safety_mqtt import Flooder, estop_trial
+from host_daemon.config import load_config
+from host_daemon.daemon import Daemon
+from host_daemon.trajectory import Hold
+from protocol import argtypes
+
+
+def pct(xs: list[float], q: float) -> float:
+    s = sorted(xs)
+    return s[min(len(s) - 1, math.ceil(q * len(s)) - 1)] if s else math.nan
+
+
+def ms(x: float) -> str:
+    return f"{x * 1e3:7.1f} ms"
+
+
+async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: float
+                          ) -> dict[str, Any]:
+    """(a) and (b) on one board and one daemon."""
+    board = Board(tmp / "board", "--seed", "21")
+    d = await started(str(board.link))
+    out: dict[str, Any] = {}
+    try:
+        await init_and_hold(d)
+        timer = d._timer
+        assert timer is not None
+
+        async def body(op: Any) -> None:
+            c0, t0 = timer.stats.cycles, time.monotonic()
+            idle = [await estop_trial(d, op, False) for _ in range(trials)]
+            flood = [await estop_trial(d, op, True) for _ in range(trials)]
+            out["period_s"] = (time.monotonic() - t0) / max(1, timer.stats.cycles - c0)
+            out["idle"] = [t["latency_s"] for t in idle]
+            out["flood"] = [t["latency_s"] for t in flood]
+            out["flooded"] = [t["flooded"] for t in flood]
+            out["still_estop"] = all(t["still_estop"] for t in idle + flood)
+            d.set_target(Hold(math.radians(30), 0.0))
+            await asyncio.sleep(1.0)
+            for label, flooded in (("quiet", False), ("flood", True)):
+                m0, c0 = timer.stats.missed, timer.stats.cycles
+                f = Flooder(op.port, op.base, FLOOD_PER_S, window_s) if flooded else None
+                await asyncio.sleep(window_s)
+                out[f"missed_{label}"] = timer.stats.missed - m0
+                out[f"cycles_{label}"] = timer.stats.cycles - c0
+                if f is not None:
+                    out["window_flooded"] = await f.wait()
+            bridge = d.mqtt_bridge.stats
+            out["rate_limited"] = bridge.commands_rate_limited
+            out["dropped"] = bridge.commands_dropped
+
+        await with_mqtt(d, broker, body)
+    finally:
+        await d.stop()
+        board.stop()
+    return out
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return math.nan
+
+
+def slope_per_min(ts: list[float], ys: list[float]) -> float:
+    n = len(ts)
+    if n < 2:
+        return math.nan
+    mt, my = sum(ts) / n, sum(ys) / n
+    den = sum((t - mt) ** 2 for t in ts)
+    return 60 * sum((t - mt) * (y - my) for t, y in zip(ts, ys, strict=True)) / den
+
+
+async def soak(tmp: Path, seconds: float) -> dict[str, Any]:
+    """(d): RSS of this process (the daemon) and of the board at a 1 kHz loop."""
+    board = Board(tmp / "soak", "--seed", "22", truth_rate_hz=10)
+    d = Daemon(str(board.link), load_config(), logger=_Quiet(), clock="wall", rate_hz=1000)
+    await d.start()
+    samples: list[tuple[float, float, float]] = []
+    try:
+        await init_and_hold(d)
+        t0 = time.monotonic()
+        while (t := time.monotonic() - t0) < seconds:
+            samples.append((t, rss_mb(os.getpid()), rss_mb(board.proc.pid)))
+            await asyncio.sleep(min(5.0, max(0.0, seconds - t)))
+        samples.append((time.monotonic() - t0, rss_mb(os.getpid()), rss_mb(board.proc.pid)))
+        cycles = d.stats.cycles
+        timer = d._timer
+        missed = timer.stats.missed if timer is not None else 0
+    finally:
+        await d.stop()
+        board.stop()
+    ts = [s[0] for s in samples]
+    return {"seconds": seconds, "cycles": cycles, "missed": missed,
+            "daemon": [s[1] for s in samples], "board": [s[2] for s in samples], "t": ts}
+
+
+class _Quiet:
+    def __getattr__(self, name: str) -> Any:
+        return lambda *a, **k: None
+
+
+def report_rss(name: str, ts: list[float], ys: list[float]) -> None:
+    print(f"  {name:7s} RSS first {ys[0]:6.1f} MB, last {ys[-1]:6.1f} MB, max - min "
+          f"{max(ys) - min(ys):5.2f} MB, slope {slope_per_min(ts, ys):+.3f} MB/min "
+          f"(target: flat within 5 MB: {'met' if max(ys) - min(ys) <= 5 else 'NOT met'})")
+
+
+async def main_async(args: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix="bench-safety-") as dname:
+        tmp = Path(dname)
+        if find_mosquitto() is None:
+            print("(a), (b): skipped, mosquitto not installed")
+        else:
+            (tmp / "mqtt").mkdir()
+            broker = Mosquitto(tmp / "mqtt")
+            broker.start()
+            try:
+                r = await estop_and_flood(tmp, broker, args.trials, args.window)
+            finally:
+                broker.stop()
+            period = r["period_s"]
+            target = period + ESTOP_MARGIN_S
+            print(f"(a) estop latency, publish -> the daemon's first telemetry in ESTOP, "
+                  f"{args.trials} trials each; loop period measured {ms(period)}, target p99 "
+                  f"<= {ms(target)}")
+            for label in ("idle", "flood"):
+                xs = [x for x in r[label] if x is not None]
+                lost = len(r[label]) - len(xs)
+                print(f"  {label:5s}  p50 {ms(pct(xs, 0.5))}  p99 {ms(pct(xs, 0.99))}  max "
+                      f"{ms(max(xs) if xs else math.nan)}  ({lost} not seen)  target "
+                      f"{'met' if xs and pct(xs, 0.99) <= target else 'NOT met'}")
+            print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
+                  f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
+                  f"ESTOP until clear_fault every time: {r['still_estop']}")
+            ratio = (r["missed_flood"] + 1) / (r["missed_quiet"] + 1)
+            print(f"(b) missed cycles over {args.window:g} s: quiet {r['missed_quiet']} of "
+                  f"{r['cycles_quiet']}, under {r.get('window_flooded', 0)} flood commands "
+                  f"{r['missed_flood']} of {r['cycles_flood']}; ratio (n+1) {ratio:.2f} "
+                  f"(target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'}); the bridge "
+                  f"rate-limited {r['rate_limited']}, dropped {r['dropped']}")
+        p = await ping_flood_run(tmp / "ping", args.ping_s)
+        print(f"(c) telemetry under a PING flood at line rate ({p['per_s']:.0f}/s, "
+              f"{p['injected']} PINGs over {p['span_s']:g} s): {p['telemetry']} of "
+              f"{p['expected']} delivered, {p['delivered']:.1%} (target >= 95 %: "
+              f"{'met' if p['delivered'] >= 0.95 else 'NOT met'}); PONGs sent "
+              f"{p['pongs_sent']}, dropped {p['pongs_dropped']}; watchdog HOLDs {p['holds']}")
+        seconds = 600.0 if args.soak else args.soak_s
+        s = await soak(tmp, seconds)
+        print(f"(d) soak at a 1 kHz loop for {seconds:g} s ({s['cycles']} cycles, "
+              f"{s['missed']} missed), RSS sampled every 5 s:")
+        report_rss("daemon", s["t"], s["daemon"])
+        report_rss("board", s["t"], s["board"])
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argtypes.ArgumentParser(prog="bench_safety.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--trials", type=argtypes.int_range(1, 1000), default=20,
+                    help="estops idle and under the flood, each (default 20)")
+    ap.add_argument("--window", type=argtypes.finite_float(0.5, 600, unit="s"), default=5.0,
+                    help="the missed-cycles window, quiet and flooded (default 5 s)")
+    ap.add_argument("--ping-s", type=argtypes.finite_float(0.5, 600, unit="s"), default=5.0,
+                    help="the PING flood's length (default 5 s)")
+    ap.add_argument("--soak-s", type=argtypes.finite_float(1, 86400, unit="s"), default=60.0,
+                    help="the soak's length (default 60 s)")
+    ap.add_argument("--soak", action="store_true", help="the 10-minute soak (600 s)")
+    return asyncio.run(main_async(ap.parse_args(argv)))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
