@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench lint generate clean
+.PHONY: run test bench bench-soak lint generate clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done
 	@echo; $(VENV)/bin/aecom campaign --out out/campaign
+
+bench-soak: $(STAMP)
+	$(PY) bench/bench_safety.py --soak
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
