@@ -40,6 +40,8 @@ ESTOP_MARGIN_S = 0.020
 FLOOD_PER_S = 1000
 TELEMETRY_DELIVERED_MIN = 0.95
 BAUD = 921600
+#: the longest an MQTT row's body may take (wall)
+BODY_TIMEOUT_S = 150.0
 #: the issue's absurd parameters: 3.28 N*m ceiling, 3.0 N*m floor, 65 rad/s, a 10 s watchdog
 ABSURD = {"torque_ceiling": 32767, "pretension_floor": 30000, "velocity_limit": 65000,
           "watchdog_timeout_ms": 10000}
@@ -164,7 +166,8 @@ async def with_mqtt(d: Daemon, broker: Mosquitto,
         info = d.session.board_info
         base = f"aecom/{info.board_id:08x}" if info is not None else "aecom/board0"
         async with Commander(broker.port, base) as op:
-            await body(op)
+            # a row that hangs (a broker or a client stuck) fails with a reason
+            await asyncio.wait_for(body(op), BODY_TIMEOUT_S)
     finally:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError, Exception):

@@ -144,9 +144,15 @@ class Flooder:
         self.proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
                                      stderr=subprocess.DEVNULL, text=True)
 
-    async def wait(self) -> int:
+    async def wait(self, timeout_s: float = 30.0) -> int:
         loop = asyncio.get_running_loop()
-        out, _ = await loop.run_in_executor(None, self.proc.communicate)
+        try:
+            out, _ = await asyncio.wait_for(loop.run_in_executor(
+                None, self.proc.communicate, None, timeout_s), timeout_s + 5)
+        except (subprocess.TimeoutExpired, TimeoutError):
+            self.proc.kill()
+            self.proc.wait()
+            return 0
         try:
             return int(out.strip() or 0)
         except ValueError:
