@@ -21,6 +21,8 @@ from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
 
 U32 = 0xFFFF_FFFF
+#: board modes a SET_MODE IDLE would clear (the operator's explicit clear only)
+LATCHED_BOARD_MODES = frozenset({int(m.Mode.FAULT), int(m.Mode.ESTOP), int(m.Mode.LOCKOUT)})
 
 
 def enum_name(enum: type[IntEnum], value: int) -> str:
@@ -130,6 +132,8 @@ class BoardSession:
         self.parameters: m.Parameters | None = None
         self.ready = False
         self.last_telemetry_seq = 0
+        #: the mode of the last telemetry frame (None before the first)
+        self.last_board_mode: int | None = None
         self.last_send_s = 0.0
         #: callbacks: telemetry (seq, message, host receive time), any other message, and
         #: session state changes ("ready", "lost", "reset")
@@ -179,6 +183,7 @@ class BoardSession:
     def _on_telemetry_frame(self, seq: int, msg: m.Telemetry, now: float) -> bool:
         self._check_reset(seq, msg.board_time_us)
         self.last_telemetry_seq = seq
+        self.last_board_mode = msg.mode
         if self.on_telemetry is not None:
             self.on_telemetry(seq, msg, now)
         return True
@@ -486,8 +491,12 @@ class BoardSession:
         self.ready = False
 
     async def aclose(self) -> None:
-        """Closes politely: the board goes idle if it can still hear us."""
-        if self.ready:
+        """Closes politely: a moving board goes idle if it can still hear us. A latched board
+        (FAULT, ESTOP, LOCKOUT), or one whose mode no telemetry has shown yet, is left alone:
+        SET_MODE IDLE is the operator's clear, never a side effect of a daemon stopping
+        (docs/safety.md)."""
+        mode = self.last_board_mode
+        if self.ready and mode is not None and mode not in LATCHED_BOARD_MODES:
             with contextlib.suppress(Exception):
                 await self.request(m.SetMode(mode=m.Mode.IDLE), timeout_s=0.2)
         self.close()

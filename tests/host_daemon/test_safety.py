@@ -80,6 +80,25 @@ async def test_an_estopped_board_stays_estopped_until_clear_fault(log: Any) -> N
             await daemon.stop()
 
 
+@pytest.mark.parametrize("mode", [m.Mode.ESTOP, m.Mode.FAULT, m.Mode.LOCKOUT])
+async def test_stopping_the_daemon_never_clears_a_latch(log: Any, mode: m.Mode) -> None:
+    """The daemon's polite shutdown sends SET_MODE IDLE to a moving board only: to a latched
+    one it would be the operator's clear (a daemon restart must not lift an estop)."""
+    with FakeBoard(mode=mode, fault_flags=T1 if mode != m.Mode.ESTOP else 0) as board:
+        daemon = await started(board, log)
+        await daemon.wait_for(lambda: daemon.session.last_board_mode == mode, 2.0)
+        await daemon.stop()
+        assert board.set_modes() == []
+
+
+async def test_stopping_the_daemon_idles_a_moving_board(log: Any) -> None:
+    with FakeBoard(mode=m.Mode.TORQUE) as board:
+        daemon = await started(board, log)
+        await daemon.wait_for(lambda: daemon.session.last_board_mode == m.Mode.TORQUE, 2.0)
+        await daemon.stop()
+        assert board.set_modes() == [m.Mode.IDLE]
+
+
 async def test_lockout_says_power_cycle(log: Any) -> None:
     with FakeBoard(mode=m.Mode.LOCKOUT, fault_flags=T1) as board:
         daemon = await started(board, log)
