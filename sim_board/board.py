@@ -20,8 +20,11 @@ from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
 from protocol import messages as m
 from sim_board.base_motion import BaseMotion, PushDisturbance
+from sim_board.flight_controller import FlightPath
+from sim_board.flying_base import FlyingBase
 from sim_board.plant_api import Plant, PlantFactory, PlantTruth, load_plant_factory
 from sim_board.plant_params import PlantParams, load_plant_params
+from sim_board.uav_params import UavConfig
 
 U32 = 0xFFFF_FFFF
 #: the STM32's UART TX DMA buffer: frames that do not fit are dropped by the firmware
@@ -202,6 +205,8 @@ class EmulatedBoard:
         self.wall_offset_us = 0
         #: the UAV's attitude profile; None keeps the base level and still (the fast path)
         self.base_motion = base_motion
+        #: the flying base (quadrotor + flight controller, `fly()`); None: a fixed base
+        self.flying_base: FlyingBase | None = None
         #: the UAV's attitude is sampled every 10 ms (its motion is far slower than that)
         self._base_every = max(1, tick_rate_hz // 100)
         #: BOARD_INFO's board_id: given, or derived from the seed (nothing random per boot)
@@ -251,6 +256,14 @@ class EmulatedBoard:
         self.resets += 1
         self.hal.motor_velocity_mrad_s = [0, 0, 0, 0]
         self.firmware = self._boot()
+
+    def fly(self, cfg: UavConfig | None = None, path: FlightPath | None = None) -> FlyingBase:
+        """Puts the arm under a flying base (`aecom-board --base flying`): from now on every
+        plant step also steps the quadrotor and its flight controller, and the base's motion
+        feeds the arm (it replaces `base_motion`). Starts in hover (uav_params' start height)."""
+        self.flying_base = FlyingBase(self.plant, cfg, path=path)
+        self.base_motion = None
+        return self.flying_base
 
     def firmware_counters(self) -> dict[str, int]:
         """The running firmware's safety counters since its boot (PONGs, fault episodes,
@@ -354,10 +367,12 @@ class EmulatedBoard:
         hal = self.hal
         v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
         base = None
-        if self.base_motion is not None and self.ticks % self._base_every == 0:
-            base = self.base_motion.state(self.time_s)
         if self.disturbance is not None:
             self._apply_disturbance()
+        if self.flying_base is not None:
+            base = self.flying_base.step(self.dt_s, self.plant)
+        elif self.base_motion is not None and self.ticks % self._base_every == 0:
+            base = self.base_motion.state(self.time_s)
         self.plant.step(self.dt_s, [x * 1e-3 for x in v], base)
         self.time_us += self.period_us
         self.ticks += 1
@@ -369,7 +384,13 @@ class EmulatedBoard:
             return
         hal = self.hal
         v = hal.motor_velocity_mrad_s if hal.motors_enabled else (0, 0, 0, 0)
-        self.plant.step(self.dt_s * n_ticks, [x * 1e-3 for x in v])
+        base = None
+        fb = self.flying_base
+        if fb is not None:  # the UAV does not skip: it flies the n ticks at its own rate
+            for _ in range(n_ticks):
+                base = fb.step(self.dt_s, self.plant) or base
+            base = fb.state
+        self.plant.step(self.dt_s * n_ticks, [x * 1e-3 for x in v], base)
         self.time_us += self.period_us * n_ticks
 
     def _apply_disturbance(self) -> None:
@@ -380,6 +401,8 @@ class EmulatedBoard:
             self.plant.set_disturbance(force_n=force, frame="W")
         else:
             self.plant.clear_disturbance()
+        if self.flying_base is not None:  # the push reaches the UAV through the arm
+            self.flying_base.set_push(force)
 
     def truth(self) -> PlantTruth:
         """The simulator's ground truth (the paper's VICON)."""
