@@ -5,6 +5,7 @@
     aecom-board --clock lockstep --seed 3 --payload-kg 0.26 --truth truth.jsonl
     aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
     aecom-board --plant mypkg.myplant:make_plant   # another plant (sim_board.plant_api.Plant)
+    aecom-board --base flying --flight-path path.csv --fc-url udpout:127.0.0.1:14540
 
 The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
 socket://HOST:PORT); --port-file writes it to a file as well. The TCP server takes one host at
@@ -48,11 +49,14 @@ from protocol.argtypes import (
 )
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
+from sim_board.flight_controller import FlightPath
+from sim_board.mavlink_fc import MavlinkFc, mavlink_url, open_mavlink
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS
 from sim_board.uart import PtyUart, TcpUart, UartPort
+from sim_board.uav_params import load_uav_config
 
 #: one fault argument: (lowest, highest, integer?)
 Arg = tuple[float, float, bool]
@@ -174,6 +178,18 @@ def build_parser() -> argparse.ArgumentParser:
                     default=50.0, help="truth lines per board second (default 50)")
     ap.add_argument("--fault", action="append", type=parse_fault, default=[],
                     metavar="KIND[:k=v,...][@T]", help="inject a fault (repeatable)")
+    ap.add_argument("--base", choices=("fixed", "flying"), default="fixed",
+                    help="the arm's base: fixed (level and still, the default) or flying (a "
+                    "quadrotor with the eq. 14-16 flight controller, hovering at start)")
+    ap.add_argument("--uav-params", type=existing_file, metavar="FILE",
+                    help="--base flying: UAV/FC/link parameter TOML (default: the shipped "
+                    "sim_board/uav_params.toml)")
+    ap.add_argument("--flight-path", type=existing_file, metavar="CSV",
+                    help="--base flying: fly this path (t_s,x_m,y_m,z_m[,yaw_rad] in the "
+                    "world frame, ENU), deterministic in board time")
+    ap.add_argument("--fc-url", type=mavlink_url, metavar="URL",
+                    help="--base flying: publish the flight controller over MAVLink 2 here "
+                    "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
     ap.add_argument("--defect", action="append", choices=list(DEFECTS), default=[],
                     metavar="NAME", help="a deliberately non-conforming board, to test "
                     f"aecom-conformance (repeatable): {', '.join(DEFECTS)}")
@@ -193,6 +209,22 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     if args.payload_kg is not None:
         board.plant.set_payload(args.payload_kg)
+    mavlink = None
+    if args.base == "fixed":
+        for flag in ("uav_params", "flight_path", "fc_url"):
+            if getattr(args, flag) is not None:
+                ap.error(f"--{flag.replace('_', '-')} needs --base flying")
+    else:
+        try:
+            uav = load_uav_config(args.uav_params)
+            path = FlightPath.load(args.flight_path) if args.flight_path else None
+            base = board.fly(uav, path)
+            if args.fc_url:
+                mavlink = MavlinkFc(base, open_mavlink(args.fc_url, uav.link.system_id,
+                                                       uav.link.component_id),
+                                    uav.link, seed=args.seed)
+        except (ValueError, OSError) as e:
+            ap.error(str(e))
     port: UartPort
     if args.tcp:
         host, _, p = args.tcp.rpartition(":")
@@ -215,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
                              lockstep_timeout_s=args.lockstep_timeout, truth_path=args.truth,
-                             truth_rate_hz=args.truth_rate, scheduled_faults=args.fault)
+                             truth_rate_hz=args.truth_rate, scheduled_faults=args.fault,
+                             mavlink=mavlink)
     except OSError as e:
         port.close()
         ap.error(f"--truth {args.truth}: {e}")

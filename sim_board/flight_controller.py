@@ -27,6 +27,7 @@ MAVLink stream adds latency and noise to what it publishes).
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,7 +58,7 @@ class FlightPath:
     def __init__(self, knots: list[tuple[float, float, float, float, float]]) -> None:
         if not knots:
             raise ValueError("a flight path needs at least one knot")
-        for a, b in zip(knots, knots[1:], strict=False):
+        for a, b in itertools.pairwise(knots):
             if not b[0] > a[0]:
                 raise ValueError(f"flight path times must increase (t = {b[0]:g} after {a[0]:g})")
         if any(not all(math.isfinite(v) for v in k) for k in knots):

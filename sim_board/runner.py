@@ -62,8 +62,8 @@ class BoardRunner:
     def __init__(self, board: EmulatedBoard, port: UartPort, *, clock: str = "realtime",
                  baud: int = 921600, lockstep_timeout_s: float = 1.0,
                  truth_path: Path | None = None, truth_rate_hz: float = 50.0,
-                 scheduled_faults: list[tuple[float, str, dict[str, float]]] | None = None
-                 ) -> None:
+                 scheduled_faults: list[tuple[float, str, dict[str, float]]] | None = None,
+                 mavlink: Any = None) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
         if baud <= 0:
@@ -76,6 +76,9 @@ class BoardRunner:
         self.truth_every = max(1, round(board.tick_rate_hz / truth_rate_hz))
         self._truth_file: IO[str] | None = truth_path.open("w") if truth_path else None
         self.faults = sorted(scheduled_faults or [], key=lambda f: f[0])
+        #: the simulated flight controller's MAVLink link (sim_board.mavlink_fc.MavlinkFc):
+        #: stepped after every tick, before the tick's bytes go to the serial port
+        self.mavlink = mavlink
         self.missed_deadlines = 0
         self.stopped = False
         #: the port is closed by an `unplug` fault (until board time unplug_until_s)
@@ -110,6 +113,8 @@ class BoardRunner:
                 self._unplug()
         elif self.unplugged:
             self._replug()
+        if self.mavlink is not None:
+            self.mavlink.step(board.time_s)
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
             self._truth_file.write(truth_line(truth_record(board)) + "\n")
 
