@@ -28,6 +28,7 @@ from typing import Any
 
 from host_daemon.config import CONTROLLERS, ConfigError, config_path, load_config, mqtt_url
 from host_daemon.daemon import BoardLatchedError, BoardLostError, Daemon
+from host_daemon.fc_link import attach_fc, fc_url
 from host_daemon.logs import configure_logging
 from host_daemon.session import BoardChangedError, SessionError
 from host_daemon.trajectory import DualSwing, Hold, Swing, Target
@@ -104,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="client certificate (PEM) for mutual TLS")
     ap.add_argument("--mqtt-key", type=existing_file, metavar="FILE",
                     help="client certificate's key (PEM), if not in --mqtt-cert")
+    ap.add_argument("--fc", metavar="URL", type=fc_url,
+                    help="the flight controller's MAVLink link (pymavlink string: "
+                    "udp:127.0.0.1:14540 for PX4 SITL's onboard link or the simulated FC, "
+                    "/dev/ttyUSB1,921600, tcp:HOST:PORT): the UAV pose and base attitude")
     ap.add_argument("--clear-fault", action="store_true",
                     help="at start, clear a latched FAULT or ESTOP (SET_MODE IDLE; exit 5 if "
                          "the board refuses because a cause persists); never done implicitly")
@@ -178,6 +183,13 @@ async def run(args: argparse.Namespace, log: Any) -> int:
                     board_lost_timeout_s=args.board_lost_timeout_s,
                     fatal_board_change=args.exit_on_board_change)
     await daemon.start()
+    fc_link = None
+    if args.fc:
+        try:
+            fc_link = attach_fc(daemon, args.fc, log=log)
+        except (ValueError, OSError) as e:
+            await daemon.stop()
+            raise TransportError(f"--fc {args.fc}: {e}") from None
     bridge_task: asyncio.Task[Any] | None = None
     if settings is not None:
         from host_daemon.integration import attach_mqtt
@@ -209,6 +221,8 @@ async def run(args: argparse.Namespace, log: Any) -> int:
         if daemon.failure is not None and daemon.failure.done():
             failed = daemon.failure.result()
     finally:
+        if fc_link is not None:
+            fc_link.close()
         if bridge_task is not None:
             bridge_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):

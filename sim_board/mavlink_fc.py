@@ -111,15 +111,13 @@ class MavlinkFc:
         self.rng = random.Random(seed ^ 0xFC0001)
         self._hist: deque[tuple[float, Any, Any, Any, Any, Any]] = deque(
             maxlen=max(4, int(cfg.latency_s * 2000) + 8))
-        self._streams = [
-            ["heartbeat", 1.0 / cfg.heartbeat_hz, 0.0],
-            ["attitude", 1.0 / cfg.attitude_quaternion_hz, 0.0],
-            ["position", 1.0 / cfg.local_position_ned_hz, 0.0],
-            ["imu", 1.0 / cfg.highres_imu_hz, 0.0],
-        ]
-        if cfg.timesync_hz > 0:
-            self._streams.append(["timesync", 1.0 / cfg.timesync_hz, 0.0])
-        self.sent: dict[str, int] = {s[0]: 0 for s in self._streams}
+        rates = {"heartbeat": cfg.heartbeat_hz, "attitude": cfg.attitude_quaternion_hz,
+                 "position": cfg.local_position_ned_hz, "imu": cfg.highres_imu_hz,
+                 "timesync": cfg.timesync_hz}
+        self._names = [k for k, v in rates.items() if v > 0]
+        self._period_s = [1.0 / rates[k] for k in self._names]
+        self._due_s = [0.0] * len(self._names)
+        self.sent: dict[str, int] = dict.fromkeys(self._names, 0)
         self.setpoints = 0
         self.ignored = 0
 
@@ -131,10 +129,11 @@ class MavlinkFc:
         q = self.base.quad
         self._hist.append((t_s, q.position_v_ned(), q.velocity_v_ned(), q.q, tuple(q.w_b),
                            q.specific_force_frd()))
-        for s in self._streams:
-            if t_s + 1e-9 >= s[2]:
-                self._send(str(s[0]), t_s)
-                s[2] = max(s[2] + float(s[1]), t_s)
+        due = self._due_s
+        for i, name in enumerate(self._names):
+            if t_s + 1e-9 >= due[i]:
+                self._send(name, t_s)
+                due[i] = max(due[i] + self._period_s[i], t_s)
         for msg in read_messages(self.conn):
             self.handle(msg, t_s)
 

@@ -180,6 +180,20 @@ CASES: list[Case] = [
     C("aecom-conformance", "--only bogus", "aecom-conformance --only", "known: ping"),
     C("aecom-conformance", "--timeout-scale nan", "aecom-conformance --timeout-scale",
       "--timeout-scale"),
+    # --- the flying base (issue 15) --------------------------------------------------------
+    C(B, "--base hovering", "aecom-board --base", "--base"),
+    C(B, "--base flying --uav-params {tmp}/none.toml", "aecom-board --uav-params",
+      "no such file"),
+    C(B, "--base flying --uav-params {tmp}/u.toml", "aecom-board --uav-params", "missing",
+      files={"u.toml": "[uav]\nmass_kg = -1\n"}),
+    C(B, "--base flying --flight-path {tmp}/none.csv", "aecom-board --flight-path",
+      "no such file"),
+    C(B, "--base flying --flight-path {tmp}/p.csv", "aecom-board --flight-path", "increase",
+      files={"p.csv": "0,0,0,1\n0,1,0,1\n"}),
+    C(B, "--fc-url udp:127.0.0.1:notaport", "aecom-board --fc-url", "port 1..65535"),
+    C(B, "--fc-url udpout:127.0.0.1:14540", "aecom-board --fc-url", "needs --base flying"),
+    C(D, "--fc serial0", "aecom-daemon --fc", "not a MAVLink URL"),
+    C(D, "--fc udpout::14540", "aecom-daemon --fc", "needs a host"),
 ]
 
 #: run also as `python -m MODULE` subprocesses (no traceback, exit 2)
