@@ -1,0 +1,123 @@
+"""Eq. 14-16 with integral and the arm feed-forward: the bounds of docs/simulator.md
+("Tracking bounds"), stated there before these tests were written."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from sim_board.flight_controller import FlightPath, Setpoint
+from tests.aerial.helpers import arm_at, flying, tilt_rad
+
+H = 0.001
+FC_EVERY = 4  # 250 Hz
+
+
+def fly(setpoint: Callable[[float], Setpoint], t_end_s: float, *,
+        arm_theta: Callable[[float], float] | None = None, payload_kg: float = 0.26,
+        **fc: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, V positions (NED) and tilts of a flight."""
+    quad, ctl = flying(payload_kg, **fc)
+    n = round(t_end_s / H)
+    pos = np.zeros((n, 3))
+    tilt = np.zeros(n)
+    for k in range(n):
+        t = k * H
+        if arm_theta is not None and k % 10 == 0:
+            arm = arm_at(arm_theta(t), payload_kg)
+            quad.set_arm(arm)
+            ctl.arm = arm
+        if k % FC_EVERY == 0:
+            ctl.update(setpoint(t), FC_EVERY * H)
+        quad.step(H)
+        pos[k] = quad.position_v_ned()
+        tilt[k] = tilt_rad(quad)
+    return np.arange(n) * H, pos, tilt
+
+
+HOME = (0.0, 0.0, -1.0)
+
+
+def test_hover() -> None:
+    t, pos, tilt = fly(lambda t: Setpoint(HOME), 4.0)
+    after = t >= 2.0
+    assert np.abs(pos[after] - HOME).max() <= 0.005
+    assert math.degrees(tilt[after].max()) <= 0.5
+
+
+def test_step() -> None:
+    t, pos, tilt = fly(lambda t: Setpoint((0.5 if t >= 1.0 else 0.0, 0.0, -1.0)), 7.0)
+    x = pos[:, 0]
+    t90 = t[np.argmax(x >= 0.45)] - 1.0
+    assert 0.0 < t90 <= 2.0
+    assert x.max() - 0.5 <= 0.15 * 0.5
+    assert np.abs(x[t >= 5.0] - 0.5).max() <= 0.02
+    assert math.degrees(tilt.max()) <= 20.0
+
+
+def test_circle_path() -> None:
+    r, w = 0.5, 2 * math.pi / 10.0
+
+    def circle(t: float) -> Setpoint:
+        s, c = math.sin(w * t), math.cos(w * t)
+        return Setpoint((r * s, r * (1 - c), -1.0), (r * w * c, r * w * s, 0.0),
+                        (-r * w * w * s, r * w * w * c, 0.0))
+
+    t, pos, _ = fly(circle, 20.0)
+    ref = np.array([circle(x).pos_ned_m for x in t])
+    e = np.linalg.norm(pos - ref, axis=1)[t >= 5.0]
+    assert float(np.sqrt((e ** 2).mean())) <= 0.01
+    assert float(e.max()) <= 0.02
+
+
+def test_flight_path_file_is_followed(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # ENU path: 1 m up to 1.5 m, then 0.6 m east over 6 s
+    f = tmp_path / "p.csv"
+    f.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n2,0,0,1.5\n8,0.6,0,1.5\n")
+    path = FlightPath.load(f)
+    t, pos, _ = fly(path.setpoint, 12.0)
+    # NED: east is y, up is -z
+    assert abs(pos[-1][1] - 0.6) <= 0.01 and abs(pos[-1][2] + 1.5) <= 0.01
+
+
+def _swing(t: float) -> float:
+    return min(math.pi / 2, max(0.0, 0.52 * (t - 1.0)))
+
+
+def test_arm_swing_tilts_the_base_and_feedforward_cuts_it() -> None:
+    _, pos_off, tilt_off = fly(lambda t: Setpoint(HOME), 8.0, arm_theta=_swing,
+                               arm_feedforward=0.0)
+    _, pos_on, tilt_on = fly(lambda t: Setpoint(HOME), 8.0, arm_theta=_swing,
+                             arm_feedforward=1.0)
+    peak_off, peak_on = math.degrees(tilt_off.max()), math.degrees(tilt_on.max())
+    assert peak_off >= 0.3  # the arm's moment moves the base
+    assert peak_off / peak_on >= 2.0  # the feed-forward's stated factor
+    assert np.abs(pos_off - HOME).max() <= 0.05 and np.abs(pos_on - HOME).max() <= 0.05
+
+
+def _standing_error(**fc: object) -> tuple[float, float]:
+    """|e_R| and |e_x| after 6 s of hover with the arm at 90 deg / 260 g."""
+    quad, ctl = flying(0.26, theta_rad=math.pi / 2, **fc)  # type: ignore[arg-type]
+    for k in range(6000):
+        if k % FC_EVERY == 0:
+            ctl.update(Setpoint(HOME), FC_EVERY * H)
+        quad.step(H)
+    return math.hypot(*ctl.e_r), math.hypot(*ctl.e_x)
+
+
+def test_printed_pd_law_holds_the_arm_with_an_attitude_error() -> None:
+    # eq. 16 as printed (no integral, no feed-forward): the 0.75 N*m are held by a standing
+    # attitude error e_R = M / (J k_R) (the base levels, R_d does not: a position offset)
+    er, ex = _standing_error(k_ir_per_s3=(0.0, 0.0, 0.0), arm_feedforward=0.0,
+                             k_i_per_s3=(0.0, 0.0, 0.0))
+    quad, ctl = flying(0.26, theta_rad=math.pi / 2)
+    moment = -arm_at(math.pi / 2, 0.26).static_moment_nm()[1]
+    expected = moment / (ctl.j_fc[1][1] * ctl.k.k_r_per_s2[1])
+    assert abs(er - expected) < 0.1 * expected
+    assert ex > 0.05
+    # the integral (or the feed-forward) removes both
+    for fc in ({"arm_feedforward": 0.0}, {"k_ir_per_s3": (0.0, 0.0, 0.0)}):
+        er2, ex2 = _standing_error(**fc)
+        assert er2 < 0.05 * expected and ex2 < 0.02
