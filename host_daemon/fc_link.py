@@ -209,6 +209,7 @@ class FcLink:
                 return
             self.heartbeats += 1
             self._last_hb_rx = rx
+            # a HEARTBEAT has no time: date it by the FC's newest stamp (sent before it)
             self._last_hb_stamp_s = self._latest_stamp_s
             if self.lost:
                 self.lost = False

@@ -111,9 +111,11 @@ class MavlinkFc:
         self.rng = random.Random(seed ^ 0xFC0001)
         self._hist: deque[tuple[float, Any, Any, Any, Any, Any]] = deque(
             maxlen=max(4, int(cfg.latency_s * 2000) + 8))
-        rates = {"heartbeat": cfg.heartbeat_hz, "attitude": cfg.attitude_quaternion_hz,
-                 "position": cfg.local_position_ned_hz, "imu": cfg.highres_imu_hz,
-                 "timesync": cfg.timesync_hz}
+        # the time-stamped streams first: a receiver dates a HEARTBEAT (which carries no
+        # time) by the FC stamps it has seen with it
+        rates = {"attitude": cfg.attitude_quaternion_hz, "position": cfg.local_position_ned_hz,
+                 "imu": cfg.highres_imu_hz, "timesync": cfg.timesync_hz,
+                 "heartbeat": cfg.heartbeat_hz}
         self._names = [k for k, v in rates.items() if v > 0]
         self._period_s = [1.0 / rates[k] for k in self._names]
         self._due_s = [0.0] * len(self._names)
