@@ -126,6 +126,53 @@ def bench_cost(n: int) -> None:
     print(f"{(time.perf_counter() - t0) / 200 * 1e6:.0f} us (not meant for every tick)")
 
 
+def bench_flying_base(n: int) -> None:
+    """Issue 15 item 5: the plant step with and without the flying base (same run, best of 3),
+    and the board alone (firmware + plant, no host) fixed vs flying. CPU time of this process
+    (time.process_time), so other load on a shared machine inflates it less than wall time."""
+    from sim_board.board import EmulatedBoard
+    from sim_board.flying_base import FlyingBase
+
+    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+
+    def swing_cmd(t: float) -> list[float]:
+        s = 1.2 * math.sin(2 * math.pi * 0.25 * t)
+        return [s, 0.0, -s, 0.0]
+
+    def run(cmd_fn, flying: bool) -> float:  # type: ignore[no-untyped-def]
+        plant = ArmPlant(params, seed=0)
+        fb = FlyingBase(plant) if flying else None
+        cmds = [cmd_fn(k * TICK_S) for k in range(n)]
+        t0 = time.process_time()
+        if fb is None:
+            for k in range(n):
+                plant.step(TICK_S, cmds[k])
+        else:
+            for k in range(n):
+                plant.step(TICK_S, cmds[k], fb.step(TICK_S, plant))
+        return (time.process_time() - t0) / n * 1e6
+
+    print(f"\nflying base (issue 15; budget +10 us per plant step), mean over {n} ticks, "
+          "best of 3")
+    for label, cmd_fn in (("arm at rest, hover", lambda t: [0.0] * 4),
+                          ("arm swinging 0.5 rad/s, hover", swing_cmd)):
+        fixed = min(run(cmd_fn, False) for _ in range(3))
+        fly = min(run(cmd_fn, True) for _ in range(3))
+        print(f"  {label}: plant step {fixed:6.1f} us fixed base, {fly:6.1f} us flying "
+              f"-> the base adds {fly - fixed:5.1f} us")
+    for flying in (False, True):
+        best = math.inf
+        for _ in range(3):
+            board = EmulatedBoard(params, lockstep=True)
+            if flying:
+                board.fly()
+            t0 = time.process_time()
+            board.step(n)
+            best = min(best, time.process_time() - t0)
+        print(f"  board alone ({'flying' if flying else 'fixed'} base, firmware idle): "
+              f"{best / n * 1e6:6.1f} us/tick -> RTF {n * TICK_S / best:5.1f}")
+
+
 def bench_accuracy(duration_s: float, ref_step_s: float) -> None:
     params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
     print(f"\naccuracy: plant @ 1 ms vs RK4 reference @ {ref_step_s * 1e6:.0f} us,"
@@ -151,6 +198,7 @@ def main() -> None:
     args = ap.parse_args()
     np.seterr(all="raise")
     bench_cost(5000 if args.quick else 20000)
+    bench_flying_base(3000 if args.quick else 10000)
     if not args.no_accuracy:
         if args.quick:
             bench_accuracy(1.0, 2e-4)

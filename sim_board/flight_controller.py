@@ -11,8 +11,8 @@ Deviations from the printed equations (docs/simulator.md, "Flying base"):
   f = -(-k_x e_x - k_v e_v - m g e3 + m a_d) . R e3 (NED, e3 down, thrust along -R e3).
 - R_d (not printed): b3d = -F_d/|F_d|, b1d from the yaw set-point projected (Lee et al.);
   w_d = dw_d = 0 (PX4 does not feed them either), so the last term of eq. 16 is zero.
-- Integral action (not printed) on e_x (only within 0.1 m: no windup) and e_R, clamped: the printed law is PD and holds
-  the arm's moment with a standing attitude error.
+- Integral action (not printed) on e_x (only within 0.1 m: no windup) and e_R, clamped:
+  the printed law is PD and holds the arm's moment with a standing attitude error.
 - Arm feed-forward (not printed; eq. 14 has tau_arm but eq. 16 no term for it): the arm
   moves the combined centre of mass by c = S/m (S: the arm's first mass moment, from the arm
   model), so the thrust f has a lever arm about it; the controller adds
@@ -34,7 +34,6 @@ from pathlib import Path
 
 from sim_board.quadrotor import ArmMass, Quadrotor, Vec3
 from sim_board.uav_params import FcGains
-
 
 #: the position integral runs only while the error is below this (no windup over a step)
 INTEGRATE_WITHIN_M = 0.1

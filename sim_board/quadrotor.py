@@ -284,15 +284,26 @@ class Quadrotor:
             mx += ly * fb[2] - lz * fb[1]
             my += lz * fb[0] - lx * fb[2]
             mz += lx * fb[1] - ly * fb[0]
-        wb = self.w_b
-        dw1 = self._wdot(wb, mx, my, mz)
-        wm = [wb[0] + 0.5 * h * dw1[0], wb[1] + 0.5 * h * dw1[1], wb[2] + 0.5 * h * dw1[2]]
-        dw = self._wdot(wm, mx, my, mz)
-        self.dw_b = dw
-        wx, wy, wz = wb[0] + h * dw[0], wb[1] + h * dw[1], wb[2] + h * dw[2]
-        self.w_b = [wx, wy, wz]
-        # attitude: q <- q * exp(h w_mid / 2)
-        ox, oy, oz = wm
+        # body rates, midpoint rule on J dw = M - w x J w (inlined: it runs every step)
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.j_c
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self.j_c_inv
+        wx, wy, wz = self.w_b
+        ox, oy, oz = wx, wy, wz
+        hh = 0.5 * h
+        for _ in range(2):
+            hx = j00 * ox + j01 * oy + j02 * oz
+            hy = j10 * ox + j11 * oy + j12 * oz
+            hz = j20 * ox + j21 * oy + j22 * oz
+            ex = mx - (oy * hz - oz * hy)
+            ey = my - (oz * hx - ox * hz)
+            ez = mz - (ox * hy - oy * hx)
+            d0 = i00 * ex + i01 * ey + i02 * ez
+            d1 = i10 * ex + i11 * ey + i12 * ez
+            d2 = i20 * ex + i21 * ey + i22 * ez
+            ox, oy, oz = wx + hh * d0, wy + hh * d1, wz + hh * d2  # then: the midpoint's
+        self.dw_b = [d0, d1, d2]
+        self.w_b = [wx + h * d0, wy + h * d1, wz + h * d2]
+        # attitude: q <- q * exp(h w_mid / 2), w_mid = w + h/2 dw(w + h/2 dw(w))
         n = math.sqrt(ox * ox + oy * oy + oz * oz)
         if n > 1e-12:
             half = 0.5 * h * n

@@ -77,7 +77,7 @@ def test_flight_path_file_is_followed(tmp_path) -> None:  # type: ignore[no-unty
     f = tmp_path / "p.csv"
     f.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n2,0,0,1.5\n8,0.6,0,1.5\n")
     path = FlightPath.load(f)
-    t, pos, _ = fly(path.setpoint, 12.0)
+    _, pos, _ = fly(path.setpoint, 12.0)
     # NED: east is y, up is -z
     assert abs(pos[-1][1] - 0.6) <= 0.01 and abs(pos[-1][2] + 1.5) <= 0.01
 
@@ -112,7 +112,7 @@ def test_printed_pd_law_holds_the_arm_with_an_attitude_error() -> None:
     # attitude error e_R = M / (J k_R) (the base levels, R_d does not: a position offset)
     er, ex = _standing_error(k_ir_per_s3=(0.0, 0.0, 0.0), arm_feedforward=0.0,
                              k_i_per_s3=(0.0, 0.0, 0.0))
-    quad, ctl = flying(0.26, theta_rad=math.pi / 2)
+    _, ctl = flying(0.26, theta_rad=math.pi / 2)
     moment = -arm_at(math.pi / 2, 0.26).static_moment_nm()[1]
     expected = moment / (ctl.j_fc[1][1] * ctl.k.k_r_per_s2[1])
     assert abs(er - expected) < 0.1 * expected
