@@ -77,9 +77,9 @@ def test_unregistered_controller_is_refused_everywhere(tmp_path: Path) -> None:
     assert sample_controller.NAME not in CONTROLLERS
     assert sample_controller.NAME not in CONTROLLER_SCHEMA["properties"]["controller"]["enum"]
     with pytest.raises(Exception, match="is not one of"):
-        parse_command("controller", b'{"controller": "sample_p"}')
+        parse_command("controller", b'{"controller": "fixture_pi"}')
     path = tmp_path / "c.toml"
-    path.write_text('[loop]\ncontroller = "sample_p"\n')
+    path.write_text('[loop]\ncontroller = "fixture_pi"\n')
     with pytest.raises(ConfigError, match="must be one of"):
         load_config(path)
 

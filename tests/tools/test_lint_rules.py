@@ -159,6 +159,9 @@ def _lint_imports(tmp_path: Path, files: dict[str, str]) -> subprocess.Completed
         (tmp_path / room).mkdir()
         (tmp_path / room / "__init__.py").write_text("")
     (tmp_path / "host_daemon" / "api.py").write_text("")
+    # the contract's one ignore (aecom -> host_daemon.api) must match something: an unmatched
+    # ignore is an error in pyproject.toml
+    (tmp_path / "aecom" / "uses_api.py").write_text("import host_daemon.api\n")
     for rel, text in files.items():
         (tmp_path / rel).write_text(text)
     shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
