@@ -121,7 +121,7 @@ def load_recording(path: str | os.PathLike[str]) -> Arrays:
         prefix, get = ext
         values = get(dec(message.data))
         cols = rows.setdefault(prefix, {"t": []})
-        cols["t"].append(message.log_time * 1e-9)
+        cols["t"].append((message.log_time - res.log_time_offset_ns) * 1e-9)  # board clock
         for k, v in values.items():
             cols.setdefault(k, []).append(v)
     out: Arrays = {}

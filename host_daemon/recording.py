@@ -6,7 +6,9 @@ One telemetry frame of the daemon becomes, at the board's time stamp:
   scales), orientation of the Mahony filters;
 - `/aecom/ee_pose` (`geometry_msgs/msg/PoseStamped`, frame B): eq. 12 and the
   constant-curvature rotation; `/aecom/ee_pose_world` (frame W): eq. 1-2;
-- `/tf` (`tf2_msgs/msg/TFMessage`): W->V, V->B, B->E, E->imu_ee, V->imu_base;
+- `/tf` (`tf2_msgs/msg/TFMessage`): the moving transforms W->V and B->E; `/tf_static` once
+  (at the first frame, offered transient_local as `ros2 bag` records it): V->B, E->imu_ee,
+  V->imu_base. Frame ids are `Frames` (the config's [frames]; default W, V, B, E);
 - `/aecom/tendons` (`aecom_msgs/msg/TendonState`): torques, motor angles and speeds, slack
   bits, flags, mode;
 - `/aecom/controller` (`aecom_msgs/msg/ControllerState`): theta, phi, targets, the eq. 17-19
@@ -24,7 +26,15 @@ any reader opens). `close()` writes the summary and the rosbag2 `metadata.yaml`.
 
 Clock: log times and header stamps are the board's clock in nanoseconds, the clock of the
 truth file's `t_s`: `ArmState.time_s` plus (the telemetry's `board_time_us` - `time_s`) at the
-first frame the recorder sees (0 with a daemon that keeps `time_s` on the board clock).
+first frame the recorder sees (0 with a daemon that keeps `time_s` on the board clock). A
+recorder attached to a daemon (`wall_clock=True`) anchors that clock to the wall clock: every
+log time and stamp is shifted by `log_time_offset_ns` = the UTC time of the first frame minus
+its board time, so Foxglove and `ros2 bag info` show the date of the run, not 1970; the
+offset is in the `aecom.clock` metadata record (`aecom.replay.load_recording` subtracts it).
+
+Metadata records: `aecom` at the start (the stack's version, its git revision when it runs
+from a checkout, the recorder's start time, and what the caller passes: the daemon's
+configuration as TOML, the seed, the command line) and `aecom.clock` at the first frame.
 """
 
 from __future__ import annotations
@@ -32,42 +42,88 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import math
+import datetime
 import os
+import subprocess
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, cast
 
-from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2._dynamic import EncoderFunction, serialize_dynamic
 
-from host_daemon.kinematics import ERROR_FORMS, ee_pose_world, rotation_b_e
 from host_daemon.ros2msgs import (
     _DICT_BUILDERS,
     _FAST_ENCODERS,
-    FRAME_B,
+    DEFAULT_FRAMES,
     Q_IDENTITY,
     TOPICS,
+    Frames,
     Snapshot,
-    _Frame,
     _pose_msg,
+    frame_of,
+    qos_yaml,
     quat_from_rot,
     seconds_to_ns,
     stamp,
+    static_tf_list,
+    tf_message_cdr,
 )
 from host_daemon.sample import CycleSample, imu_si
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-__all__ = ["TOPICS", "Recorder", "ScanResult", "Snapshot", "imu_si", "iter_messages",
-           "quat_from_rot", "recover", "resolve_paths"]
+__all__ = ["TOPICS", "Frames", "Recorder", "ScanResult", "Snapshot", "imu_si",
+           "iter_messages", "quat_from_rot", "recover", "resolve_paths", "run_metadata"]
+
+#: metadata record names
+META_RUN = "aecom"
+META_CLOCK = "aecom.clock"
+
+
+def _git_revision() -> str:
+    """The checkout's commit (+ "-dirty"), "" when not run from a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return rev + ("-dirty" if dirty else "")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("aecom-stack")
+    except PackageNotFoundError:
+        return ""
+
+
+def _utc_iso(t_ns: int) -> str:
+    return datetime.datetime.fromtimestamp(t_ns / 1e9, datetime.UTC).isoformat(
+        timespec="microseconds").replace("+00:00", "Z")
+
+
+def run_metadata(**extra: object) -> dict[str, str]:
+    """The `aecom` metadata record: version, git revision, start time, and `extra` (str()ed;
+    None values left out)."""
+    now = time.time_ns()
+    out = {"version": _version(), "git_revision": _git_revision(),
+           "recorder_started_utc": _utc_iso(now)}
+    out.update({k: str(v) for k, v in extra.items() if v is not None})
+    return out
 
 # ------------------------------------------------------------------------------------------------
 # the file underneath: every write goes to the OS at once (records are written whole)
@@ -137,7 +193,8 @@ def _rosbag2_metadata(mcap_name: str, counts: Mapping[str, int], t0_ns: int | No
             f"        name: {topic}",
             f"        type: {typ}",
             "        serialization_format: cdr",
-            "        offered_qos_profiles: []",
+            "        offered_qos_profiles:",
+            qos_yaml(topic, indent=10),
             "        type_description_hash: ''",
             f"      message_count: {n}",
         ]
@@ -185,7 +242,9 @@ class Recorder:
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 128 * 1024,
                  flush_interval_s: float = 1.0, compression: str = "zstd",
                  arm_length_m: float = 0.40, base_offset_m: float = 0.05,
-                 every_n: int = 1, fsync: bool = False, fast_cdr: bool = True) -> None:
+                 every_n: int = 1, fsync: bool = False, fast_cdr: bool = True,
+                 frames: Frames = DEFAULT_FRAMES, wall_clock: bool = True,
+                 metadata: Mapping[str, str] | None = None) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}")
         if chunk_size < 1024:
@@ -206,6 +265,14 @@ class Recorder:
         self._w = McapWriter(cast(IO[Any], self._file), chunk_size=chunk_size,
                              compression=_COMPRESSION[compression])
         self._w.start(profile="ros2", library="aecom host_daemon.recording")
+        self._w.add_metadata(META_RUN, dict(metadata) if metadata is not None
+                             else run_metadata())
+        self.frames = frames
+        #: anchor the board clock to the wall clock at the first attached frame
+        self.wall_clock = bool(wall_clock)
+        #: added to every log time and stamp (the board clock's UTC epoch; 0: not anchored)
+        self.log_time_offset_ns = 0
+        self._static_written = False
         #: schema name -> schema id, and -> the generic (dict) CDR encoder
         self._schemas: dict[str, int] = {}
         self._encoders: dict[str, EncoderFunction] = {}
@@ -226,6 +293,8 @@ class Recorder:
         for topic in TOPICS:
             if not topic.startswith("/aecom/truth"):
                 self._channel(topic)
+        #: the attached daemon's (or a hand-set) board clock at its first frame, s
+        self.first_board_time_s: float | None = None
         if self.bag_dir is not None:
             self._write_metadata()
 
@@ -243,8 +312,10 @@ class Recorder:
         """The channel of a topic (CDR messages), registered on first use."""
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self._w.register_channel(topic=topic, message_encoding=MessageEncoding.CDR,
-                                           schema_id=self._schema(topic))
+            cid = self._w.register_channel(
+                topic=topic, message_encoding=MessageEncoding.CDR,
+                schema_id=self._schema(topic),
+                metadata={"offered_qos_profiles": qos_yaml(topic)})
             self._channels[topic] = cid
         return cid
 
@@ -284,23 +355,13 @@ class Recorder:
         if (self.frames_seen - 1) % self.every_n:
             return
         st = snap.state
-        t = seconds_to_ns(st.time_s if snap.board_time_s is None else snap.board_time_s)
+        t = self.log_time_ns(st.time_s if snap.board_time_s is None else snap.board_time_s)
         self._now_ns = t
-        # poses: R_B^E (the constant-curvature rotation), T_W^E = T_W^V T_V^B T_B^E (eq. 1-2)
-        r_b_e = rotation_b_e(st.theta_rad, st.phi_rad)
-        t_w_e = ee_pose_world(snap.uav_position_m, snap.uav_quat_wxyz, self.base_offset_m,
-                              st.theta_rad, st.phi_rad, self.arm_length_m)
-        if snap.error is not None:  # what the controller used
-            e_x, e_y = snap.error
-        elif math.isnan(snap.theta_d) or math.isnan(snap.phi_d):
-            e_x = e_y = math.nan
-        else:
-            e_x, e_y = ERROR_FORMS[snap.error_form](st.theta_rad, st.phi_rad, snap.theta_d,
-                                                    snap.phi_d)
-        f = _Frame(t=t, snap=snap, q_b_e=quat_from_rot(r_b_e),
-                   p_w_e=(float(t_w_e[0, 3]), float(t_w_e[1, 3]), float(t_w_e[2, 3])),
-                   q_w_e=quat_from_rot(t_w_e[:3, :3]), e_x=e_x, e_y=e_y,
-                   base_offset_m=self.base_offset_m)
+        if not self._static_written:
+            self._static_written = True
+            self._add("/tf_static", tf_message_cdr(
+                t, static_tf_list(self.base_offset_m, self.frames)), t)
+        f = frame_of(snap, t, self.arm_length_m, self.base_offset_m, self.frames)
         if self.fast_cdr:
             for topic, enc in _FAST_ENCODERS:
                 self._add(topic, enc(f), t)
@@ -308,6 +369,27 @@ class Recorder:
             for topic, to_dict in _DICT_BUILDERS:
                 self.write(topic, to_dict(f), t)
         self._maybe_flush()
+
+    def log_time_ns(self, board_time_s: float) -> int:
+        """The log time (and stamp) of a board time: ns, shifted to the wall clock once the
+        recorder has anchored it."""
+        return seconds_to_ns(board_time_s) + self.log_time_offset_ns
+
+    def anchor(self, board_time_s: float, wall_ns: int | None = None) -> None:
+        """Anchors the board clock: `board_time_s` happened at `wall_ns` (default: now, UTC).
+        Writes the `aecom.clock` record; a second call is ignored."""
+        if self.first_board_time_s is not None:
+            return
+        self.first_board_time_s = board_time_s
+        wall = time.time_ns() if wall_ns is None else int(wall_ns)
+        if self.wall_clock:
+            self.log_time_offset_ns = max(0, wall - seconds_to_ns(board_time_s))
+        self._w.add_metadata(META_CLOCK, {
+            "first_frame_utc": _utc_iso(wall), "first_frame_unix_ns": str(wall),
+            "first_frame_board_time_s": repr(board_time_s),
+            "log_time_offset_ns": str(self.log_time_offset_ns),
+            "log_time": ("board clock + log_time_offset_ns (the UTC time of the first frame "
+                         "minus its board time)") if self.wall_clock else "board clock"})
 
     def _add(self, topic: str, data: bytes, t_ns: int) -> None:
         """One already CDR-encoded message on a registered per-frame topic."""
@@ -326,16 +408,22 @@ class Recorder:
     def record_event(self, name: str, payload: Mapping[str, Any],
                      t_s: float | None = None) -> None:
         """One daemon event as JSON on /aecom/events, at t_s (default: the last frame's)."""
-        t = self._now_ns if t_s is None else seconds_to_ns(t_s)
-        text = json.dumps({"event": name, "t_s": t / 1e9, "payload": dict(payload)},
+        if t_s is not None:
+            t = self.log_time_ns(t_s)
+        elif self._static_written or not (self.wall_clock and self._detach):
+            t = self._now_ns
+        else:  # before the first frame of a daemon: the wall clock
+            t = time.time_ns()
+        board_s = (t - self.log_time_offset_ns) / 1e9
+        text = json.dumps({"event": name, "t_s": board_s, "payload": dict(payload)},
                           default=str, sort_keys=True)
         self.write("/aecom/events", {"data": text}, t)
         self._maybe_flush()
 
     def record_truth(self, rec: Mapping[str, Any]) -> None:
         """One line of the board's truth file (`aecom-board --truth`) at its board time t_s."""
-        t = seconds_to_ns(float(rec["t_s"]))
-        hdr = {"stamp": stamp(t), "frame_id": FRAME_B}
+        t = self.log_time_ns(float(rec["t_s"]))
+        hdr = {"stamp": stamp(t), "frame_id": self.frames.base}
         q_b = [float(x) for x in rec.get("ee_quat_b_wxyz", Q_IDENTITY)]
         p_b = [float(x) for x in rec.get("ee_pos_b_m", (0.0, 0.0, 0.0))]
         self.write("/aecom/truth", {
@@ -348,7 +436,7 @@ class Recorder:
             "slack": [bool(x) for x in rec.get("slack", (False,) * 4)],
             "payload_kg": float(rec.get("payload_kg", 0.0)),
             "mode": int(rec.get("mode", 0)) & 0xFF, "resets": int(rec.get("resets", 0))}, t)
-        self.write("/aecom/truth/ee_pose", _pose_msg(t, FRAME_B, p_b, q_b), t)
+        self.write("/aecom/truth/ee_pose", _pose_msg(t, self.frames.base, p_b, q_b), t)
 
     def add_truth_file(self, path: str | os.PathLike[str]) -> int:
         """Merges a truth file (JSON lines) in; a torn last line is skipped. Returns the count."""
@@ -376,6 +464,9 @@ class Recorder:
         arm = daemon.cfg.arm
         self.arm_length_m = float(arm.length_m)
         self.base_offset_m = float(arm.base_offset_m)
+        frames = getattr(daemon.cfg, "frames", None)
+        if frames is not None and self.frames == DEFAULT_FRAMES:
+            self.frames = Frames(**{k: getattr(frames, k) for k in Frames.__dataclass_fields__})
 
         def failed(exc: Exception) -> None:
             # a recorder must never take the control loop down: stop recording, say so once
@@ -415,6 +506,7 @@ class Recorder:
         st = sample.state
         if self._t_offset_s is None:
             self._t_offset_s = int(sample.telemetry.board_time_us) * 1e-6 - st.time_s
+            self.anchor(st.time_s + self._t_offset_s)
         return Snapshot.of(sample, board_time_s=st.time_s + self._t_offset_s)
 
     def detach(self) -> None:
@@ -471,6 +563,16 @@ class ScanResult:
     good_bytes: int = 0
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
+    #: the file's metadata records, name -> key -> value
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def log_time_offset_ns(self) -> int:
+        """What the recorder added to the board clock (`aecom.clock`; 0 if none)."""
+        try:
+            return int(self.metadata.get(META_CLOCK, {}).get("log_time_offset_ns", 0))
+        except ValueError:
+            return 0
 
 
 def iter_messages(mcap_path: str | os.PathLike[str], result: ScanResult | None = None
@@ -501,6 +603,8 @@ def iter_messages(mcap_path: str | os.PathLike[str], result: ScanResult | None =
                             continue
                         res.messages += 1
                         yield (res.schemas.get(ch.schema_id), ch, r)
+                    elif isinstance(r, Metadata):
+                        res.metadata[r.name] = dict(r.metadata)
                     elif isinstance(r, Footer):
                         footer = True
             res.complete = footer  # the footer and the closing magic were read
@@ -526,7 +630,11 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> ScanRes
         w.start(profile="ros2", library="host_daemon.recording.recover")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
+        copied: set[str] = set()
         for schema, ch, msg in iter_messages(src_mcap, res):
+            for name in res.metadata.keys() - copied:  # read ahead of the messages they precede
+                w.add_metadata(name, res.metadata[name])
+                copied.add(name)
             if ch.id not in channel_ids:
                 sid = 0
                 if schema is not None:
@@ -541,6 +649,8 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> ScanRes
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
             t0 = msg.log_time if t0 is None else min(t0, msg.log_time)
             t1 = msg.log_time if t1 is None else max(t1, msg.log_time)
+        for name in res.metadata.keys() - copied:
+            w.add_metadata(name, res.metadata[name])
         w.finish()  # type: ignore[no-untyped-call]
     if dst_dir is not None:
         (dst_dir / "metadata.yaml").write_text(

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from host_daemon.control import ArmState, slack_bits
+from host_daemon.kinematics import ERROR_FORMS, ee_pose_world, rotation_b_e
 from host_daemon.sample import CycleSample
 from host_daemon.util import enum_name
 from protocol import messages as m
@@ -119,6 +120,7 @@ TOPICS: dict[str, tuple[str, str]] = {
     "/aecom/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
     "/aecom/ee_pose_world": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
     "/tf": ("tf2_msgs/msg/TFMessage", TF_MESSAGE_MSGDEF),
+    "/tf_static": ("tf2_msgs/msg/TFMessage", TF_MESSAGE_MSGDEF),
     "/aecom/tendons": ("aecom_msgs/msg/TendonState", TENDON_STATE_MSGDEF),
     "/aecom/controller": ("aecom_msgs/msg/ControllerState", CONTROLLER_STATE_MSGDEF),
     "/aecom/events": ("std_msgs/msg/String", STRING_MSGDEF),
@@ -126,9 +128,58 @@ TOPICS: dict[str, tuple[str, str]] = {
     "/aecom/truth/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
 }
 
-#: frame ids
+#: the default frame ids (docs/estimation.md); `Frames` renames them ([frames] of the config)
 FRAME_W, FRAME_V, FRAME_B, FRAME_E = "W", "V", "B", "E"
 FRAME_IMU_EE, FRAME_IMU_BASE = "imu_ee", "imu_base"
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frame ids a recording and the live view write: world W, UAV body V, arm base B,
+    end effector E and the two IMUs. REP-105 names: world="map" (or "odom"),
+    uav="base_link", the others below it."""
+
+    world: str = FRAME_W
+    uav: str = FRAME_V
+    base: str = FRAME_B
+    ee: str = FRAME_E
+    imu_ee: str = FRAME_IMU_EE
+    imu_base: str = FRAME_IMU_BASE
+
+
+DEFAULT_FRAMES = Frames()
+
+#: the QoS a topic is offered with, as `ros2 bag record` writes it (rosbag2 metadata version 9):
+#: /tf_static transient_local depth 1 (a late subscriber gets it), the rest volatile
+_QOS_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+def offered_qos(topic: str) -> list[dict[str, Any]]:
+    """`offered_qos_profiles` of a topic (one publisher: the daemon)."""
+    static = topic == "/tf_static"
+    return [{"history": "keep_last", "depth": 1 if static else 10, "reliability": "reliable",
+             "durability": "transient_local" if static else "volatile",
+             "deadline": dict(_QOS_INFINITE), "lifespan": dict(_QOS_INFINITE),
+             "liveliness": "automatic", "liveliness_lease_duration": dict(_QOS_INFINITE),
+             "avoid_ros_namespace_conventions": False}]
+
+
+def qos_yaml(topic: str, indent: int = 0) -> str:
+    """`offered_qos(topic)` as YAML block text (what rosbag2 puts in a channel's metadata)."""
+    pad = " " * indent
+    lines: list[str] = []
+    for prof in offered_qos(topic):
+        first = True
+        for key, value in prof.items():
+            lead = f"{pad}- " if first else f"{pad}  "
+            first = False
+            if isinstance(value, dict):
+                lines.append(f"{lead}{key}:")
+                lines += [f"{pad}    {k}: {v}" for k, v in value.items()]
+            else:
+                text = str(value).lower() if isinstance(value, bool) else str(value)
+                lines.append(f"{lead}{key}: {text}")
+    return "\n".join(lines)
 #: R_V^B = Rx(pi) as [w, x, y, z]; the EE IMU frame is E Rx(pi); the base IMU frame is V
 Q_RX_PI: Quat = (0.0, 1.0, 0.0, 0.0)
 Q_IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
@@ -255,6 +306,29 @@ class _Frame:
     e_x: float
     e_y: float
     base_offset_m: float
+    frames: Frames = DEFAULT_FRAMES
+
+
+def frame_of(snap: Snapshot, t_ns: int, arm_length_m: float, base_offset_m: float,
+             frames: Frames = DEFAULT_FRAMES) -> _Frame:
+    """What every per-frame message of `snap` needs (the recorder's and the live view's): R_B^E
+    (the constant-curvature rotation), T_W^E = T_W^V T_V^B T_B^E (eq. 1-2) and the error the
+    controller used (or, for a snapshot made by hand, the one of `error_form`)."""
+    st = snap.state
+    r_b_e = rotation_b_e(st.theta_rad, st.phi_rad)
+    t_w_e = ee_pose_world(snap.uav_position_m, snap.uav_quat_wxyz, base_offset_m,
+                          st.theta_rad, st.phi_rad, arm_length_m)
+    if snap.error is not None:
+        e_x, e_y = snap.error
+    elif math.isnan(snap.theta_d) or math.isnan(snap.phi_d):
+        e_x = e_y = math.nan
+    else:
+        e_x, e_y = ERROR_FORMS[snap.error_form](st.theta_rad, st.phi_rad, snap.theta_d,
+                                                snap.phi_d)
+    return _Frame(t=t_ns, snap=snap, q_b_e=quat_from_rot(r_b_e),
+                  p_w_e=(float(t_w_e[0, 3]), float(t_w_e[1, 3]), float(t_w_e[2, 3])),
+                  q_w_e=quat_from_rot(t_w_e[:3, :3]), e_x=e_x, e_y=e_y,
+                  base_offset_m=base_offset_m, frames=frames)
 
 
 def _xyzw(q: Sequence[float]) -> tuple[float, float, float, float]:
@@ -300,8 +374,8 @@ class _Cdr:
 def _imu_values(f: _Frame, base: bool) -> tuple[str, Quat, Vec3, Vec3]:
     s = f.snap
     if base:
-        return FRAME_IMU_BASE, s.q_base_wxyz, s.base_gyro_rad_s, s.base_accel_m_s2
-    return FRAME_IMU_EE, s.q_ee_wxyz, s.ee_gyro_rad_s, s.ee_accel_m_s2
+        return f.frames.imu_base, s.q_base_wxyz, s.base_gyro_rad_s, s.base_accel_m_s2
+    return f.frames.imu_ee, s.q_ee_wxyz, s.ee_gyro_rad_s, s.ee_accel_m_s2
 
 
 def _imu_dict(f: _Frame, base: bool) -> dict[str, Any]:
@@ -327,25 +401,44 @@ def _pose_cdr(t_ns: int, frame: str, p: Sequence[float], q: Sequence[float]) -> 
     return bytes(c.b)
 
 
-def _tf_list(f: _Frame) -> list[tuple[str, str, Sequence[float], Quat]]:
-    s = f.snap
-    return [(FRAME_W, FRAME_V, s.uav_position_m, s.uav_quat_wxyz),
-            (FRAME_V, FRAME_B, (0.0, 0.0, -f.base_offset_m), Q_RX_PI),
-            (FRAME_B, FRAME_E, s.state.ee_pos_b_m, f.q_b_e),
-            (FRAME_E, FRAME_IMU_EE, (0.0, 0.0, 0.0), Q_RX_PI),
-            (FRAME_V, FRAME_IMU_BASE, (0.0, 0.0, 0.0), Q_IDENTITY)]
+_Edge = tuple[str, str, Sequence[float], Quat]
+
+
+def _tf_list(f: _Frame) -> list[_Edge]:
+    """The moving transforms (/tf, every frame): W -> V (the UAV's pose) and B -> E."""
+    s, n = f.snap, f.frames
+    return [(n.world, n.uav, s.uav_position_m, s.uav_quat_wxyz),
+            (n.base, n.ee, s.state.ee_pos_b_m, f.q_b_e)]
+
+
+def static_tf_list(base_offset_m: float, frames: Frames = DEFAULT_FRAMES) -> list[_Edge]:
+    """The static transforms (/tf_static, once): V -> B (R_V^B = Rx(pi), t_V^B = [0, 0, -d]),
+    E -> the EE IMU (Rx(pi)), V -> the base IMU (identity)."""
+    n = frames
+    return [(n.uav, n.base, (0.0, 0.0, -base_offset_m), Q_RX_PI),
+            (n.ee, n.imu_ee, (0.0, 0.0, 0.0), Q_RX_PI),
+            (n.uav, n.imu_base, (0.0, 0.0, 0.0), Q_IDENTITY)]
 
 
 def _tf_dict(f: _Frame) -> dict[str, Any]:
-    return {"transforms": [_tf(f.t, a, b, p, q) for a, b, p, q in _tf_list(f)]}
+    return tf_message_dict(f.t, _tf_list(f))
+
+
+def tf_message_dict(t_ns: int, edges: Sequence[_Edge]) -> dict[str, Any]:
+    """A tf2_msgs/TFMessage of (parent, child, translation, [w, x, y, z]) edges."""
+    return {"transforms": [_tf(t_ns, a, b, p, q) for a, b, p, q in edges]}
 
 
 def _tf_cdr(f: _Frame) -> bytes:
-    tfs = _tf_list(f)
+    return tf_message_cdr(f.t, _tf_list(f))
+
+
+def tf_message_cdr(t_ns: int, tfs: Sequence[_Edge]) -> bytes:
+    """`tf_message_dict` CDR-encoded (the same bytes as mcap_ros2's encoder)."""
     c = _Cdr()
     c.b += _U32.pack(len(tfs))
     for parent, child, p, q in tfs:
-        c.header(f.t, parent)
+        c.header(t_ns, parent)
         c.string(child)
         c.f64((float(p[0]), float(p[1]), float(p[2]), *_xyzw(q)))
     return bytes(c.b)
@@ -353,7 +446,7 @@ def _tf_cdr(f: _Frame) -> bytes:
 
 def _tendon_dict(f: _Frame) -> dict[str, Any]:
     st, flags = f.snap.state, f.snap.state.status_flags
-    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B},
+    return {"header": {"stamp": stamp(f.t), "frame_id": f.frames.base},
             "telemetry_seq": st.telemetry_seq & 0xFFFF_FFFF,
             "board_time_us": f.snap.board_time_us & 0xFFFF_FFFF,
             "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
@@ -375,7 +468,7 @@ _TENDON_MID = struct.Struct("<4BHHB")
 def _tendon_cdr(f: _Frame) -> bytes:
     st, flags = f.snap.state, f.snap.state.status_flags
     c = _Cdr()
-    c.header(f.t, FRAME_B)
+    c.header(f.t, f.frames.base)
     c.align(4)
     c.b += _U32.pack(st.telemetry_seq & 0xFFFF_FFFF)
     c.b += _U32.pack(f.snap.board_time_us & 0xFFFF_FFFF)
@@ -397,7 +490,7 @@ def _controller_values(f: _Frame) -> tuple[float, ...]:
 def _controller_dict(f: _Frame) -> dict[str, Any]:
     v = _controller_values(f)
     s = f.snap
-    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B}, "time_s": v[0],
+    return {"header": {"stamp": stamp(f.t), "frame_id": f.frames.base}, "time_s": v[0],
             "theta": v[1], "phi": v[2], "theta_d": v[3], "phi_d": v[4], "e_x": v[5],
             "e_y": v[6], "ee_roll": v[7], "ee_pitch": v[8], "controller": s.controller,
             "run_mode": s.run_mode, "initialized": s.initialized}
@@ -406,7 +499,7 @@ def _controller_dict(f: _Frame) -> dict[str, Any]:
 def _controller_cdr(f: _Frame) -> bytes:
     s = f.snap
     c = _Cdr()
-    c.header(f.t, FRAME_B)
+    c.header(f.t, f.frames.base)
     c.f64(_controller_values(f))
     c.string(s.controller)
     c.string(s.run_mode)
@@ -417,8 +510,9 @@ def _controller_cdr(f: _Frame) -> bytes:
 _FAST_ENCODERS: list[tuple[str, Callable[[_Frame], bytes]]] = [
     ("/aecom/imu/ee", lambda f: _imu_cdr(f, False)),
     ("/aecom/imu/base", lambda f: _imu_cdr(f, True)),
-    ("/aecom/ee_pose", lambda f: _pose_cdr(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
-    ("/aecom/ee_pose_world", lambda f: _pose_cdr(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
+    ("/aecom/ee_pose", lambda f: _pose_cdr(f.t, f.frames.base, f.snap.state.ee_pos_b_m,
+                                           f.q_b_e)),
+    ("/aecom/ee_pose_world", lambda f: _pose_cdr(f.t, f.frames.world, f.p_w_e, f.q_w_e)),
     ("/tf", _tf_cdr),
     ("/aecom/tendons", _tendon_cdr),
     ("/aecom/controller", _controller_cdr),
@@ -427,8 +521,9 @@ _FAST_ENCODERS: list[tuple[str, Callable[[_Frame], bytes]]] = [
 _DICT_BUILDERS: list[tuple[str, Callable[[_Frame], dict[str, Any]]]] = [
     ("/aecom/imu/ee", lambda f: _imu_dict(f, False)),
     ("/aecom/imu/base", lambda f: _imu_dict(f, True)),
-    ("/aecom/ee_pose", lambda f: _pose_msg(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
-    ("/aecom/ee_pose_world", lambda f: _pose_msg(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
+    ("/aecom/ee_pose", lambda f: _pose_msg(f.t, f.frames.base, f.snap.state.ee_pos_b_m,
+                                           f.q_b_e)),
+    ("/aecom/ee_pose_world", lambda f: _pose_msg(f.t, f.frames.world, f.p_w_e, f.q_w_e)),
     ("/tf", _tf_dict),
     ("/aecom/tendons", _tendon_dict),
     ("/aecom/controller", _controller_dict),

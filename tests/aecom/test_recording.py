@@ -30,10 +30,12 @@ from host_daemon.kinematics import forward_kinematics, rotation_b_e
 from host_daemon.recording import (
     TOPICS,
     Recorder,
+    ScanResult,
     Snapshot,
     iter_messages,
     quat_from_rot,
     recover,
+    resolve_paths,
 )
 from host_daemon.ros2msgs import _DICT_BUILDERS, _FAST_ENCODERS, _Frame
 from protocol import messages as m
@@ -106,6 +108,23 @@ def rosbags_messages(path: Path) -> tuple[dict[str, tuple[str, int]], dict[str, 
     return conns, msgs
 
 
+def rosbags_qos(path: Path) -> dict[str, Any]:
+    """Per topic the offered QoS profiles rosbags parsed (metadata.yaml or channel metadata)."""
+    with AnyReader([path]) as reader:
+        return {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+
+
+def recording_metadata(path: Path) -> dict[str, dict[str, str]]:
+    res = ScanResult()
+    for _ in iter_messages(resolve_paths(path)[0], res):
+        pass
+    return res.metadata
+
+
+def times_ns(msgs: dict[str, list[Any]]) -> list[int]:
+    return [int(ts) for ts, _ in msgs["/aecom/tendons"]]
+
+
 def stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
@@ -127,6 +146,12 @@ def test_synthetic_run_reads_back_with_rosbags(tmp_path: Path, layout: str) -> N
     for topic in PER_FRAME:
         assert conns[topic][1] == 1000 == len(msgs[topic]), topic
     assert conns["/aecom/events"][1] == 2
+    # offered QoS as `ros2 bag record` writes it: /tf_static latched, the rest volatile
+    for topic, qos in rosbags_qos(path).items():
+        assert len(qos) == 1, topic
+        assert qos[0].durability.name == ("TRANSIENT_LOCAL" if topic == "/tf_static"
+                                          else "VOLATILE"), topic
+        assert (qos[0].history.name, qos[0].reliability.name) == ("KEEP_LAST", "RELIABLE")
     assert conns["/aecom/truth"][1] == len(msgs["/aecom/truth"]) == 200  # torn line skipped
     assert rec.counts["/aecom/truth/ee_pose"] == 200
 
@@ -162,11 +187,16 @@ def test_synthetic_run_reads_back_with_rosbags(tmp_path: Path, layout: str) -> N
     assert [world.pose.position.x, world.pose.position.y, world.pose.position.z] == \
         pytest.approx([1.0 + p[0], 2.0 - p[1], 3.0 - 0.05 - p[2]])
 
+    # the moving transforms every frame on /tf, the static ones once on /tf_static
     _, tf = msgs["/tf"][0]
     edges = [(x.header.frame_id, x.child_frame_id) for x in tf.transforms]
-    assert edges[:3] == [("W", "V"), ("V", "B"), ("B", "E")]
-    assert tf.transforms[1].transform.rotation.x == 1.0  # R_V^B = Rx(pi)
-    assert tf.transforms[1].transform.translation.z == -0.05
+    assert edges == [("W", "V"), ("B", "E")]
+    assert conns["/tf_static"][1] == 1
+    _, static = msgs["/tf_static"][0]
+    assert [(x.header.frame_id, x.child_frame_id) for x in static.transforms] == [
+        ("V", "B"), ("E", "imu_ee"), ("V", "imu_base")]
+    assert static.transforms[0].transform.rotation.x == 1.0  # R_V^B = Rx(pi)
+    assert static.transforms[0].transform.translation.z == -0.05
 
     events = [json.loads(m.data) for _, m in msgs["/aecom/events"]]
     assert [e["event"] for e in events] == ["started", "initialized"]
@@ -356,6 +386,7 @@ async def test_real_run_on_the_emulated_board(tmp_path: Path, boards: list[Board
     bag = tmp_path / "run"
     rec = Recorder(bag)
     rec.attach(daemon)
+    started_ns = time.time_ns()
     await daemon.start()
     try:
         await daemon.set_run_mode("init")
@@ -385,12 +416,17 @@ async def test_real_run_on_the_emulated_board(tmp_path: Path, boards: list[Board
     # the filters' attitude of the EE IMU (z up, S_E = E Rx(pi)) is near identity
     q = msgs["/aecom/imu/ee"][-1][1].orientation
     assert abs(q.w) > 0.99
-    # log time = header stamp = the board clock; monotonic
+    # log time = header stamp = the board clock anchored to the wall clock at the first frame
+    # (the aecom.clock metadata record says by how much); monotonic
+    meta = recording_metadata(bag)
+    offset = int(meta["aecom.clock"]["log_time_offset_ns"])
+    assert abs(times_ns(msgs)[0] - started_ns) < 60e9  # the date of this run, not 1970
+    assert meta["aecom"]["version"] and "first_frame_utc" in meta["aecom.clock"]
     times = [ts for ts, _ in msgs["/aecom/tendons"]]
     assert all(ts == stamp_ns(m) for ts, m in msgs["/aecom/tendons"])
     assert all(b > a for a, b in itertools.pairwise(times))
     assert [m.board_time_us for _, m in msgs["/aecom/tendons"][:3]] == \
-        [round(ts / 1e3) for ts in times[:3]]
+        [round((ts - offset) / 1e3) for ts in times[:3]]
     assert "TORQUE" in {m.mode_name for _, m in msgs["/aecom/tendons"]}
     ctl = [m for _, m in msgs["/aecom/controller"] if m.run_mode == "init"]
     assert ctl and all(m.theta_d == 0.0 and m.controller == "cascaded" for m in ctl)
