@@ -33,7 +33,7 @@ from typing import Any
 from aecom import boardproc
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
-from host_daemon.api import config_path, mqtt_url
+from host_daemon.api import LIVEVIEW_DEFAULT_ADDRESS, config_path, liveview_address, mqtt_url
 from protocol.argtypes import (
     ArgumentParser,
     delegated,
@@ -41,7 +41,9 @@ from protocol.argtypes import (
     existing_port,
     int_range,
     new_dir,
+    new_file,
     one_of,
+    validator,
 )
 
 PAPER_ROWS_FILE = "summary.md"
@@ -112,8 +114,10 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
            scenario.name, "--out", str(out)]
     if args.mqtt:
         cmd += ["--mqtt", args.mqtt]
+    if args.foxglove:  # the live view (docs/liveview.md): the daemon's channels and the truth
+        cmd += ["--foxglove", args.foxglove]
     if board is not None:
-        cmd += ["--truth", str(out / "truth.jsonl")]
+        cmd += ["--truth", str(out / "truth.jsonl"), "--seed", str(seed)]
     if args.config:
         cmd += ["--config", str(args.config)]
     status = "failed"
@@ -258,6 +262,32 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return int(replay.main([str(args.file), "--out", str(args.out)]) or 0)
 
 
+@validator("a new recording: FILE.mcap or a rosbag2 folder; its parent must exist")
+def new_dir_or_mcap(text: str) -> Path:
+    p = new_dir(text) if Path(text).suffix != ".mcap" else new_file(text)
+    if p.exists() and (p.is_file() or any(p.iterdir())):
+        raise argparse.ArgumentTypeError(f"{text} exists: recover never overwrites")
+    return p
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    from host_daemon.api import recover, resolve_paths
+
+    src: Path = args.file
+    out = args.out or src.with_name(f"{src.stem if src.suffix == '.mcap' else src.name}"
+                                    f"_recovered{'.mcap' if src.suffix == '.mcap' else ''}")
+    if out.exists():
+        print(f"aecom recover: {out} exists: recover never overwrites (--out)", file=sys.stderr)
+        return 2
+    if not resolve_paths(src)[0].is_file():
+        print(f"aecom recover: no MCAP file at {resolve_paths(src)[0]}", file=sys.stderr)
+        return 2
+    res = recover(src, out)
+    state = "complete already" if res.complete else f"cut short ({res.error or 'no footer'})"
+    print(f"{src}: {state}; {res.messages} messages in {res.chunks} chunks -> {out}")
+    return 0
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     from aecom import campaign
 
@@ -285,12 +315,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--config", type=config_path, help="daemon config TOML")
     r.add_argument("--realtime", action="store_true",
                    help="run the emulated board in real time instead of lockstep")
+    r.add_argument("--foxglove", nargs="?", const=LIVEVIEW_DEFAULT_ADDRESS, metavar="HOST:PORT",
+                   type=liveview_address, help="serve the run live to Foxglove on "
+                   f"ws://HOST:PORT (default {LIVEVIEW_DEFAULT_ADDRESS}; docs/liveview.md)")
     r.set_defaults(func=cmd_run)
     sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
     rp = sub.add_parser("replay", help="figures from a recording")
     rp.add_argument("file", type=existing_path)
     rp.add_argument("--out", type=new_dir, default=Path("."))
     rp.set_defaults(func=cmd_replay)
+    rc = sub.add_parser("recover", help="rewrite a recording cut short (SIGKILL, power loss) "
+                        "into a complete one that every reader opens")
+    rc.add_argument("file", type=existing_path, help="the recording: FILE.mcap or a rosbag2 "
+                    "folder")
+    rc.add_argument("--out", type=new_dir_or_mcap,
+                    help="where to write it (default: FILE_recovered.mcap or DIR_recovered)")
+    rc.set_defaults(func=cmd_recover)
     cp = sub.add_parser("campaign", add_help=False,
                         help="the fault campaign: every link and board fault at its levels, "
                              "one table (aecom campaign --help)")

@@ -3,6 +3,12 @@ driven by the scenario's steps; progress as JSON lines on stdout; the series (an
 recording when available) in the output folder.
 
     python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--mqtt URL]
+        [--foxglove HOST:PORT] [--truth FILE] [--seed N]
+
+With --foxglove the run is served live (`host_daemon.foxglove.LiveView`); the emulated board's
+ground truth, which never passes through the daemon, is served by this process on the same
+server: a tailer reads the board's truth file as it grows (`TruthTail`) and logs each line on
+/aecom/truth and /aecom/truth/ee_pose.
 """
 
 from __future__ import annotations
@@ -17,7 +23,57 @@ from typing import Any
 
 from aecom.scenarios import RunContext, all_scenarios
 from aecom.series import SeriesRecorder
-from host_daemon.api import BoardLatchedError, Daemon, SessionError, configure_logging, load_config
+from host_daemon.api import (
+    BoardLatchedError,
+    Daemon,
+    SessionError,
+    configure_logging,
+    dump_toml,
+    load_config,
+    run_metadata,
+)
+
+#: how often the truth file is read for the live view, s
+TRUTH_POLL_S = 0.05
+
+
+class TruthTail:
+    """Complete lines appended to a JSON-lines file since the last read (a torn last line is
+    kept for the next read)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._offset = 0
+        self._partial = b""
+
+    def read(self) -> list[dict[str, Any]]:
+        try:
+            with self.path.open("rb") as f:
+                f.seek(self._offset)
+                data = f.read()
+        except FileNotFoundError:
+            return []
+        self._offset += len(data)
+        lines = (self._partial + data).split(b"\n")
+        self._partial = lines.pop()
+        out = []
+        for line in lines:
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(rec, dict) and "t_s" in rec:
+                out.append(rec)
+        return out
+
+
+async def serve_truth(live: Any, path: Path) -> None:
+    """Logs the board's truth on the live view as the board writes it (until cancelled)."""
+    tail = TruthTail(path)
+    while True:
+        for rec in tail.read():
+            live.log_truth(rec)
+        await asyncio.sleep(TRUTH_POLL_S)
 
 
 def emit(kind: str, payload: dict[str, Any]) -> None:
@@ -36,14 +92,26 @@ async def run(args: argparse.Namespace) -> int:
     series = SeriesRecorder(daemon)
     series.attach()
     recorder: Any = None
+    live: Any = None
+    truth_task: asyncio.Task[Any] | None = None
     mqtt_task: asyncio.Task[Any] | None = None
     await daemon.start()
     try:
         with contextlib.suppress(ImportError):
             from host_daemon.api import Recorder
 
-            recorder = Recorder(out / "recording.mcap")
+            recorder = Recorder(out / "recording.mcap", metadata=run_metadata(
+                config=dump_toml(daemon.cfg), scenario=scenario.name, seed=args.seed,
+                port=args.port))
             recorder.attach(daemon)
+        if args.foxglove:
+            from host_daemon.api import LiveView, parse_address
+
+            live = LiveView(*parse_address(args.foxglove))
+            live.attach(daemon)
+            emit("liveview", {"url": live.url})
+            if args.truth:
+                truth_task = asyncio.create_task(serve_truth(live, Path(args.truth)))
         if args.mqtt:
             from host_daemon.api import attach_mqtt
 
@@ -85,6 +153,12 @@ async def run(args: argparse.Namespace) -> int:
         emit("failed", {"error": str(e)})
         return 1
     finally:
+        if truth_task is not None:
+            truth_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await truth_task
+        if live is not None:
+            live.close()
         series.save(out / "series.json")
         if recorder is not None:
             if args.truth and Path(args.truth).exists():
@@ -112,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
+    ap.add_argument("--foxglove", metavar="HOST:PORT", help="serve the run live to Foxglove")
+    ap.add_argument("--seed", type=int, help="the emulated board's seed (the recording says it)")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,

@@ -10,9 +10,11 @@ more.
 
 from __future__ import annotations
 
-from host_daemon.config import config_path, load_config, mqtt_url
+from host_daemon.config import config_path, dump_toml, liveview_address, load_config, mqtt_url
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
+from host_daemon.foxglove import DEFAULT_ADDRESS as LIVEVIEW_DEFAULT_ADDRESS
+from host_daemon.foxglove import LiveView, parse_address
 from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
     config_error,
@@ -23,7 +25,14 @@ from host_daemon.kinematics import (
     transform_w_v,
 )
 from host_daemon.logs import configure_logging
-from host_daemon.recording import Recorder, ScanResult, iter_messages, resolve_paths
+from host_daemon.recording import (
+    Recorder,
+    ScanResult,
+    iter_messages,
+    recover,
+    resolve_paths,
+    run_metadata,
+)
 from host_daemon.sample import CycleSample
 from host_daemon.session import SessionError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
@@ -32,12 +41,14 @@ from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
 from host_daemon.urlhandlers.protocol_mem import fresh_url
 
 __all__ = [
+    "LIVEVIEW_DEFAULT_ADDRESS",
     "ArmState",
     "BoardLatchedError",
     "CycleSample",
     "Daemon",
     "DualSwing",
     "Hold",
+    "LiveView",
     "PointToPoint",
     "Recorder",
     "ScanResult",
@@ -51,14 +62,19 @@ __all__ = [
     "config_from_tendon_lengths",
     "config_path",
     "configure_logging",
+    "dump_toml",
     "forward_kinematics",
     "fresh_url",
     "iter_messages",
+    "liveview_address",
     "load_config",
     "mqtt_url",
     "open_port",
+    "parse_address",
+    "recover",
     "resolve_paths",
     "rotation_b_e",
+    "run_metadata",
     "telemetry",
     "tendon_model_config",
     "transform_v_b",

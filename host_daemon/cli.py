@@ -3,6 +3,8 @@
     aecom-daemon --port /dev/ttyACM0
     aecom-daemon --port /dev/pts/3 --init --target-theta-deg 40 --target-phi-deg 0
     aecom-daemon --port socket://127.0.0.1:5760 --mqtt mqtt://localhost:1883 --mqtt-commands
+    aecom-daemon --port /dev/ttyACM0 --record runs/field1 --foxglove   # record + live view
+    aecom-daemon --print-config > my.toml                # the effective configuration
 
 It never imports the board's code: the port is its only way to the board, real or emulated.
 
@@ -19,14 +21,27 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import json
 import math
 import os
+import shlex
 import signal
 import sys
 from typing import Any
 
-from host_daemon.config import CONTROLLERS, ConfigError, config_path, load_config, mqtt_url
+from host_daemon.config import (
+    CONTROLLERS,
+    ConfigError,
+    DaemonConfig,
+    config_path,
+    dump_toml,
+    liveview_address,
+    load_config,
+    mqtt_base_topic,
+    mqtt_url,
+    recording_path,
+)
 from host_daemon.daemon import BoardLatchedError, BoardLostError, Daemon
 from host_daemon.logs import configure_logging
 from host_daemon.session import BoardChangedError, SessionError
@@ -64,9 +79,9 @@ def timeout_or_forever(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-daemon", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--port", required=True, metavar="URL", type=port_url,
-                    help="the board's port: /dev/ttyACM0, /dev/pts/N, socket://HOST:PORT, "
-                         "rfc2217://HOST:PORT")
+    ap.add_argument("--port", metavar="URL", type=port_url,
+                    help="the board's port (required): /dev/ttyACM0, /dev/pts/N, "
+                         "socket://HOST:PORT, rfc2217://HOST:PORT")
     ap.add_argument("--baud", type=int_range(1, 10_000_000), default=921600,
                     help="baud rate (default 921600; ignored by USB CDC-ACM)")
     ap.add_argument("--config", type=config_path,
@@ -95,6 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(mqtt://[user:pass@]host[:port] or mqtts://)")
     ap.add_argument("--mqtt-commands", action="store_true",
                     help="accept commands over MQTT (default: read-only)")
+    ap.add_argument("--mqtt-base-topic", metavar="TOPIC", type=mqtt_base_topic,
+                    help="prefix of every MQTT topic (default from the config's [mqtt]: "
+                         "aecom/{board_id}, the board's id in hex); e.g. aecom/board0")
+    ap.add_argument("--state-rate-hz", type=finite_float(0, 1000, lo_open=True, unit="Hz"),
+                    help="MQTT state messages per second (0 < R <= 1000; default from the "
+                         "config's [mqtt]: 20)")
     ap.add_argument("--mqtt-password-file", type=existing_file, metavar="FILE",
                     help="read the MQTT password from FILE (first line); else from the "
                          f"environment variable {PASSWORD_ENV}; never needed in argv")
@@ -117,6 +138,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stats-json", type=new_file, metavar="FILE",
                     help="write the loop's statistics (cycles, missed deadlines, round trips, "
                          "compute time, link counters) here at exit")
+    ap.add_argument("--record", metavar="DIR", type=recording_path,
+                    help="record the run as MCAP (ROS 2 schemas): DIR becomes a rosbag2 folder "
+                         "(ros2 bag play, Foxglove, rosbags), or a bare FILE.mcap; Ctrl-C or "
+                         "SIGTERM closes it cleanly (docs/recording.md)")
+    ap.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                    type=liveview_address,
+                    help="serve a live view to Foxglove on ws://HOST:PORT (default "
+                         "127.0.0.1:8765; 0.0.0.0:8765 for the network; docs/liveview.md)")
+    ap.add_argument("--print-config", action="store_true",
+                    help="print the effective configuration (defaults, --config and the "
+                         "flags that set config keys) as TOML and exit")
     ap.add_argument("--log-format", choices=("console", "json"), default="console")
     ap.add_argument("--log-level", type=str.lower, choices=LOG_LEVELS, default="info")
     return ap
@@ -132,15 +164,32 @@ def target_from_args(args: argparse.Namespace) -> Target | None:
     return None
 
 
+def effective_config(args: argparse.Namespace) -> DaemonConfig:
+    """The config file over the defaults, then the flags that set config keys (--rate,
+    --controller, --mqtt-base-topic, --state-rate-hz)."""
+    cfg = load_config(args.config)
+    loop, mqtt = cfg.loop, cfg.mqtt
+    if args.rate is not None:
+        loop = dataclasses.replace(loop, rate_hz=float(args.rate))
+    if args.controller is not None:
+        loop = dataclasses.replace(loop, controller=args.controller)
+    if args.mqtt_base_topic is not None:
+        mqtt = dataclasses.replace(mqtt, base_topic=args.mqtt_base_topic)
+    if args.state_rate_hz is not None:
+        mqtt = dataclasses.replace(mqtt, state_rate_hz=float(args.state_rate_hz))
+    return dataclasses.replace(cfg, loop=loop, mqtt=mqtt)
+
+
 def mqtt_settings(args: argparse.Namespace, log: Any) -> Any:
     """The MQTT settings of the flags, checked before the board's port is opened (raises
     MqttConfigError or OSError); None without --mqtt."""
     from host_daemon.mqtt import MqttSettings
 
     if not args.mqtt:
-        if args.mqtt_password_file or args.mqtt_ca or args.mqtt_cert or args.mqtt_key:
-            raise ValueError("--mqtt-password-file/--mqtt-ca/--mqtt-cert/--mqtt-key need "
-                             "--mqtt")
+        if (args.mqtt_password_file or args.mqtt_ca or args.mqtt_cert or args.mqtt_key
+                or args.mqtt_base_topic or args.state_rate_hz is not None):
+            raise ValueError("--mqtt-password-file/--mqtt-ca/--mqtt-cert/--mqtt-key/"
+                             "--mqtt-base-topic/--state-rate-hz need --mqtt")
         return None
     kw: dict[str, Any] = {"commands_enabled": args.mqtt_commands}
     if args.mqtt_password_file is not None:
@@ -162,8 +211,42 @@ def mqtt_settings(args: argparse.Namespace, log: Any) -> Any:
     return settings
 
 
+def open_outputs(args: argparse.Namespace, cfg: DaemonConfig, daemon: Daemon, log: Any
+                 ) -> tuple[Any, Any]:
+    """The recorder (--record) and the live view (--foxglove), attached to `daemon` before it
+    starts (so they see its first event); None for what was not asked."""
+    recorder: Any = None
+    live: Any = None
+    if args.record is not None:
+        from host_daemon.recording import Recorder, run_metadata
+
+        recorder = Recorder(args.record, metadata=run_metadata(
+            config=dump_toml(cfg), command_line=shlex.join(["aecom-daemon", *sys.argv[1:]]),
+            port=args.port))
+        recorder.attach(daemon)
+        log.info("recording", path=str(recorder.path))
+    if args.foxglove is not None:
+        from host_daemon.foxglove import LiveView, parse_address
+
+        host, port = parse_address(args.foxglove)
+        try:
+            live = LiveView(host, port)
+        except Exception as e:  # the SDK's error: port in use, address not ours
+            if recorder is not None:
+                recorder.close()
+            raise LiveViewError(f"cannot serve on {args.foxglove}: {e}") from None
+        live.attach(daemon)
+        log.info("liveview_listening", url=live.url, open="Foxglove: Open connection -> "
+                 f"Foxglove WebSocket -> {live.url}")
+    return recorder, live
+
+
+class LiveViewError(RuntimeError):
+    """The live view's server did not start (exit 2)."""
+
+
 async def run(args: argparse.Namespace, log: Any) -> int:
-    cfg = load_config(args.config)
+    cfg = effective_config(args)
     target = target_from_args(args)
     from host_daemon.mqtt import MqttConfigError
 
@@ -177,18 +260,21 @@ async def run(args: argparse.Namespace, log: Any) -> int:
                     rate_hz=args.rate, controller=args.controller,
                     board_lost_timeout_s=args.board_lost_timeout_s,
                     fatal_board_change=args.exit_on_board_change)
-    await daemon.start()
-    bridge_task: asyncio.Task[Any] | None = None
-    if settings is not None:
-        from host_daemon.integration import attach_mqtt
-
-        bridge_task = attach_mqtt(daemon, settings, commands=args.mqtt_commands, log=log)
+    # Ctrl-C and SIGTERM end the run through the same path as --duration: the daemon stops,
+    # then the recording is closed (summary, footer, metadata.yaml)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    recorder, live = open_outputs(args, cfg, daemon, log)
+    bridge_task: asyncio.Task[Any] | None = None
     failed: BaseException | None = None
     try:
+        await daemon.start()
+        if settings is not None:
+            from host_daemon.integration import attach_mqtt
+
+            bridge_task = attach_mqtt(daemon, settings, commands=args.mqtt_commands, log=log)
         if args.clear_fault:
             await daemon.wait_for(lambda: daemon.state.samples > 0, 1.0)
             await daemon.set_run_mode("clear_fault")
@@ -214,6 +300,11 @@ async def run(args: argparse.Namespace, log: Any) -> int:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await bridge_task
         await daemon.stop()
+        if live is not None:
+            live.close()
+        if recorder is not None:
+            recorder.close()
+            log.info("recording_closed", path=str(recorder.path), counts=recorder.counts)
     log.info("stopped", cycles=daemon.stats.cycles, counters=daemon.session.counters())
     if args.stats_json:
         stats = daemon.stats.summary()
@@ -233,6 +324,15 @@ async def run(args: argparse.Namespace, log: Any) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.print_config:
+        try:
+            print(dump_toml(effective_config(args)), end="")
+        except ConfigError as e:
+            print(f"aecom-daemon: config: {e}", file=sys.stderr)
+            return EXIT_USAGE
+        return 0
+    if args.port is None:
+        ap.error("the following arguments are required: --port")
     try:
         log = configure_logging(args.log_format, args.log_level)
         target_from_args(args)
@@ -259,6 +359,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except TransportError as e:
         print(f"aecom-daemon: port: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except LiveViewError as e:
+        print(f"aecom-daemon: foxglove: {e}", file=sys.stderr)
         return EXIT_USAGE
     except SessionError as e:  # silent board, another protocol major or schema hash
         print(f"aecom-daemon: board: {e}", file=sys.stderr)

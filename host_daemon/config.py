@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
@@ -16,10 +17,12 @@ from host_daemon.rules import TORQUE_MAX_NM, Rule, hw_rule
 from protocol import messages as m
 from protocol.argtypes import validator
 
-__all__ = ["CONTROLLERS", "DEFAULT_CONFIG_PATH", "ERROR_FORMS", "RULES", "SECTIONS",
-           "TORQUE_MAX_NM", "ArmConfig", "BoardConfig", "CascadedConfig", "ConfigError",
-           "ConfigPiConfig", "DaemonConfig", "FilterConfig", "InitConfig", "LoopConfig",
-           "OpenLoopConfig", "Rule", "check_value", "config_path", "load_config", "mqtt_url"]
+__all__ = ["BOARD_ID_PLACEHOLDER", "CONTROLLERS", "DEFAULT_CONFIG_PATH", "ERROR_FORMS",
+           "RULES", "SECTIONS", "TORQUE_MAX_NM", "ArmConfig", "BoardConfig", "CascadedConfig",
+           "ConfigError", "ConfigPiConfig", "DaemonConfig", "FilterConfig", "FramesConfig",
+           "InitConfig", "LoopConfig", "MqttConfig", "OpenLoopConfig", "Rule", "check_value",
+           "config_path", "dump_toml", "liveview_address", "load_config", "mqtt_base_topic",
+           "mqtt_url", "recording_path"]
 
 DEFAULT_CONFIG_PATH = Path(__file__).with_name("default_config.toml")
 
@@ -80,6 +83,38 @@ class InitConfig:
 
 
 @dataclass(frozen=True)
+class FramesConfig:
+    """The frame ids of recordings and the live view (REP-105: world = "map", uav =
+    "base_link")."""
+
+    world: str = "W"
+    uav: str = "V"
+    base: str = "B"
+    ee: str = "E"
+    imu_ee: str = "imu_ee"
+    imu_base: str = "imu_base"
+
+
+#: the board id's placeholder in [mqtt] base_topic
+BOARD_ID_PLACEHOLDER = "{board_id}"
+
+
+@dataclass(frozen=True)
+class MqttConfig:
+    """The MQTT bridge's topics and rate (the broker itself is --mqtt URL)."""
+
+    #: every topic's prefix; {board_id} is the board's id, 8 hex digits (aecom/aec0ffee)
+    base_topic: str = "aecom/" + BOARD_ID_PLACEHOLDER
+    #: states published per second (the loop runs faster; the newest state is sampled)
+    state_rate_hz: float = 20.0
+
+    def resolved_base_topic(self, board_id: int | None) -> str:
+        """`base_topic` with the board's id (or "board0" when none is known) filled in."""
+        bid = f"{board_id:08x}" if board_id is not None else "board0"
+        return self.base_topic.replace(BOARD_ID_PLACEHOLDER, bid)
+
+
+@dataclass(frozen=True)
 class DaemonConfig:
     """The whole configuration. The controllers' sections (one per registered controller,
     `host_daemon.controllers`) are in `controllers` and read as attributes too
@@ -91,6 +126,8 @@ class DaemonConfig:
     board: BoardConfig
     init: InitConfig
     controllers: Mapping[str, Any] = field(default_factory=dict)
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    mqtt: MqttConfig = field(default_factory=MqttConfig)
 
     def __getattr__(self, name: str) -> Any:
         if name != "controllers" and not name.startswith("__"):
@@ -102,7 +139,7 @@ class DaemonConfig:
     def with_section(self, name: str, section: Any) -> DaemonConfig:
         """A copy with controller section `name` replaced."""
         return DaemonConfig(self.arm, self.loop, self.filter, self.board, self.init,
-                            {**self.controllers, name: section})
+                            {**self.controllers, name: section}, self.frames, self.mqtt)
 
 
 #: the registered controllers' names (a live view: a controller registered later is in it)
@@ -113,7 +150,18 @@ ERROR_FORMS = ("projection", "rotation")
 #: [filter] and [board]
 _FIXED_BEFORE: dict[str, type[Any]] = {"arm": ArmConfig, "loop": LoopConfig,
                                        "filter": FilterConfig}
-_FIXED_AFTER: dict[str, type[Any]] = {"board": BoardConfig, "init": InitConfig}
+_FIXED_AFTER: dict[str, type[Any]] = {"board": BoardConfig, "init": InitConfig,
+                                      "frames": FramesConfig, "mqtt": MqttConfig}
+
+#: str keys with a shape: (regex the whole value must match, what it says in the error)
+_FRAME_ID = (re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*"),
+             "a tf frame id (letters, digits, _; levels joined by /)")
+_PATTERNS: dict[tuple[str, str], tuple[re.Pattern[str], str]] = {
+    **{("frames", k): _FRAME_ID for k in ("world", "uav", "base", "ee", "imu_ee", "imu_base")},
+    ("mqtt", "base_topic"): (re.compile(r"[^$/+#\x00\s][^/+#\x00\s]*(/[^/+#\x00\s]+)*"),
+                             "MQTT topic levels joined by / (no + # $ or spaces; "
+                             f"{BOARD_ID_PLACEHOLDER} is the board's id)"),
+}
 
 _FIXED_RULES: dict[str, dict[str, Rule]] = {
     "arm": {"length_m": Rule(float, 0, 2.0, lo_open=True, unit="m"),
@@ -134,6 +182,9 @@ _FIXED_RULES: dict[str, dict[str, Rule]] = {
              "level_tolerance_deg": Rule(float, 0, 90, lo_open=True, unit="deg"),
              "settle_s": Rule(float, 0, 60, unit="s"),
              "timeout_s": Rule(float, 0, 600, lo_open=True, unit="s")},
+    "frames": {k: Rule(str) for k in ("world", "uav", "base", "ee", "imu_ee", "imu_base")},
+    "mqtt": {"base_topic": Rule(str),  # shape: _PATTERNS
+             "state_rate_hz": Rule(float, 0, 1000, lo_open=True, unit="Hz")},
 }
 
 
@@ -192,6 +243,9 @@ def check_value(section: str, key: str, v: Any, source: str) -> Any:
             raise ConfigError(f"{where} must be a string, got {v!r}")
         if rule.choices and v not in rule.choices:
             raise ConfigError(f"{where} must be one of {', '.join(rule.choices)}, got {v!r}")
+        shape = _PATTERNS.get((section, key))
+        if shape is not None and not shape[0].fullmatch(v):
+            raise ConfigError(f"{where} must be {shape[1]}, got {v!r}")
         return v
     if rule.kind is int:
         if isinstance(v, bool) or not isinstance(v, int):
@@ -294,3 +348,66 @@ def mqtt_url(text: str) -> str:
     except MqttConfigError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
     return text
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else
+                                                  ("inf" if v > 0 else "-inf"))
+    return str(v)
+
+
+def dump_toml(cfg: DaemonConfig) -> str:
+    """The whole configuration as TOML, every section and key in file order (what
+    `aecom-daemon --print-config` prints; `load_config` reads it back to an equal config)."""
+    out: list[str] = []
+    for name in SECTIONS:
+        section = cfg.controllers[name] if name in cfg.controllers else getattr(cfg, name)
+        out.append(f"[{name}]")
+        out += [f"{f.name} = {_toml_value(getattr(section, f.name))}" for f in fields(section)]
+        out.append("")
+    return "\n".join(out)
+
+
+@validator("[HOST:]PORT of the live view's WebSocket server (PORT 0: any free port)")
+def liveview_address(text: str) -> str:
+    """argparse type of --foxglove: `[HOST:]PORT`, PORT 0..65535."""
+    from protocol.argtypes import tcp_address
+
+    tcp_address(text)
+    host = text.rpartition(":")[0].strip("[]")
+    if host and any(c.isspace() for c in host):
+        raise argparse.ArgumentTypeError(f"{text!r}: spaces in the host")
+    return text
+
+
+@validator("MQTT topic levels joined by / ({board_id}: the board's id)")
+def mqtt_base_topic(text: str) -> str:
+    """argparse type of --mqtt-base-topic: the shape [mqtt] base_topic must have."""
+    try:
+        check_value("mqtt", "base_topic", text, "--mqtt-base-topic")
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e).split(": ", 1)[1]) from None
+    return text
+
+
+@validator("a new recording: DIR (a rosbag2 folder, created) or FILE.mcap; its parent must "
+           "exist and it must not hold a recording")
+def recording_path(text: str) -> Path:
+    """argparse type of --record: where a recording may be created now."""
+    if not text:
+        raise argparse.ArgumentTypeError("empty path")
+    p = Path(text)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: directory {parent} does not exist")
+    if p.suffix == ".mcap":
+        if p.exists():
+            raise argparse.ArgumentTypeError(f"{text} exists: the recorder never overwrites")
+    elif p.exists() and (not p.is_dir() or any(p.iterdir())):
+        raise argparse.ArgumentTypeError(f"{text} exists and is not an empty folder")
+    return p

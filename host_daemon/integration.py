@@ -124,11 +124,22 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
     (cancel it to stop). An estop command reaches `Daemon.estop_now` as it is read."""
     info = daemon.session.board_info
     board_id = f"{info.board_id:08x}" if info is not None else "board0"
+    # the topics and the rate of the config's [mqtt] (the CLI's flags are in it already);
+    # a base_topic set on the settings or as a keyword wins
+    mq = getattr(daemon.cfg, "mqtt", None)
+    kw: dict[str, Any] = {}
+    if mq is not None:
+        kw = {"base_topic": mq.resolved_base_topic(info.board_id if info is not None else None),
+              "state_rate_hz": mq.state_rate_hz}
     if isinstance(url, MqttSettings):
-        s = dataclasses.replace(url, board_id=board_id, commands_enabled=commands, **settings)
+        if url.base_topic is not None:
+            kw.pop("base_topic", None)
+        s = dataclasses.replace(url, board_id=board_id, commands_enabled=commands,
+                                **{**kw, **settings})
     else:
         s = MqttSettings.from_url(url, board_id=board_id, commands_enabled=commands,
-                                  **settings)
+                                  **{**kw, **settings})
+    log.info("mqtt_topics", base_topic=s.base, state_rate_hz=s.state_rate_hz)
     bridge = MqttBridge(s, log, on_estop=lambda: daemon.estop_now("mqtt"))
     period = 1.0 / s.state_rate_hz
     last = [-math.inf]

@@ -40,9 +40,9 @@ configuration as TOML, the seed, the command line) and `aecom.clock` at the firs
 from __future__ import annotations
 
 import contextlib
+import datetime
 import io
 import json
-import datetime
 import os
 import subprocess
 import time
@@ -62,18 +62,16 @@ from host_daemon.ros2msgs import (
     _DICT_BUILDERS,
     _FAST_ENCODERS,
     DEFAULT_FRAMES,
-    Q_IDENTITY,
     TOPICS,
     Frames,
     Snapshot,
-    _pose_msg,
     frame_of,
     qos_yaml,
     quat_from_rot,
     seconds_to_ns,
-    stamp,
     static_tf_list,
     tf_message_cdr,
+    truth_messages,
 )
 from host_daemon.sample import CycleSample, imu_si
 
@@ -423,20 +421,8 @@ class Recorder:
     def record_truth(self, rec: Mapping[str, Any]) -> None:
         """One line of the board's truth file (`aecom-board --truth`) at its board time t_s."""
         t = self.log_time_ns(float(rec["t_s"]))
-        hdr = {"stamp": stamp(t), "frame_id": self.frames.base}
-        q_b = [float(x) for x in rec.get("ee_quat_b_wxyz", Q_IDENTITY)]
-        p_b = [float(x) for x in rec.get("ee_pos_b_m", (0.0, 0.0, 0.0))]
-        self.write("/aecom/truth", {
-            "header": hdr, "t_s": float(rec["t_s"]), "theta": float(rec.get("theta_rad", 0.0)),
-            "phi": float(rec.get("phi_rad", 0.0)), "ee_pos_b_m": p_b, "ee_quat_b_wxyz": q_b,
-            "ee_pos_w_m": [float(x) for x in rec.get("ee_pos_w_m", (0.0, 0.0, 0.0))],
-            "ee_quat_w_wxyz": [float(x) for x in rec.get("ee_quat_w_wxyz", Q_IDENTITY)],
-            "joint_angles_rad": [float(x) for x in rec.get("joint_angles_rad", ())],
-            "tension_n": [float(x) for x in rec.get("tension_n", (0.0,) * 4)],
-            "slack": [bool(x) for x in rec.get("slack", (False,) * 4)],
-            "payload_kg": float(rec.get("payload_kg", 0.0)),
-            "mode": int(rec.get("mode", 0)) & 0xFF, "resets": int(rec.get("resets", 0))}, t)
-        self.write("/aecom/truth/ee_pose", _pose_msg(t, self.frames.base, p_b, q_b), t)
+        for topic, msg in truth_messages(rec, t, self.frames):
+            self.write(topic, msg, t)
 
     def add_truth_file(self, path: str | os.PathLike[str]) -> int:
         """Merges a truth file (JSON lines) in; a torn last line is skipped. Returns the count."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -244,6 +244,26 @@ def _tf(t_ns: int, parent: str, child: str, pos: Sequence[float], q_wxyz: Sequen
         ) -> dict[str, Any]:
     return {"header": {"stamp": stamp(t_ns), "frame_id": parent}, "child_frame_id": child,
             "transform": {"translation": _vec_msg(pos), "rotation": _quat_msg(q_wxyz)}}
+
+
+def truth_messages(rec: Mapping[str, Any], t_ns: int, frames: Frames = DEFAULT_FRAMES
+                   ) -> list[tuple[str, dict[str, Any]]]:
+    """/aecom/truth and /aecom/truth/ee_pose (dicts) of one line of the board's truth file."""
+    hdr = {"stamp": stamp(t_ns), "frame_id": frames.base}
+    q_b = [float(x) for x in rec.get("ee_quat_b_wxyz", Q_IDENTITY)]
+    p_b = [float(x) for x in rec.get("ee_pos_b_m", (0.0, 0.0, 0.0))]
+    truth = {
+        "header": hdr, "t_s": float(rec["t_s"]), "theta": float(rec.get("theta_rad", 0.0)),
+        "phi": float(rec.get("phi_rad", 0.0)), "ee_pos_b_m": p_b, "ee_quat_b_wxyz": q_b,
+        "ee_pos_w_m": [float(x) for x in rec.get("ee_pos_w_m", (0.0, 0.0, 0.0))],
+        "ee_quat_w_wxyz": [float(x) for x in rec.get("ee_quat_w_wxyz", Q_IDENTITY)],
+        "joint_angles_rad": [float(x) for x in rec.get("joint_angles_rad", ())],
+        "tension_n": [float(x) for x in rec.get("tension_n", (0.0,) * 4)],
+        "slack": [bool(x) for x in rec.get("slack", (False,) * 4)],
+        "payload_kg": float(rec.get("payload_kg", 0.0)),
+        "mode": int(rec.get("mode", 0)) & 0xFF, "resets": int(rec.get("resets", 0))}
+    return [("/aecom/truth", truth),
+            ("/aecom/truth/ee_pose", _pose_msg(t_ns, frames.base, p_b, q_b))]
 
 
 @dataclass
