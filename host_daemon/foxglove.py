@@ -61,6 +61,8 @@ N_SEGMENTS = 5
 LIVE_ONLY: dict[str, tuple[str, str]] = {"/aecom/arm": ("foxglove.SceneUpdate", "json")}
 SCENE_RATE_HZ = 30.0
 STATIC_TF_PERIOD_S = 1.0
+#: messages queued per client before the oldest are dropped (~0.5 s of every channel)
+MESSAGE_BACKLOG = 1024
 _BACKBONE_DIAMETER_M = 0.006
 _DISK_THICKNESS_M = 0.004
 _DISK_MARGIN_M = 0.008
@@ -173,7 +175,8 @@ class LiveView:
             schema=foxglove.Schema(name=LIVE_ONLY["/aecom/arm"][0], encoding="jsonschema",
                                    data=json.dumps(_SCENE_SCHEMA).encode()))
         self._server = foxglove.start_server(name=name, host=host, port=port,
-                                             context=self._ctx)
+                                             context=self._ctx,
+                                             message_backlog_size=MESSAGE_BACKLOG)
         self.host = host
         self.port = int(self._server.port)
         #: the board clock's UTC epoch once anchored (as the recorder's log_time_offset_ns)

@@ -506,3 +506,85 @@ def test_a_failing_recorder_never_breaks_the_daemon(tmp_path: Path) -> None:
     assert isinstance(rec.error, ValueError)
     rec.close()  # does not raise either: the failure was reported when it happened
     assert load_recording(tmp_path / "fail.mcap")["meta.messages"] >= 0
+
+
+# ------------------------------------------------------------------------------------------------
+# aecom-daemon --record: Ctrl-C / SIGTERM close the file; aecom recover; frame names
+# ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("sig", "name"), [(signal.SIGINT, "run"), (signal.SIGTERM, "run.mcap")])
+def test_a_signal_closes_the_daemon_s_recording(tmp_path: Path, boards: list[BoardProcess],
+                                                sig: int, name: str) -> None:
+    from mcap.reader import make_reader
+
+    from tests.liveview.daemonproc import DaemonProcess
+
+    board = start_board(tmp_path, "--clock", "lockstep", "--seed", "4")
+    boards.append(board)
+    path = tmp_path / name
+    daemon = DaemonProcess("--port", board.url, "--init", "--record", str(path))
+    try:
+        daemon.wait_event("initialized")
+        daemon.proc.send_signal(sig)
+        assert daemon.proc.wait(30) == 0
+    finally:
+        daemon.stop()
+    mcap, _ = resolve_paths(path)
+    with mcap.open("rb") as f:  # the summary and the footer are there: a complete file
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert sum(1 for _ in reader.iter_messages()) == summary.statistics.message_count
+        meta = {r.name: r.metadata for r in reader.iter_metadata()}
+    conns, msgs = rosbags_messages(path)  # rosbags: no "File end magic is invalid"
+    assert conns["/tf_static"][1] == 1 and conns["/aecom/controller"][1] > 200
+    assert sum(c for _, c in conns.values()) == summary.statistics.message_count
+    assert "initialized" in {json.loads(x.data)["event"] for _, x in msgs["/aecom/events"]}
+    assert "[frames]" in meta["aecom"]["config"] and "--record" in meta["aecom"]["command_line"]
+    assert meta["aecom.clock"]["first_frame_utc"].startswith(time.strftime("%Y", time.gmtime()))
+    # the ros2 bag's metadata.yaml of a folder says the same (and rosbags read it above)
+    if path.is_dir():
+        text = (path / "metadata.yaml").read_text()
+        assert f"message_count: {summary.statistics.message_count}" in text
+        assert "durability: transient_local" in text
+
+
+def test_aecom_recover_rewrites_a_torn_file(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from aecom.cli import main as aecom_main
+
+    full = tmp_path / "full.mcap"
+    write_synthetic(full, frames=800, chunk_size=16 * 1024)
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    with pytest.raises(AnyReaderError, match="magic"), AnyReader([torn]) as r:
+        list(r.messages())
+    assert aecom_main(["recover", str(torn)]) == 0
+    out = tmp_path / "torn_recovered.mcap"
+    assert "cut short" in capsys.readouterr().out
+    conns, _ = rosbags_messages(out)
+    assert 0 < conns["/aecom/controller"][1] < 800
+    assert recording_metadata(out).keys() >= {"aecom"}  # the metadata records come along
+    assert aecom_main(["recover", str(torn)]) == 2  # never overwrites
+
+
+def test_frame_names_come_from_the_config(tmp_path: Path) -> None:
+    toml = tmp_path / "rep105.toml"
+    toml.write_text('[frames]\nworld = "map"\nuav = "base_link"\nbase = "arm_base"\n'
+                    'ee = "arm_tip"\n')
+    daemon = Daemon("/dev/aecom-no-such-port", load_config(toml),
+                    logger=structlog.get_logger("t"))
+    rec = Recorder(tmp_path / "rep105.mcap")
+    rec.attach(daemon)
+    for k in range(5):
+        assert daemon.session.on_telemetry is not None
+        daemon.session.on_telemetry(k, telemetry(k, 0), 0.0)
+    rec.close()
+    _, msgs = rosbags_messages(tmp_path / "rep105.mcap")
+    tf = msgs["/tf"][0][1]
+    assert [(x.header.frame_id, x.child_frame_id) for x in tf.transforms] == [
+        ("map", "base_link"), ("arm_base", "arm_tip")]
+    static = msgs["/tf_static"][0][1]
+    assert [(x.header.frame_id, x.child_frame_id) for x in static.transforms] == [
+        ("base_link", "arm_base"), ("arm_tip", "imu_ee"), ("base_link", "imu_base")]
+    assert msgs["/aecom/ee_pose_world"][0][1].header.frame_id == "map"
