@@ -24,6 +24,7 @@ from host_daemon.commands import (
     SwingTrajectory,
     UavPoseCommand,
 )
+from host_daemon.config import MqttConfig
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.kinematics import inverse_kinematics
 from host_daemon.mqtt import MqttBridge, MqttSettings
@@ -158,3 +159,76 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
 
     return asyncio.create_task(bridge.run(on_command=handler if commands else None),
                                name="mqtt")
+
+
+# ------------------------------------------------------------------------------------------------
+# docs/mqtt.md's quick start, generated from the bridge's own topic names (a test runs it)
+# ------------------------------------------------------------------------------------------------
+
+#: the base topic the docs' examples fix with --mqtt-base-topic
+DOC_BASE_TOPIC = "aecom/board0"
+#: the example commands' payloads (a test validates them with the daemon's schemas)
+DOC_COMMANDS: dict[str, dict[str, Any]] = {
+    "mode": {"mode": "init"},
+    "target": {"trajectory": {"kind": "swing", "axis": "pitch", "amplitude_deg": 30,
+                              "rate_rad_s": 0.52, "cycles": 1}},
+}
+DOC_BEGIN = "<!-- BEGIN GENERATED EXAMPLES -->"
+DOC_END = "<!-- END GENERATED EXAMPLES -->"
+
+
+def doc_examples() -> dict[str, str]:
+    """name -> shell command of the docs' quick start, in the order a user runs them."""
+    import json
+    import shlex
+
+    s = MqttSettings(board_id="board0", base_topic=DOC_BASE_TOPIC)
+    sub = "mosquitto_sub -h localhost -t"
+    out = {
+        "daemon": "aecom-daemon --port /dev/ttyACM0 --mqtt mqtt://localhost --mqtt-commands "
+                  f"--mqtt-base-topic {DOC_BASE_TOPIC}",
+        "availability": f"{sub} {s.availability_topic} -C 1",
+        "state": f"{sub} {s.state_topic} -C 1",
+        "results": f"{sub} {shlex.quote(s.result_topic('+'))} -v",
+    }
+    for kind, payload in DOC_COMMANDS.items():
+        out[kind] = (f"mosquitto_pub -h localhost -q 1 -t {s.command_topic(kind)} "
+                     f"-m {shlex.quote(json.dumps(payload))}")
+    # the default base of any board: the availability topic with its id level a wildcard
+    default = MqttSettings(board_id="board0",
+                           base_topic=MqttConfig().resolved_base_topic(0xB0A4D000))
+    pattern = default.availability_topic.replace("b0a4d000", "+")
+    out["discover"] = f"{sub} {shlex.quote(pattern)} -v -C 1"
+    return out
+
+
+def doc_examples_markdown() -> str:
+    """The generated section of docs/mqtt.md (`python -m host_daemon.integration` prints it)."""
+    ex = doc_examples()
+
+    def block(*names: str) -> str:
+        body = "\n".join(f"# example:{n}\n{ex[n]}" for n in names)
+        return f"```sh\n{body}\n```"
+
+    return "\n\n".join([
+        DOC_BEGIN,
+        "Start the daemon with commands enabled and a fixed base topic "
+        f"(`--mqtt-base-topic {DOC_BASE_TOPIC}`; without it the base is "
+        "`aecom/<board id>`, see below):",
+        block("daemon"),
+        "Watch it from a second terminal: the retained availability, one state, and the "
+        "replies to commands (`-v` prints each reply's topic):",
+        block("availability", "state", "results"),
+        "Command it (the results terminal prints `{\"ok\": true}` for each):",
+        block("mode", "target"),
+        "Without `--mqtt-base-topic` the base topic is `[mqtt] base_topic` of the config, "
+        "by default `aecom/{board_id}`: the board's 32-bit id in 8 hex digits (an emulated "
+        "board's depends on its `--seed`). The daemon logs it at start (`mqtt_topics`), "
+        "and every daemon on the broker answers this with its own:",
+        block("discover"),
+        DOC_END,
+    ])
+
+
+if __name__ == "__main__":
+    print(doc_examples_markdown())

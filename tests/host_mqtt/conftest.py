@@ -1,4 +1,10 @@
-"""A real mosquitto broker on an ephemeral loopback port, per test (`aecom.mosquitto`)."""
+"""A real mosquitto broker on an ephemeral loopback port, per test (`aecom.mosquitto`).
+
+No broker installable by pip serves these tests instead (checked in issue 14): the bridge
+speaks MQTT v5 with QoS 1, retained messages and a last will; amqtt 0.12 refuses v5
+("Unsupported protocol version") and mqttools 0.50's v5 broker has QoS 0 only, drops the retain
+flag and closes on a CONNECT with a will. So without mosquitto these tests skip, saying why.
+"""
 
 from __future__ import annotations
 
@@ -12,16 +18,17 @@ import pytest
 
 from aecom.mosquitto import MOSQUITTO, MOSQUITTO_PASSWD, Broker, free_port
 
-requires_mosquitto = pytest.mark.skipif(
-    MOSQUITTO is None, reason="mosquitto not installed (apt-get install -y mosquitto)"
-)
+#: why the broker tests skip without mosquitto (one line)
+NO_BROKER = ("mosquitto not installed (apt-get install -y mosquitto); no pip broker speaks the "
+             "bridge's MQTT v5 with QoS 1, retain and wills (amqtt: 3.1.1 only; mqttools: QoS 0)")
+requires_mosquitto = pytest.mark.skipif(MOSQUITTO is None, reason=NO_BROKER)
 
 __all__ = ["MOSQUITTO", "MOSQUITTO_PASSWD", "USERS", "Broker", "free_port", "make_certs"]
 
 
 def _broker(tmp_path: Path, **kw: Any) -> Iterator[Broker]:
     if MOSQUITTO is None:
-        pytest.skip("mosquitto not installed (apt-get install -y mosquitto)")
+        pytest.skip(NO_BROKER)
     broker = Broker(tmp_path, **kw)
     broker.start()
     try:
