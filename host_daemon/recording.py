@@ -40,11 +40,9 @@ configuration as TOML, the seed, the command line) and `aecom.clock` at the firs
 from __future__ import annotations
 
 import contextlib
-import datetime
 import io
 import json
 import os
-import subprocess
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -58,6 +56,14 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2._dynamic import EncoderFunction, serialize_dynamic
 
+from host_daemon.recording_meta import (
+    META_CLOCK,
+    META_RUN,
+    resolve_paths,
+    rosbag2_metadata,
+    run_metadata,
+    utc_iso,
+)
 from host_daemon.ros2msgs import (
     _DICT_BUILDERS,
     _FAST_ENCODERS,
@@ -82,47 +88,6 @@ __all__ = ["TOPICS", "Frames", "Recorder", "ScanResult", "Snapshot", "imu_si",
            "iter_messages", "quat_from_rot", "recover", "resolve_paths", "run_metadata"]
 
 #: metadata record names
-META_RUN = "aecom"
-META_CLOCK = "aecom.clock"
-
-
-def _git_revision() -> str:
-    """The checkout's commit (+ "-dirty"), "" when not run from a git checkout."""
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
-    return rev + ("-dirty" if dirty else "")
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("aecom-stack")
-    except PackageNotFoundError:
-        return ""
-
-
-def _utc_iso(t_ns: int) -> str:
-    return datetime.datetime.fromtimestamp(t_ns / 1e9, datetime.UTC).isoformat(
-        timespec="microseconds").replace("+00:00", "Z")
-
-
-def run_metadata(**extra: object) -> dict[str, str]:
-    """The `aecom` metadata record: version, git revision, start time, and `extra` (str()ed;
-    None values left out)."""
-    now = time.time_ns()
-    out = {"version": _version(), "git_revision": _git_revision(),
-           "recorder_started_utc": _utc_iso(now)}
-    out.update({k: str(v) for k, v in extra.items() if v is not None})
-    return out
-
 # ------------------------------------------------------------------------------------------------
 # the file underneath: every write goes to the OS at once (records are written whole)
 # ------------------------------------------------------------------------------------------------
@@ -165,64 +130,6 @@ class _SyncFile:
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
-
-
-def _rosbag2_metadata(mcap_name: str, counts: Mapping[str, int], t0_ns: int | None,
-                      t1_ns: int | None) -> str:
-    """rosbag2 `metadata.yaml` (version 9, storage `mcap`), written by hand (no YAML library)."""
-    total = sum(counts.values())
-    start = t0_ns or 0
-    duration = (t1_ns - t0_ns) if (t0_ns is not None and t1_ns is not None) else 0
-    lines = [
-        "rosbag2_bagfile_information:",
-        "  version: 9",
-        "  storage_identifier: mcap",
-        "  duration:",
-        f"    nanoseconds: {duration}",
-        "  starting_time:",
-        f"    nanoseconds_since_epoch: {start}",
-        f"  message_count: {total}",
-        "  topics_with_message_count:",
-    ]
-    for topic, n in counts.items():
-        typ = TOPICS[topic][0] if topic in TOPICS else ""
-        lines += [
-            "    - topic_metadata:",
-            f"        name: {topic}",
-            f"        type: {typ}",
-            "        serialization_format: cdr",
-            "        offered_qos_profiles:",
-            qos_yaml(topic, indent=10),
-            "        type_description_hash: ''",
-            f"      message_count: {n}",
-        ]
-    if not counts:
-        lines[-1] = "  topics_with_message_count: []"
-    lines += [
-        "  compression_format: ''",
-        "  compression_mode: ''",
-        "  relative_file_paths:",
-        f"    - {mcap_name}",
-        "  files:",
-        f"    - path: {mcap_name}",
-        "      starting_time:",
-        f"        nanoseconds_since_epoch: {start}",
-        "      duration:",
-        f"        nanoseconds: {duration}",
-        f"      message_count: {total}",
-        "  custom_data: ~",
-        "  ros_distro: ''",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def resolve_paths(path: str | os.PathLike[str]) -> tuple[Path, Path | None]:
-    """(the .mcap file, the rosbag2 directory or None) of a recording path: a bare `.mcap`
-    file, or a directory holding `metadata.yaml` and `<name>_0.mcap`."""
-    p = Path(path)
-    if p.suffix == ".mcap" and not p.is_dir():
-        return p, None
-    return p / f"{p.name}_0.mcap", p
 
 
 # ------------------------------------------------------------------------------------------------
@@ -383,7 +290,7 @@ class Recorder:
         if self.wall_clock:
             self.log_time_offset_ns = max(0, wall - seconds_to_ns(board_time_s))
         self._w.add_metadata(META_CLOCK, {
-            "first_frame_utc": _utc_iso(wall), "first_frame_unix_ns": str(wall),
+            "first_frame_utc": utc_iso(wall), "first_frame_unix_ns": str(wall),
             "first_frame_board_time_s": repr(board_time_s),
             "log_time_offset_ns": str(self.log_time_offset_ns),
             "log_time": ("board clock + log_time_offset_ns (the UTC time of the first frame "
@@ -502,7 +409,7 @@ class Recorder:
     # -------------------------------------------------------------------------- the end
     def _write_metadata(self) -> None:
         assert self.bag_dir is not None
-        text = _rosbag2_metadata(self.mcap_path.name, self.counts, self.t_first_ns,
+        text = rosbag2_metadata(self.mcap_path.name, self.counts, self.t_first_ns,
                                  self.t_last_ns)
         tmp = self.bag_dir / "metadata.yaml.tmp"
         tmp.write_text(text, encoding="utf-8")
@@ -640,5 +547,5 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> ScanRes
         w.finish()  # type: ignore[no-untyped-call]
     if dst_dir is not None:
         (dst_dir / "metadata.yaml").write_text(
-            _rosbag2_metadata(dst_mcap.name, counts, t0, t1), encoding="utf-8")
+            rosbag2_metadata(dst_mcap.name, counts, t0, t1), encoding="utf-8")
     return res
