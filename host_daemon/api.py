@@ -41,13 +41,13 @@ from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
 from host_daemon.urlhandlers.protocol_mem import fresh_url
 
 __all__ = [
-    "LIVEVIEW_DEFAULT_ADDRESS",
     "ArmState",
     "BoardLatchedError",
     "CycleSample",
     "Daemon",
     "DualSwing",
     "Hold",
+    "LIVEVIEW_DEFAULT_ADDRESS",
     "LiveView",
     "PointToPoint",
     "Recorder",
