@@ -66,6 +66,7 @@ MESSAGE_BACKLOG = 1024
 _BACKBONE_DIAMETER_M = 0.006
 _DISK_THICKNESS_M = 0.004
 _DISK_MARGIN_M = 0.008
+_PER_FRAME_TOPICS = ("/tf_static", *(topic for topic, _ in _FAST_ENCODERS))
 _SCENE_SCHEMA = {"title": "foxglove.SceneUpdate", "type": "object",
                  "description": "An update to the entities of a 3D scene (Foxglove schema)"}
 
@@ -212,6 +213,11 @@ class LiveView:
             out[topic] = (schema.name, schema.encoding, ch.message_encoding)
         return out
 
+    def has_clients(self) -> bool:
+        """Whether any client subscribes to any per-frame channel now."""
+        return self._scene.has_sinks() or any(
+            self._channels[t].has_sinks() for t in _PER_FRAME_TOPICS)
+
     # -------------------------------------------------------------------------- frames
     def log_time_ns(self, board_time_s: float) -> int:
         return seconds_to_ns(board_time_s) + self.log_time_offset_ns
@@ -280,6 +286,9 @@ class LiveView:
             if self.error is not None:
                 return
             try:
+                if self._t_offset_s is not None and not self.has_clients():
+                    self._static_had_sinks = False
+                    return
                 self.publish(self.snapshot_of(sample), sample.target)
             except Exception as exc:  # the live view must never take the loop down
                 self.error = exc
