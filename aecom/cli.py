@@ -33,7 +33,7 @@ from typing import Any
 from aecom import boardproc
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
-from host_daemon.api import LIVEVIEW_DEFAULT_ADDRESS, config_path, liveview_address, mqtt_url
+from host_daemon.api import LiveView, config_path, liveview_address, mqtt_url
 from protocol.argtypes import (
     ArgumentParser,
     delegated,
@@ -315,9 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--config", type=config_path, help="daemon config TOML")
     r.add_argument("--realtime", action="store_true",
                    help="run the emulated board in real time instead of lockstep")
-    r.add_argument("--foxglove", nargs="?", const=LIVEVIEW_DEFAULT_ADDRESS, metavar="HOST:PORT",
+    r.add_argument("--foxglove", nargs="?", const=LiveView.DEFAULT_ADDRESS, metavar="HOST:PORT",
                    type=liveview_address, help="serve the run live to Foxglove on "
-                   f"ws://HOST:PORT (default {LIVEVIEW_DEFAULT_ADDRESS}; docs/liveview.md)")
+                   f"ws://HOST:PORT (default {LiveView.DEFAULT_ADDRESS}; docs/liveview.md)")
     r.set_defaults(func=cmd_run)
     sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
     rp = sub.add_parser("replay", help="figures from a recording")

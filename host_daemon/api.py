@@ -13,7 +13,6 @@ from __future__ import annotations
 from host_daemon.config import config_path, dump_toml, liveview_address, load_config, mqtt_url
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
-from host_daemon.foxglove import DEFAULT_ADDRESS as LIVEVIEW_DEFAULT_ADDRESS
 from host_daemon.foxglove import LiveView, parse_address
 from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
@@ -47,7 +46,6 @@ __all__ = [
     "Daemon",
     "DualSwing",
     "Hold",
-    "LIVEVIEW_DEFAULT_ADDRESS",
     "LiveView",
     "PointToPoint",
     "Recorder",

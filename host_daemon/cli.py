@@ -62,6 +62,9 @@ LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
 
 PASSWORD_ENV = "AECOM_MQTT_PASSWORD"
 BOARD_LOST_TIMEOUT_S = 5.0
+#: where --foxglove without a value serves (host_daemon.foxglove.DEFAULT_ADDRESS; the SDK is
+#: imported only when the flag is given)
+LIVEVIEW_DEFAULT = "127.0.0.1:8765"
 EXIT_USAGE = 2
 EXIT_BOARD_LOST = 3
 EXIT_BOARD_CHANGED = 4
@@ -142,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="record the run as MCAP (ROS 2 schemas): DIR becomes a rosbag2 folder "
                          "(ros2 bag play, Foxglove, rosbags), or a bare FILE.mcap; Ctrl-C or "
                          "SIGTERM closes it cleanly (docs/recording.md)")
-    ap.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+    ap.add_argument("--foxglove", nargs="?", const=LIVEVIEW_DEFAULT, metavar="HOST:PORT",
                     type=liveview_address,
                     help="serve a live view to Foxglove on ws://HOST:PORT (default "
                          "127.0.0.1:8765; 0.0.0.0:8765 for the network; docs/liveview.md)")

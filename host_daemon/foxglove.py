@@ -155,6 +155,9 @@ class LiveView:
     """A Foxglove WebSocket server for one daemon (`attach`) and, on `aecom run`'s side,
     its ground truth (`log_truth`). `port=0` picks a free port (`self.port` tells)."""
 
+    #: where --foxglove without a value serves
+    DEFAULT_ADDRESS = DEFAULT_ADDRESS
+
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, *,
                  frames: Frames = DEFAULT_FRAMES, arm_length_m: float = 0.40,
                  base_offset_m: float = 0.05, disk_radius_m: float = 0.025,

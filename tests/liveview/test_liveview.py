@@ -149,3 +149,14 @@ def test_the_target_is_drawn_beside_the_estimate_and_removed_without_one() -> No
     without = arm_scene(7, "B", 0.3, 1.0, 0.4, 0.025, target=(math.nan, math.nan))
     assert [e["id"] for e in without["entities"]] == ["arm/disks", "arm/backbone"]
     assert {d["id"] for d in without["deletions"]} == {"target/disks", "target/backbone"}
+
+
+def test_the_default_address_is_one() -> None:
+    from aecom import cli as aecom_cli
+    from host_daemon import cli as daemon_cli
+    from host_daemon.foxglove import DEFAULT_ADDRESS
+
+    assert daemon_cli.LIVEVIEW_DEFAULT == DEFAULT_ADDRESS == LiveView.DEFAULT_ADDRESS
+    assert daemon_cli.build_parser().parse_args(["--foxglove"]).foxglove == DEFAULT_ADDRESS
+    assert aecom_cli.build_parser().parse_args(["run", "--foxglove"]).foxglove == \
+        DEFAULT_ADDRESS
