@@ -414,22 +414,28 @@ class ArmModel:
         """Path length of every tendon when the arm is straight (= arm length l)."""
         return self.params.arm_length_m
 
-    def friction_attenuation(self, q: FloatArray) -> FloatArray:
-        """Capstan factor per joint: tension at joint k / tension at the motor.
-
-        exp(-mu * (base wrap + sum of bends of proximal joints + half of this joint's bend)):
-        each hole deflects the tendon by about half the bend of the adjacent gimbal.
-        """
-        mu = self.params.friction_coefficient
+    def joint_wraps(self, q: FloatArray) -> list[float]:
+        """Wrap angle of a tendon from the base disk to the holes of gimbal k (rad):
+        the bends of the proximal gimbals plus half of this one's (each hole turns the
+        tendon by about half the bend of the adjacent gimbal)."""
         ql = q.tolist()
-        wrap = self.params.base_routing_wrap_rad
+        wrap = 0.0
         out = []
         for k in range(self.n):
             c = math.cos(ql[2 * k]) * math.cos(ql[2 * k + 1])
             th = math.acos(1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
-            out.append(math.exp(-mu * (wrap + 0.5 * th)))
+            out.append(wrap + 0.5 * th)
             wrap += th
-        return np.array(out)
+        return out
+
+    def friction_attenuation(self, q: FloatArray) -> FloatArray:
+        """Capstan factor per joint: tension at joint k / tension at the motor (lumped model).
+
+        exp(-mu * (base wrap + sum of bends of proximal joints + half of this joint's bend)).
+        """
+        mu = self.params.friction_coefficient
+        wrap = self.params.base_routing_wrap_rad
+        return np.array([math.exp(-mu * (wrap + w)) for w in self.joint_wraps(q)])
 
     # ------------------------------------------------------------------ joint stop
     def joint_limit(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -35,7 +35,8 @@ from sim_board.geometry import N_TENDONS, ArmModel
 from sim_board.plant_api import PlantFactory
 from sim_board.plant_params import PlantParams, load_plant_params
 from sim_board.plant_readout import RX_PI, GroundTruth, PlantReadout
-from sim_board.sensors import ImuModel, NormalStream, TorqueAdc
+from sim_board.sensors import make_sensors
+from sim_board.tendon import TendonRoute
 
 __all__ = [
     "ArmPlant",
@@ -79,22 +80,7 @@ class ArmPlant(PlantReadout):
         self._out = np.zeros(self._nout)
         self._aux: list[float] = [0.0] * 23
 
-        ss = np.random.SeedSequence(seed)
-        s_torque, s_ee, s_base = ss.spawn(3)
-        self._torque_adc = TorqueAdc(
-            p.torque_adc_zero_counts,
-            p.torque_adc_counts_per_nm,
-            p.torque_sensor_offset_nm,
-            p.torque_sensor_gain,
-            p.torque_sensor_noise_nm,
-            NormalStream(np.random.default_rng(s_torque)),
-        )
-        self._imu_ee = self._make_imu(
-            p.imu_ee_accel_bias_m_s2, p.imu_ee_gyro_bias_rad_s, np.random.default_rng(s_ee)
-        )
-        self._imu_base = self._make_imu(
-            p.imu_base_accel_bias_m_s2, p.imu_base_gyro_bias_rad_s, np.random.default_rng(s_base)
-        )
+        self._torque_adc, self._imu_ee, self._imu_base = make_sensors(p, seed)
 
         # motors and tendons (plain Python lists: 4 scalars are cheaper than numpy)
         self._rp = p.pulley_radius_m
@@ -111,6 +97,9 @@ class ArmPlant(PlantReadout):
         self._stalled = [False] * 4
         self._snapped = [False] * 4
         self._cmd = [0.0] * 4
+        self._route = (TendonRoute(p, l_straight, self.model.n) if p.tendon_route_model == 1
+                       else None)
+        self._t_arm = self._tension if self._route is None else self._route.t_arm
         self._time_s = 0.0
         self._payload_kg = p.payload_kg
 
@@ -157,25 +146,6 @@ class ArmPlant(PlantReadout):
         self.n_relinearizations = 0
         self._apply_base(self._base)
         self._relinearize()
-
-    def _make_imu(
-        self,
-        accel_bias: tuple[float, float, float],
-        gyro_bias: tuple[float, float, float],
-        rng: np.random.Generator,
-    ) -> ImuModel:
-        p = self.params
-        return ImuModel(
-            accel_bias,
-            gyro_bias,
-            p.imu_accel_noise_m_s2,
-            p.imu_gyro_noise_rad_s,
-            p.imu_accel_bias_rw_m_s2_sqrt_s,
-            p.imu_gyro_bias_rw_rad_s_sqrt_s,
-            p.imu_accel_lsb_per_g,
-            p.imu_gyro_lsb_per_dps,
-            NormalStream(rng),
-        )
 
     # ================================================================== properties
     @property
@@ -343,8 +313,16 @@ class ArmPlant(PlantReadout):
         mass = m.mass_matrix(kin, jac, masses)
         pmap, hess_g, emap = m.gravity_maps(kin, jac, pts, masses, g_unif)
         tg = m.tendons(q)
-        atten = m.friction_attenuation(q)
-        a_t = tg.jacobian * np.repeat(atten, 2)[None, :]  # friction-attenuated dL/dq
+        route = self._route
+        if route is None:
+            atten = np.tile(m.friction_attenuation(q), (N_TENDONS, 1))
+            self._a_dir = [tg.jacobian * np.repeat(atten[0], 2)[None, :]] * 2
+        else:  # capstan profile per slip direction (relative to the tension entering the arm)
+            route.relinearize(m.joint_wraps(q), tg.length_m.tolist())
+            c_dir = [np.repeat(np.array(c), 2)[None, :] for c in route.c_dir]
+            self._a_dir = [tg.jacobian * c for c in c_dir]
+            atten = np.array([route.c_dir[d] for d in route.dirn])
+        a_t = self._a_dir[0]  # friction-attenuated dL/dq
         tau_lim, k_lim = m.joint_limit(q)
 
         self._q0 = q
@@ -366,9 +344,9 @@ class ArmPlant(PlantReadout):
         self._aux = aux.tolist()
         mask = self._update_tensions()
 
-        # tendon geometric stiffness at the current tensions: sum_i T_i c_k d2L_i/dq_k^2
-        blocks = (np.array(self._tension) @ tg.hessian_blocks.reshape(N_TENDONS, -1)).reshape(
-            n, 4) * atten[:, None]
+        # tendon geometric stiffness at the current tensions: sum_i T_i c_ik d2L_i/dq_k^2
+        tc = np.array(self._t_arm)[:, None] * atten  # (4, n)
+        blocks = np.einsum("ik,ikab->kab", tc, tg.hessian_blocks)
         k_geo = k_lim - hess_g  # stiffness of the stop, gravity and tendon geometry
         k_geo[self._blk_rows, self._blk_cols] += blocks.ravel()
         kj = p.joint_stiffness_nm_per_rad
@@ -405,19 +383,27 @@ class ArmPlant(PlantReadout):
         theta-method: (M + th h C + th^2 h^2 K) dv = h f - th h^2 K v, dq = h (v + th dv),
         where K, C include the axial stiffness/damping of the taut tendons, and the
         tension change from the motors over th*h is added to f.
+        With the route model (`sim_board.tendon`), ``mask`` is its state code: the stiffness,
+        motor coupling and capstan profile of each tendon follow its stick/slip state.
         """
         n2 = self._n2
         th = self.params.integrator_theta
-        taut = np.array([(mask >> i) & 1 for i in range(N_TENDONS)], dtype=float)
-        atd = self._a_t.T * taut[None, :]  # (n2, 4)
-        aj = atd @ self._j_l
-        k_eff = self._k_lin + self._kt * aj
+        if self._route is None:
+            taut = [float((mask >> i) & 1) for i in range(N_TENDONS)]
+            kk = km = [self._kt * t for t in taut]
+            a_t = self._a_dir[0].T
+        else:
+            kk, km, taut, dirs = self._route.coefficients(mask)
+            a_t = np.stack([self._a_dir[d][i] for i, d in enumerate(dirs)], axis=1)
+        aj = (a_t * np.array(taut)[None, :]) @ self._j_l
+        k_eff = self._k_lin + (a_t * np.array(kk)[None, :]) @ self._j_l
         c_eff = self._ct * aj
         c_eff[self._diag] += self._c_lin
         s = np.linalg.inv(self._mass + (th * h) * c_eff + (th * h) ** 2 * k_eff)
         rhs = h * self._rhs_base
+        rhs[:, self._iT:self._iT + 4] = -h * a_t
         rhs[:, n2:2 * n2] -= (th * h * h) * k_eff
-        rhs[:, self._iw:self._iw + 4] = -(th * h * h * self._kt * self._rp) * atd
+        rhs[:, self._iw:self._iw + 4] = -(th * h * h * self._rp) * (a_t * np.array(km)[None, :])
         x = s @ rhs  # dv = X @ z
         acc_rows = (self._j_tip / h) @ x
         y_q = (th * h) * x
@@ -446,6 +432,13 @@ class ArmPlant(PlantReadout):
         """Tendon tensions from the current path lengths and motor angles; returns the taut mask."""
         aux = self._aux
         kt, ct, rp = self._kt, self._ct, self._rp
+        route = self._route
+        if route is not None:
+            for i in range(N_TENDONS):
+                self._tension[i] = route.resolve(i, aux[i], aux[10 + i], rp * self._omega_m[i],
+                                                 self._snapped[i])
+                self._taut[i] = self._t_arm[i] > 0.0 and self._tension[i] > 0.0
+            return route.code()
         mask = 0
         for i in range(N_TENDONS):
             s = aux[i] - self._l0[i] + rp * self._theta_m[i]
@@ -504,13 +497,21 @@ class ArmPlant(PlantReadout):
         z = self._z
         tension = self._tension
         omega = self._omega_m
-        z[self._iT:self._iw + 4] = tension + omega
+        z[self._iT:self._iw + 4] = self._t_arm + omega
         out = self._out
         np.dot(self._y, z, out=out)
         n4 = self._n2x2
         z[:n4] = out[:n4]
         aux = out[n4:].tolist()
         self._aux = aux
+        if self._route is not None:
+            mask = self._route.substep(aux, h, self._alpha_m, self._w0, self._kload,
+                                       self._theta_m, omega, self._cmd, self._stalled,
+                                       self._snapped, tension, self._taut)
+            if mask != self._mask:
+                self._select(mask, h)
+            self._after_substep(h)
+            return
         # motors: first-order speed response, linear torque-speed limit; then tensions
         rp, w0, kload, am = self._rp, self._w0, self._kload, self._alpha_m
         kt, ct = self._kt, self._ct
@@ -540,6 +541,11 @@ class ArmPlant(PlantReadout):
                 mask |= 1 << i
         if mask != self._mask:
             self._select(mask, h)
+        self._after_substep(h)
+
+    def _after_substep(self, h: float) -> None:
+        """Clock, the end of a timed disturbance, creep and the re-linearisation check."""
+        z = self._z
         self._time_s += h
         if self._dist_until_s <= self._time_s:
             self._dist_until_s = math.inf
@@ -550,6 +556,8 @@ class ArmPlant(PlantReadout):
         if self._check_count >= 4:
             self._check_count = 0
             self._since_lin_s += 4 * h
+            if self._route is not None:
+                self._route.creep(4 * h)
             if (
                 self._lin_stale
                 or self._since_lin_s >= self._lin_max_interval
@@ -576,6 +584,9 @@ class ArmPlant(PlantReadout):
         a = [float(x) for x in angles_rad]
         if len(a) != N_TENDONS:
             raise ValueError("need 4 motor angles")
+        if self._route is not None:  # wound in at once, the stretch shared without friction
+            for i in range(N_TENDONS):
+                self._route.settle(i, self._rp * (a[i] - self._theta_m[i]), self._aux[i])
         self._theta_m = a
         self._relinearize()
 

@@ -48,6 +48,16 @@ class PlantParams:
     tendon_initial_stretch_m: Vec4
     friction_coefficient: float
     base_routing_wrap_rad: float
+    tendon_route_model: int
+    tendon_proximal_fraction: float
+    tendon_breakaway_n: float
+    creep_primary_m_per_n: float
+    creep_primary_time_s: float
+    creep_secondary_strain_rate_per_s: float
+    creep_reference_tension_n: float
+    creep_secondary_exponent: float
+    spool_layer_growth_m_per_rad: float
+    spool_slip_per_n: float
     # motors
     pulley_radius_m: float
     motor_stall_torque_nm: float
@@ -154,7 +164,7 @@ def _validate(p: PlantParams) -> None:
         "motor_stall_torque_nm", "motor_no_load_speed_rad_s", "motor_time_constant_s",
         "torque_adc_counts_per_nm", "imu_accel_lsb_per_g", "imu_gyro_lsb_per_dps",
         "max_substep_s", "relinearize_threshold_rad", "relinearize_max_interval_s",
-        "joint_limit_rad",
+        "joint_limit_rad", "creep_reference_tension_n",
     ]
     for key in positive:
         if getattr(p, key) <= 0.0:
@@ -165,6 +175,9 @@ def _validate(p: PlantParams) -> None:
         "tendon_damping_ns_per_m", "friction_coefficient", "base_routing_wrap_rad",
         "torque_sensor_noise_nm", "imu_accel_noise_m_s2", "imu_gyro_noise_rad_s",
         "imu_accel_bias_rw_m_s2_sqrt_s", "imu_gyro_bias_rw_rad_s_sqrt_s",
+        "tendon_breakaway_n", "creep_primary_m_per_n", "creep_primary_time_s",
+        "creep_secondary_strain_rate_per_s", "creep_secondary_exponent",
+        "spool_layer_growth_m_per_rad", "spool_slip_per_n",
     ]
     for key in non_negative:
         if getattr(p, key) < 0.0:
@@ -175,8 +188,77 @@ def _validate(p: PlantParams) -> None:
         raise ValueError("plant parameter 'encoder_counts_per_rev' must be >= 1")
     if not 0.5 <= p.integrator_theta <= 1.0:
         raise ValueError("plant parameter 'integrator_theta' must be in [0.5, 1]")
+    if p.tendon_route_model not in (0, 1):
+        raise ValueError("plant parameter 'tendon_route_model' must be 0 (lumped) or 1 (route)")
+    if not 0.0 < p.tendon_proximal_fraction < 1.0:
+        raise ValueError("plant parameter 'tendon_proximal_fraction' must be in (0, 1)")
     if p.payload_kg > p.payload_max_kg:
         raise ValueError("plant parameter 'payload_kg' exceeds 'payload_max_kg'")
+
+
+@dataclass(frozen=True)
+class ParamRange:
+    """The plausible range of one uncertain parameter (each component of a vector) and where
+    it comes from (a source, or "assumption")."""
+
+    lo: float
+    hi: float
+    source: str
+
+
+#: the key of a section's sub-table of ranges: ``range.KEY = {lo = .., hi = .., source = ".."}``
+RANGE_TABLE = "range"
+
+
+def _read_range(key: str, value: Any, src: Path) -> ParamRange:
+    _check_key(key)
+    if not isinstance(value, dict) or set(value) != {"lo", "hi", "source"}:
+        raise ValueError(f"range of {key!r} in {src} must be {{lo, hi, source}}")
+    lo, hi, source = value["lo"], value["hi"], value["source"]
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+               for x in (lo, hi)) or not lo <= hi:
+        raise ValueError(f"range of {key!r} in {src} needs finite lo <= hi")
+    if not isinstance(source, str) or not source.strip():
+        raise ValueError(f"range of {key!r} in {src} needs a source (or \"assumption\")")
+    if str(_FIELDS[key].type) == "int":
+        raise ValueError(f"range of {key!r} in {src}: integer parameters are not ranged")
+    return ParamRange(float(lo), float(hi), source)
+
+
+def _read_toml(src: Path) -> tuple[dict[str, Any], dict[str, ParamRange]]:
+    with src.open("rb") as fh:
+        raw = tomllib.load(fh)
+    data: dict[str, Any] = {}
+    ranges: dict[str, ParamRange] = {}
+    for section, table in raw.items():
+        if not isinstance(table, dict):
+            _check_key(section)
+            data[section] = table
+            continue
+        for key, value in table.items():
+            if key == RANGE_TABLE and isinstance(value, dict):
+                for rkey, rvalue in value.items():
+                    ranges[rkey] = _read_range(rkey, rvalue, src)
+                continue
+            _check_key(key)
+            if key in data:
+                raise ValueError(f"plant parameter {key!r} given twice in {src}")
+            data[key] = value
+    return data, ranges
+
+
+def load_param_ranges(path: Path | None = None) -> dict[str, ParamRange]:
+    """The ranges of the uncertain parameters in the TOML file (default: the packaged one);
+    every default must lie inside its range."""
+    src = DEFAULT_PARAMS_PATH if path is None else Path(path)
+    data, ranges = _read_toml(src)
+    params = _build(data, str(src))
+    for key, r in ranges.items():
+        value = getattr(params, key)
+        for x in value if isinstance(value, tuple) else (value,):
+            if not r.lo <= x <= r.hi:
+                raise ValueError(f"default of {key!r} ({x}) outside its range [{r.lo}, {r.hi}]")
+    return ranges
 
 
 def load_plant_params(path: Path | None = None, **overrides: Any) -> PlantParams:
@@ -186,19 +268,7 @@ def load_plant_params(path: Path | None = None, **overrides: Any) -> PlantParams
     file or in the overrides) raises ``ValueError`` naming it.
     """
     src = DEFAULT_PARAMS_PATH if path is None else Path(path)
-    with src.open("rb") as fh:
-        raw = tomllib.load(fh)
-    data: dict[str, Any] = {}
-    for section, table in raw.items():
-        if not isinstance(table, dict):
-            _check_key(section)
-            data[section] = table
-            continue
-        for key, value in table.items():
-            _check_key(key)
-            if key in data:
-                raise ValueError(f"plant parameter {key!r} given twice in {src}")
-            data[key] = value
+    data, _ = _read_toml(src)
     for key, value in overrides.items():
         _check_key(key)
         data[key] = value

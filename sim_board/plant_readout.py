@@ -24,6 +24,7 @@ from sim_board.geometry import (
 )
 from sim_board.plant_params import PlantParams
 from sim_board.sensors import ImuModel, TorqueAdc
+from sim_board.tendon import TendonRoute
 
 FloatArray = NDArray[np.float64]
 RX_PI = np.diag([1.0, -1.0, -1.0])  # R_V^B and the EE IMU mounting rotation
@@ -36,7 +37,11 @@ class GroundTruth:
     Joint angles are ``[alpha_0, beta_0, alpha_1, ...]`` (Rx(alpha) @ Ry(beta) per gimbal).
     Tendon arrays are indexed 0..3 = T1..T4. ``tension_n`` is at the motor (what the
     torque sensor sees); ``joint_tension_n[i, k]`` is what reaches gimbal k after
-    friction.
+    friction (with the route model: of the tension entering the arm after the routing).
+    ``slack``: some part of the route carries no tension (spool side or arm side).
+    ``wound_length_m``: tendon length actually wound onto the spool since t = 0 (layering and
+    slip included; the host's eq. 3 assumes ``r_pulley * motor angle``); ``creep_m``: creep
+    elongation so far (both zero with the lumped model, ``tendon_route_model = 0``).
     """
 
     time_s: float
@@ -68,6 +73,9 @@ class GroundTruth:
     imu_ee_rate_rad_s: FloatArray
     imu_base_specific_force_m_s2: FloatArray
     imu_base_rate_rad_s: FloatArray
+    arm_tension_n: FloatArray
+    wound_length_m: FloatArray
+    creep_m: FloatArray
 
 
 class PlantReadout:
@@ -101,6 +109,8 @@ class PlantReadout:
     _f_base_v: list[float]
     _w_base_v: list[float]
     _rot_se0: list[list[float]]
+    _route: TendonRoute | None
+    _t_arm: list[float]
 
     # ================================================================== sensors
     def read_torque_adc(self) -> NDArray[np.int64]:
@@ -207,10 +217,23 @@ class PlantReadout:
         pos_wb = pos_wv + rot_wv @ np.array([0.0, 0.0, -self.params.d_base_m])
         rot_we = rot_wb @ rot_be
         tg = m.tendons(q)
-        atten = m.friction_attenuation(q)
         tension = np.array(self._tension)
         f_ee, w_ee = self._imu_ee_true()
-        free = np.array([self._l0[i] - self._rp * self._theta_m[i] for i in range(N_TENDONS)])
+        route = self._route
+        if route is None:
+            joint_tension = tension[:, None] * m.friction_attenuation(q)[None, :]
+            free = np.array([self._l0[i] - self._rp * self._theta_m[i] for i in range(4)])
+            wound = self._rp * np.array(self._theta_m)
+            creep = np.zeros(N_TENDONS)
+        else:
+            wraps = m.joint_wraps(q)
+            sign = [-1.0 if d == 0 else 1.0 for d in route.dirn]
+            joint_tension = np.array([[route.t_arm[i] * math.exp(sign[i] * route.mu * w)
+                                       for w in wraps] for i in range(N_TENDONS)])
+            stretch = [route.sp[i] + self._aux[i] - route.md[i] for i in range(N_TENDONS)]
+            free = tg.length_m - np.array(stretch)
+            wound = np.array(route.wound_m)
+            creep = np.array(route.creep_p) + np.array(route.creep_s)
         return GroundTruth(
             time_s=self._time_s,
             joint_angles_rad=q,
@@ -227,7 +250,7 @@ class PlantReadout:
             base_pos_w_m=pos_wv,
             base_quat_w_wxyz=rot_to_quat(rot_wv),
             tension_n=tension,
-            joint_tension_n=tension[:, None] * atten[None, :],
+            joint_tension_n=joint_tension,
             path_length_m=tg.length_m,
             free_length_m=free,
             slack=np.array([not t for t in self._taut]),
@@ -241,4 +264,7 @@ class PlantReadout:
             imu_ee_rate_rad_s=np.array(w_ee),
             imu_base_specific_force_m_s2=np.array(self._f_base_v),
             imu_base_rate_rad_s=np.array(self._w_base_v),
+            arm_tension_n=np.array(self._t_arm),
+            wound_length_m=wound,
+            creep_m=creep,
         )

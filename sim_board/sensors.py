@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from sim_board.plant_params import PlantParams
+
 STANDARD_GRAVITY_M_S2 = 9.80665
 INT16_MIN = -32768
 INT16_MAX = 32767
@@ -203,3 +205,22 @@ class ImuModel:
             fl(kg * (r[2] + gb[2] + sg * w[5]) + 0.5),
         ]
         return [INT16_MIN if c < INT16_MIN else (INT16_MAX if c > INT16_MAX else c) for c in raw]
+
+
+def make_sensors(p: PlantParams, seed: int) -> tuple[TorqueAdc, ImuModel, ImuModel]:
+    """The torque ADC and the EE and base IMUs of a plant, each on its own stream spawned
+    from ``SeedSequence(seed)`` (reading one never changes another's noise)."""
+    s_torque, s_ee, s_base = np.random.SeedSequence(seed).spawn(3)
+    adc = TorqueAdc(p.torque_adc_zero_counts, p.torque_adc_counts_per_nm,
+                    p.torque_sensor_offset_nm, p.torque_sensor_gain, p.torque_sensor_noise_nm,
+                    NormalStream(np.random.default_rng(s_torque)))
+
+    def imu(accel_bias: tuple[float, float, float], gyro_bias: tuple[float, float, float],
+            seq: np.random.SeedSequence) -> ImuModel:
+        return ImuModel(accel_bias, gyro_bias, p.imu_accel_noise_m_s2, p.imu_gyro_noise_rad_s,
+                        p.imu_accel_bias_rw_m_s2_sqrt_s, p.imu_gyro_bias_rw_rad_s_sqrt_s,
+                        p.imu_accel_lsb_per_g, p.imu_gyro_lsb_per_dps,
+                        NormalStream(np.random.default_rng(seq)))
+
+    return (adc, imu(p.imu_ee_accel_bias_m_s2, p.imu_ee_gyro_bias_rad_s, s_ee),
+            imu(p.imu_base_accel_bias_m_s2, p.imu_base_gyro_bias_rad_s, s_base))

@@ -9,10 +9,14 @@ from sim_board.reference import accuracy_check
 # half its noise). Measured (1 s, defaults): ~4e-4 rad and ~0.03 N.
 MAX_JOINT_ERROR_RAD = 1e-3
 MAX_TENSION_ERROR_N = 0.1
+#: the reference integrates the lumped tendon law (one spring, friction toward the tip); the
+#: route model (sim_board.tendon: stick-slip, creep, spool) is checked in test_tendon_route.py
+LUMPED = {"tendon_route_model": 0}
 
 
 def test_fast_integrator_matches_fine_step_reference() -> None:
-    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4,
+                               **LUMPED)
     res = accuracy_check(params, duration_s=1.0, ref_step_s=2e-4, pitch_rad=0.5)
     assert res["max_joint_angle_rad"] > 0.15  # the motion is not trivial
     assert res["max_tension_n"] > 14.0
@@ -23,7 +27,7 @@ def test_fast_integrator_matches_fine_step_reference() -> None:
 def test_backward_euler_is_measurably_worse() -> None:
     """The check can fail: theta = 1 (backward Euler) over-damps and breaks the tolerance."""
     params = load_plant_params(
-        payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4, integrator_theta=1.0
-    )
+        payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4, integrator_theta=1.0,
+        **LUMPED)
     res = accuracy_check(params, duration_s=1.0, ref_step_s=2e-4, pitch_rad=0.5)
     assert res["max_joint_angle_error_rad"] > MAX_JOINT_ERROR_RAD
