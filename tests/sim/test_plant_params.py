@@ -7,7 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from sim_board.plant_params import DEFAULT_PARAMS_PATH, PlantParams, load_plant_params
+from sim_board.plant_params import (
+    DEFAULT_PARAMS_PATH,
+    PlantParams,
+    load_param_ranges,
+    load_plant_params,
+)
 
 
 def test_defaults_load_and_are_frozen() -> None:
@@ -25,8 +30,43 @@ def test_defaults_load_and_are_frozen() -> None:
 def test_every_default_has_a_comment() -> None:
     lines = DEFAULT_PARAMS_PATH.read_text().splitlines()
     for i, line in enumerate(lines):
+        if line.startswith("range."):  # beside its default, with its own source
+            key = line.split("=")[0].strip().removeprefix("range.")
+            assert lines[i - 1].startswith(f"{key} = "), f"range of {key} not beside its default"
+            continue
         if "=" in line and not line.lstrip().startswith("#"):
             assert lines[i - 1].lstrip().startswith("#"), f"no assumption comment above {line!r}"
+
+
+def test_uncertain_parameters_have_ranges_with_sources() -> None:
+    ranges = load_param_ranges()  # raises if a default is outside its range
+    for key in ("joint_stiffness_nm_per_rad", "tendon_stiffness_n_per_m", "friction_coefficient",
+                "tendon_breakaway_n", "creep_primary_m_per_n",
+                "creep_secondary_strain_rate_per_s", "spool_slip_per_n",
+                "spool_layer_growth_m_per_rad", "torque_sensor_gain", "torque_sensor_offset_nm",
+                "imu_gyro_noise_rad_s", "imu_ee_gyro_bias_rad_s", "pulley_radius_m",
+                "disk_radius_m", "segment_length_m"):
+        r = ranges[key]
+        assert r.lo < r.hi, key
+        assert r.source.strip(), key
+    # a source is a named document or the word "assumption", never blank
+    assert all("assumption" in r.source or "Specification" in r.source
+               for r in ranges.values())
+
+
+def test_a_default_outside_its_range_is_refused(tmp_path: Path) -> None:
+    text = DEFAULT_PARAMS_PATH.read_text().replace(
+        "range.joint_stiffness_nm_per_rad = { lo = 0.5,",
+        "range.joint_stiffness_nm_per_rad = { lo = 1.5,")
+    bad = tmp_path / "p.toml"
+    bad.write_text(text)
+    with pytest.raises(ValueError, match="joint_stiffness_nm_per_rad"):
+        load_param_ranges(bad)
+    load_plant_params(bad)  # the parameters themselves still load
+    bad.write_text(DEFAULT_PARAMS_PATH.read_text().replace(
+        "range.joint_stiffness_nm_per_rad", "range.joint_stiffnes_nm_per_rad"))
+    with pytest.raises(ValueError, match="did you mean"):
+        load_plant_params(bad)
 
 
 def test_overrides_and_replace() -> None:
