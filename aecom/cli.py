@@ -8,6 +8,7 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom list                     # the scenarios and groups
     aecom replay out/demo/recording.mcap  # figures from a recording
     aecom campaign --quick         # the fault campaign (docs/campaign.md)
+    aecom sweep demo --samples 40 --jobs 2   # over the plant's parameter ranges, as bands
 
 This launcher never imports the board's code and does not run the daemon's loop: it starts
 `python -m sim_board.cli` (unless --port names a real board; `aecom.boardproc`) and
@@ -291,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("file", type=existing_path)
     rp.add_argument("--out", type=new_dir, default=Path("."))
     rp.set_defaults(func=cmd_replay)
+    from aecom import sweep
+
+    sweep.add_parser(sub, list(all_scenarios()))
     cp = sub.add_parser("campaign", add_help=False,
                         help="the fault campaign: every link and board fault at its levels, "
                              "one table (aecom campaign --help)")
