@@ -19,6 +19,7 @@ from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
 from sim_board.board import EmulatedBoard
+from sim_board.plant_params import PlantParams, load_plant_params
 
 SIM_SECONDS = 5.0
 
@@ -31,30 +32,22 @@ def session(board: EmulatedBoard, enc: FrameEncoder) -> None:
     board.take_tx()
 
 
-def main() -> None:
-    board = EmulatedBoard(seed=1, lockstep=True)
-    enc, dec = FrameEncoder(), StreamDecoder()
-    session(board, enc)
-    fw, plant = board.firmware, board.plant
-
-    n = 3000
-    samples = []
-    for _ in range(n):
-        t0 = time.perf_counter_ns()
-        fw.tick()
-        samples.append(time.perf_counter_ns() - t0)
-        board.take_tx()
-    tick_us = statistics.median(samples) / 1000
-    tick_p99 = sorted(samples)[int(n * 0.99)] / 1000
-
+def plant_step_us(params: PlantParams | None, n: int = 3000) -> float:
+    """Median plant step (1 ms) with the board's plant, after a session is up."""
+    board = EmulatedBoard(params, seed=1, lockstep=True)
+    session(board, FrameEncoder())
+    plant = board.plant
     samples = []
     for _ in range(n):
         t0 = time.perf_counter_ns()
         plant.step(board.dt_s, [0.2, 0.0, -0.2, 0.0])
         samples.append(time.perf_counter_ns() - t0)
-    plant_us = statistics.median(samples) / 1000
+    return statistics.median(samples) / 1000
 
-    board = EmulatedBoard(seed=1, lockstep=True)
+
+def lockstep_run(params: PlantParams | None) -> tuple[float, float, int]:
+    """Board work (s), wall time with the scripted host (s) and ticks of a lockstep run."""
+    board = EmulatedBoard(params, seed=1, lockstep=True)
     enc, dec = FrameEncoder(), StreamDecoder()
     session(board, enc)
     ticks = round(SIM_SECONDS * board.tick_rate_hz)
@@ -73,17 +66,39 @@ def main() -> None:
                 t1 = time.perf_counter_ns()
                 board.feed_rx(reply)
                 board_ns += time.perf_counter_ns() - t1
-    wall = time.perf_counter() - t0
-    board_s = board_ns * 1e-9
+    return board_ns * 1e-9, time.perf_counter() - t0, ticks
+
+
+def main() -> None:
+    board = EmulatedBoard(seed=1, lockstep=True)
+    enc = FrameEncoder()
+    session(board, enc)
+    fw = board.firmware
+
+    n = 3000
+    samples = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        fw.tick()
+        samples.append(time.perf_counter_ns() - t0)
+        board.take_tx()
+    tick_us = statistics.median(samples) / 1000
+    tick_p99 = sorted(samples)[int(n * 0.99)] / 1000
+
+    lumped = load_plant_params(tendon_route_model=0)  # the first plant's tendon law
+    plant_us, plant_lumped_us = plant_step_us(None), plant_step_us(lumped)
+    board_s, wall, ticks = lockstep_run(None)
+    board_lumped_s, _, _ = lockstep_run(lumped)
     rtf = SIM_SECONDS / board_s
 
     print("== emulated board (python bench/bench_board.py) ==")
     print(f"firmware tick (median, p99):           {tick_us:7.1f} us, {tick_p99:7.1f} us "
           f"(budget at 1 kHz: 1000 us)")
-    print(f"plant step at dt = 1 ms (median):      {plant_us:7.1f} us")
+    print(f"plant step at dt = 1 ms (median):      {plant_us:7.1f} us "
+          f"(lumped tendon law, before the route model: {plant_lumped_us:.1f} us)")
     print(f"lockstep board, {SIM_SECONDS:.0f} s simulated:       {board_s * 1e3:7.0f} ms of board "
           f"work, real-time factor {rtf:.1f} (target >= 20), {board_s / ticks * 1e6:.1f} us "
-          f"per tick")
+          f"per tick (lumped tendon law: real-time factor {SIM_SECONDS / board_lumped_s:.1f})")
     print(f"  with the scripted host in the same process: {wall * 1e3:.0f} ms wall, "
           f"real-time factor {SIM_SECONDS / wall:.1f}")
 

@@ -10,7 +10,9 @@ a real-time factor >= 20 at 1 kHz, i.e. <= 50 us per tick for firmware + protoco
 
 Accuracy: the plant at 1 ms against ``sim_board.reference.ReferenceArm`` (same model,
 no linearisation, exact geometry every evaluation, RK4 at a fine step) on a scripted
-motion with a 0.26 kg payload and the base pitched 0.5 rad.
+motion with a 0.26 kg payload and the base pitched 0.5 rad, with the lumped tendon law the
+reference integrates (``tendon_route_model = 0``). The step cost is printed for the default
+route model (sim_board/tendon.py) and, in the same run, for the lumped law it replaced.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ def _cost(name: str, plant: ArmPlant, cmd_fn, base_fn, n: int, reads: str) -> fl
 
 def bench_cost(n: int) -> None:
     params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    lumped = params.replace(tendon_route_model=0)  # the first plant's tendon law, same run
     hover = BaseMotion.hover(seed=1)
     hover_states = [hover.state(k * 0.01) for k in range(n // 10 + 2)]
 
@@ -85,8 +88,10 @@ def bench_cost(n: int) -> None:
     for name, cmd_fn, base_fn in scenarios:
         plant = ArmPlant(params, seed=0)
         _cost(name, plant, cmd_fn, base_fn, 200, "np")  # warm-up
-        step_runs, total_runs, list_runs = [], [], []
+        step_runs, total_runs, list_runs, lumped_runs = [], [], [], []
         for _ in range(3):
+            plant = ArmPlant(lumped, seed=0)
+            lumped_runs.append(_cost(name, plant, cmd_fn, base_fn, n, ""))
             plant = ArmPlant(params, seed=0)
             step_runs.append(_cost(name, plant, cmd_fn, base_fn, n, ""))
             relin = plant.n_relinearizations
@@ -98,7 +103,8 @@ def bench_cost(n: int) -> None:
         print(f"  {name}:")
         rate = relin / (n * TICK_S)
         rtf = 1e6 * TICK_S / total_us
-        print(f"    step only        {step_us:6.1f} us   ({rate:5.1f} re-linearisations/s)")
+        print(f"    step only        {step_us:6.1f} us   ({rate:5.1f} re-linearisations/s)"
+              f"   [lumped tendon law, before the route model: {min(lumped_runs):6.1f} us]")
         print(f"    step + 4 reads   {total_us:6.1f} us   -> plant-only RTF {rtf:5.0f},"
               f" leaves {BUDGET_US - total_us:5.1f} us/tick for firmware + protocol")
         print(f"    step + 4 list reads (read_*_counts / read_imu_*_raw) {list_us:6.1f} us")
@@ -127,7 +133,9 @@ def bench_cost(n: int) -> None:
 
 
 def bench_accuracy(duration_s: float, ref_step_s: float) -> None:
-    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
+    # the reference integrates the lumped tendon law (tendon_route_model = 0)
+    params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4,
+                               tendon_route_model=0)
     print(f"\naccuracy: plant @ 1 ms vs RK4 reference @ {ref_step_s * 1e6:.0f} us,"
           f" {duration_s:.1f} s scripted motion, 0.26 kg, base pitched 0.5 rad")
     for label, over in [("defaults (theta 0.5, re-linearise at 0.02 rad)", {}),
