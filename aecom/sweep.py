@@ -272,7 +272,9 @@ def bands_markdown(s: dict[str, Any]) -> str:
         flag = " (few)" if b["few"] else ""
         lines.append(f"| {k} | {b['median']:.4g} | {b['p5']:.4g} | {b['p95']:.4g} | "
                      f"{b['n']}{flag} |")
-    lines += ["", "Strongest rank correlations (Spearman) per metric:", ""]
+    noise = 1.96 / math.sqrt(max(s["ok"] - 1, 1))
+    lines += ["", "Strongest rank correlations (Spearman) per metric; with these runs "
+              f"|rho| < {noise:.2f} is not distinguishable from 0 (95 %):", ""]
     for k in s["bands"]:
         pairs = sorted(((abs(v[k]), p, v[k]) for p, v in s["spearman"].items()
                         if math.isfinite(v.get(k, math.nan))), reverse=True)[:3]
