@@ -52,6 +52,7 @@ from protocol import messages as m
 from protocol.base import Message
 from protocol.catalogue import Direction
 from protocol.framing import FrameEncoder, StreamDecoder
+from protocol.handshake import version_error
 
 U32 = 0xFFFF_FFFF
 RESET_MAGIC = 0x52535421
@@ -339,12 +340,11 @@ class Firmware:
 
     def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
         mine = (m.PROTOCOL_VERSION_MAJOR << 8) | m.PROTOCOL_VERSION_MINOR
-        if msg.protocol_major != m.PROTOCOL_VERSION_MAJOR:
-            self._nack(msg.MSG_ID, seq, E.VERSION_MISMATCH, mine)
-            self._send(self.board_info_message())
-            return
-        if msg.schema_hash != m.SCHEMA_HASH:
-            self._nack(msg.MSG_ID, seq, E.SCHEMA_MISMATCH, mine)
+        # section 6: another major is refused; the schema hash is compared only within one
+        # major.minor (another minor of the same major is compatible by the versioning rule)
+        error = version_error(msg.protocol_major, msg.protocol_minor, msg.schema_hash)
+        if error:
+            self._nack(msg.MSG_ID, seq, error, mine)
             self._send(self.board_info_message())
             return
         self.session_open = True

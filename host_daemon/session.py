@@ -18,7 +18,7 @@ from host_daemon.transport import SerialTransport, TransportError
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
-from protocol.handshake import own_hello
+from protocol.handshake import own_hello, version_error
 
 U32 = 0xFFFF_FFFF
 
@@ -72,8 +72,8 @@ SEQ_CONTINUATION_MAX = 32
 
 def version_mismatch(info: m.BoardInfo) -> str | None:
     """Why this host refuses `info`'s board (another major or schema hash), or None."""
-    if info.protocol_major == m.PROTOCOL_VERSION_MAJOR and info.schema_hash == m.SCHEMA_HASH:
-        return None
+    if not version_error(info.protocol_major, info.protocol_minor, info.schema_hash):
+        return None  # PROTOCOL.md section 6: the hash counts only within one major.minor
     board = describe_version(info.protocol_major, info.protocol_minor, info.schema_hash)
     what = "major version" if info.protocol_major != m.PROTOCOL_VERSION_MAJOR else "schema hash"
     return f"board speaks {board}, this host speaks {HOST_VERSION} ({what} differs)"

@@ -81,7 +81,8 @@ def test_handshake_answers_info_parameters_ack() -> None:
 def test_handshake_mismatch_is_refused_with_versions(major: int, schema: int,
                                                      error: int) -> None:
     fw, hal = booted()
-    hal.send(m.Hello(protocol_major=major, protocol_minor=0, schema_hash=schema))
+    hal.send(m.Hello(protocol_major=major, protocol_minor=m.PROTOCOL_VERSION_MINOR,
+                     schema_hash=schema))
     msgs = [x for x in run(fw, hal, 1) if not isinstance(x, m.Telemetry)]
     assert [type(x) for x in msgs] == [m.Nack, m.BoardInfo]
     nack = msgs[0]
