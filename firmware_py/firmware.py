@@ -555,7 +555,8 @@ class Firmware:
             self.mode = mode = IDLE
             if not self.session_open:  # a HELLO during boot was answered with BOARD_INFO
                 self._send(self.board_info_message())
-        if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 > \
+        # BRD-WDG-2: fires at the first tick whose start is >= timeout after the feed's stamp
+        if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 >= \
                 self.watchdog_timeout_ms * 1000:
             self.watchdog_expired = True
             self.mode = HOLD
