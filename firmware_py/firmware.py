@@ -90,6 +90,8 @@ class Firmware:
         self.mode = BOOT
         self.reset_cause = hal.reset_cause()
         self.session_open = False
+        #: an accepted RESET: the rest of this boot handles and sends nothing (BRD-RST-2)
+        self.resetting = False
         # parameters in force (raw catalogue units)
         d = cfg.defaults
         self.inner_gain = d["inner_gain"]
@@ -194,8 +196,11 @@ class Firmware:
     # ------------------------------------------------------------------------------------------
 
     def _send(self, msg: Message) -> int:
-        """Queues one frame; returns its sequence number. A full TX queue drops it (counted)."""
+        """Queues one frame; returns its sequence number. A full TX queue drops it (counted);
+        the dropped frame keeps its number (BRD-SEQ-2). After an accepted RESET: nothing."""
         seq = self.encoder.seq
+        if self.resetting:
+            return seq
         if not self.hal.uart_write(self.encoder.encode(msg)):
             self._events |= S.TX_OVERFLOW
         return seq
@@ -336,6 +341,7 @@ class Firmware:
                 self._nack(mid, seq, E.BAD_MAGIC)
                 return
             self._send(m.Ack(command_id=mid, command_seq=seq))
+            self.resetting = True  # BRD-RST-2: nothing more is handled or sent before the boot
             self.hal.request_reset()
 
     def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
@@ -494,6 +500,8 @@ class Firmware:
         if data:
             t = self.hal.now_us() if now is None else now
             for seq, msg in self.decoder.feed(data):
+                if self.resetting:  # BRD-RST-2: the bytes behind an accepted RESET are lost
+                    break
                 self._dispatch(seq, msg, t)
 
     def tick(self) -> None:
