@@ -22,6 +22,7 @@ DEFAULT_WATCHDOG_TIMEOUT_MS = PARAMETER_DEFAULTS["watchdog_timeout_ms"]  # PROTO
 
 SLACK_THRESHOLD = 50                # 0.005 N*m: below this a tendon is reported slack
 SENSOR_STUCK_TICKS = 200            # identical torque ADC readings for this many ticks: stuck
+SENSOR_RAIL_TICKS = 10              # a torque ADC at 0 or 4095 for this many ticks: railed
 IMU_STUCK_SAMPLES = 50              # identical IMU samples (read at the telemetry rate): stuck
 STALL_TICKS = 250                   # commanded but no encoder motion for this many ticks
 STALL_MIN_COMMAND = 1000            # 1 rad/s: a smaller command may not move the encoder

@@ -463,7 +463,7 @@ class Firmware:
                 last[i] = a
             if a <= 0 or a >= 4095:
                 rail[i] += ticks
-                if rail[i] >= 10:
+                if rail[i] >= c.SENSOR_RAIL_TICKS:
                     self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
             elif rail[i]:
                 rail[i] = 0
