@@ -32,7 +32,12 @@ CLAMP_MEAN_TOLERANCE = 100                           # 0.01 N*m, settled
 CLAMP_HOLD_S = 0.5                   # the setpoint beyond the ceiling, held this long
 CLAMP_SETTLED_US = 100_000           # the last 100 ms: settled
 CLAMP_FLAG_START_US = 10_000    # the first setpoint's frame may precede its effect
-CLAMP_FLAG_GAP_US = 20_000
+
+
+def frames_without(tel: list[m.Telemetry], flag: int) -> int:
+    """How many of these frames lack `flag` (an event bit that acts every tick must be in
+    every frame while its cause lasts, BRD-TEL-4)."""
+    return sum(not t.status_flags & flag for t in tel)
 
 
 def check_out_of_range(ctx: Context) -> CheckResult:
@@ -59,7 +64,7 @@ def check_out_of_range(ctx: Context) -> CheckResult:
          {names.index("watchdog_timeout_ms")}),
         ("slew_limit = 0", params(slew_limit=0), {names.index("slew_limit")}),
         ("pretension_floor > torque_ceiling", params(pretension_floor=3000, torque_ceiling=2000),
-         {names.index("pretension_floor"), names.index("torque_ceiling")}),
+         {names.index("pretension_floor")}),
     ]
     for label, msg, fields in cases:
         reply = ctx.command(msg, check=False)
@@ -135,19 +140,14 @@ def check_out_of_range(ctx: Context) -> CheckResult:
                f"peak <= {(ceiling + CLAMP_PEAK_TOLERANCE) * 1e-4:.3f}, settled <= "
                f"{(ceiling + CLAMP_MEAN_TOLERANCE) * 1e-4:.3f} N*m (ceiling "
                f"{ceiling * 1e-4:.3f} N*m)")
-        # the flag may be per tick or per received setpoint (one every 10 ms): judged as
-        # "reported at least every CLAMP_FLAG_GAP_US of board time"
-        times = [t.board_time_us for t in tel_out if t.status_flags & m.StatusFlag.TORQUE_CLAMPED]
-        if tel_out:
-            edges = [tel_out[0].board_time_us + CLAMP_FLAG_START_US, *times,
-                     tel_out[-1].board_time_us]
-            gap = max(((b - a) & U32 if (b - a) & U32 < 0x8000_0000 else 0)
-                      for a, b in itertools.pairwise(edges))
-        else:
-            gap = 1 << 31
-        r.item("TORQUE_CLAMPED beyond the ceiling", bool(times) and gap <= CLAMP_FLAG_GAP_US,
-               f"in {len(times)}/{len(tel_out)} frames, longest stretch without it "
-               f"{gap / 1e3:.0f} ms", f"reported at least every {CLAMP_FLAG_GAP_US / 1e3:.0f} ms")
+        # BRD-TEL-4: per tick on the setpoint in force, so every frame shows it (the frames
+        # of the first CLAMP_FLAG_START_US aside: the first setpoint may not be in force yet)
+        judged = [t for t in tel_out if (t.board_time_us - tel_out[0].board_time_us) & U32
+                  >= CLAMP_FLAG_START_US] if tel_out else []
+        without = sum(not t.status_flags & m.StatusFlag.TORQUE_CLAMPED for t in judged)
+        r.item("TORQUE_CLAMPED beyond the ceiling", bool(judged) and without == 0,
+               f"missing in {without} of {len(judged)} frames",
+               "set in every frame (per tick on the setpoint in force, BRD-TEL-4)")
         r.data["clamp_peak_torque_nm"] = peak * 1e-4
     ctx.set_mode(int(Mode.IDLE))
     if ctx.parameters != DOCUMENTED_DEFAULTS:

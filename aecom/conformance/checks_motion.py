@@ -7,18 +7,15 @@ much as they went out; winding in is bounded by the board's own ceiling guard.
 
 from __future__ import annotations
 
-import itertools
 import time
 
+from aecom.conformance.checks_commands import frames_without
 from aecom.conformance.context import Context, telemetry_of
 from aecom.conformance.report import CheckResult, Recorder
 from aecom.conformance.spec import DOCUMENTED_DEFAULTS, Mode, defaults_with, mode_name
 from protocol import messages as m
 
 _SAT = int(m.StatusFlag.VELOCITY_SATURATED)
-#: the longest a limit may act without a telemetry frame saying so (board time), us: the flag
-#: may be per tick or per received command (the spec is to say); a command goes every 10 ms
-FLAG_GAP_US = 20_000
 #: velocity-limit: the limit set for the check (2 rad/s) and the command beyond it (5 rad/s)
 VLIM_MRAD_S = 2000
 VLIM_COMMAND = 5000
@@ -77,16 +74,6 @@ def _speeds(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float) -> list[
     if dt <= 0:
         return None
     return [(win[-1].motor_position[i] - win[0].motor_position[i]) / dt for i in range(4)]
-
-
-def _flag_gap_us(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float, flag: int) -> int:
-    """The longest stretch of board time in [a, b] after t0 without a frame showing `flag`."""
-    times = [t.board_time_us for t in tel if a_s <= _rel_s(t, t0_us) <= b_s
-             and t.status_flags & flag]
-    lo = t0_us + int(a_s * 1e6)
-    hi = t0_us + int(b_s * 1e6)
-    edges = [lo, *times, hi]
-    return max(b - a for a, b in itertools.pairwise(edges))
 
 
 def _rewind(ctx: Context, start: tuple[int, ...] | None) -> None:
@@ -148,10 +135,11 @@ def check_velocity_limit(ctx: Context) -> CheckResult:
         r.item(f"speed at {-VLIM_COMMAND / 1e3:g} rad/s commanded", top <= bound,
                "measured " + ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
                f"|v| <= {bound / 1e3:.2f} rad/s (limit {lim / 1e3:g})")
-        gap = _flag_gap_us(tel, t0, 0.02, 0.3, _SAT)
-        r.item("VELOCITY_SATURATED while limited", gap <= FLAG_GAP_US,
-               f"longest stretch without it {gap / 1e3:.0f} ms",
-               f"reported at least every {FLAG_GAP_US / 1e3:.0f} ms")
+        win = [t for t in tel if 0.02 <= _rel_s(t, t0) <= 0.3]
+        gap = frames_without(win, _SAT)
+        r.item("VELOCITY_SATURATED while limited", bool(win) and gap == 0,
+               f"missing in {gap} of {len(win)} frames",
+               "set in every frame (per tick, BRD-TEL-4)")
         seq, tel = _drive(ctx, [-lim // 2] * 4, 0.25)
         t0 = _command_time_us(tel, seq)
         sp = _speeds(tel, t0, 0.08, 0.25) if t0 is not None else None
@@ -210,10 +198,11 @@ def check_slew_limit(ctx: Context) -> CheckResult:
         r.item("speed after the ramp", ok, "no frames" if sp is None else
                ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
                f"{-SLEW_STEP_MRAD_S / 1e3:g} rad/s +-15 %")
-        gap = _flag_gap_us(tel, t0, 0.02, ramp_s - 0.02, _SAT)
-        r.item("VELOCITY_SATURATED during the ramp", gap <= FLAG_GAP_US,
-               f"longest stretch without it {gap / 1e3:.0f} ms",
-               f"reported at least every {FLAG_GAP_US / 1e3:.0f} ms")
+        win = [t for t in tel if 0.02 <= _rel_s(t, t0) <= ramp_s - 0.02]
+        gap = frames_without(win, _SAT)
+        r.item("VELOCITY_SATURATED during the ramp", bool(win) and gap == 0,
+               f"missing in {gap} of {len(win)} frames",
+               "set in every frame (per tick, BRD-TEL-4)")
         flagged = sum(bool(t.status_flags & _SAT) for t in tel
                       if _rel_s(t, t0) >= ramp_s + 0.1)
         r.item("VELOCITY_SATURATED after the ramp", flagged == 0, f"set in {flagged} frames",

@@ -130,6 +130,11 @@ def check_handshake(ctx: Context) -> CheckResult:
             r.item(f"session after {label}", probe.nack(m.Error.NO_SESSION) is not None,
                    f"SET_MODE IDLE: {probe.text()}", "still closed: NACK NO_SESSION")
 
+    # 3b. section 6: another minor of the same major is accepted whatever its hash
+    other = ctx.hello(minor=(m.PROTOCOL_VERSION_MINOR + 1) & 0xFF, schema=m.SCHEMA_HASH ^ 0x5A5A)
+    r.item("HELLO with minor + 1 and another schema hash", other.ack, other.text(),
+           "ACK (the hash is compared only within one major.minor)")
+
     # 4. the right HELLO
     reply = ctx.hello()
     kinds = [x.msg.NAME for x in reply.before] + ([reply.rx.msg.NAME] if reply.rx else [])

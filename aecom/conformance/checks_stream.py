@@ -26,6 +26,7 @@ from aecom.conformance.spec import (
     RATE_TOLERANCE,
     RATE_WINDOW_S,
     SEQUENCE_WINDOW_S,
+    SLACK_THRESHOLD,
     U32,
     Mode,
     defaults_with,
@@ -46,7 +47,9 @@ def check_telemetry_rate(ctx: Context) -> CheckResult:
     tick = ctx.tick_rate_hz
     link = ctx.link
     summary: list[str] = []
-    for rate in (DOCUMENTED_DEFAULTS.telemetry_rate_hz, 100, 500):
+    # 300 Hz: not a divisor of a 1 kHz tick, so the rounding of BRD-TEL-1 shows (every
+    # ceil(1000 / 300) = 4th tick: 250 Hz)
+    for rate in (DOCUMENTED_DEFAULTS.telemetry_rate_hz, 100, 300, 500):
         label = f"{rate} Hz" + (" (default)" if rate == DOCUMENTED_DEFAULTS.telemetry_rate_hz
                                 else "")
         if rate > 0.8 * ctx.telemetry_capacity_hz():
@@ -121,7 +124,10 @@ def check_telemetry_rate(ctx: Context) -> CheckResult:
         mean_r = sum(resid) / len(resid)
         jitter = math.sqrt(sum((x - mean_r) ** 2 for x in resid) / len(resid))
         ok_host = abs(rel) <= RATE_TOLERANCE
-        r.item(f"{label}: host arrival", None if overloaded and not ok_host else ok_host,
+        # the board's own missed ticks slow its frames in real time too: an overloaded board
+        # (it says so in missed_ticks) is not judged on arrival either
+        busy = overloaded or (ok_board and missed > 0)
+        r.item(f"{label}: host arrival", None if busy and not ok_host else ok_host,
                f"{host_rate:.2f} Hz ({rel:+.2%}) from {len(tel)} frames, jitter rms "
                f"{ms(jitter)}", f"{nominal:.1f} Hz +-{RATE_TOLERANCE:.0%}")
         r.data[f"{rate}_hz"] = {"frames": len(tel), "expected_period_us": period,
@@ -223,6 +229,19 @@ def check_integrity(ctx: Context) -> CheckResult:
     r.item("fields in range", not out_of_range,
            f"{len(out_of_range)} out of range" + (f" ({out_of_range[0]})" if out_of_range
                                                    else ""), "every field in its range")
+    # BRD-TEL-3: SLACK_Tn exactly when the frame's tendon_torque[n] < SLACK_THRESHOLD
+    wrong_slack = 0
+    example = ""
+    for _, t in telemetry_of(frames):
+        for i in range(4):
+            slack = bool(t.status_flags & (1 << i))
+            if slack != (t.tendon_torque[i] < SLACK_THRESHOLD):
+                wrong_slack += 1
+                example = example or f"T{i + 1} = {t.tendon_torque[i] * 1e-4:.4f} N*m with " \
+                    f"SLACK_T{i + 1} {'set' if slack else 'clear'}"
+    r.item("SLACK_Tn flags", not wrong_slack, f"{wrong_slack} wrong" + (
+        f" (first: {example})" if example else ""),
+        f"SLACK_Tn set exactly when T_n < {SLACK_THRESHOLD * 1e-4:.4f} N*m")
     r.data.update({"frames": len(frames), "rate_hz": rate, "decoder": delta})
     return r.result(f"{len(frames)} frames, " + (", ".join(f"{k} {v}" for k, v in bad.items())
                                                  or "0 rejected"))

@@ -12,7 +12,7 @@ from aecom.conformance.context import (
     status_of,
     telemetry_of,
 )
-from aecom.conformance.link import Rx
+from aecom.conformance.link import Rx, describe
 from aecom.conformance.report import CheckResult, Recorder
 from aecom.conformance.spec import (
     DOCUMENTED_DEFAULTS,
@@ -42,6 +42,12 @@ def check_watchdog(ctx: Context) -> CheckResult:
     link = ctx.link
     tick_us = 1_000_000 // ctx.tick_rate_hz
     summary: list[str] = []
+    # BRD-WDG-5: in IDLE nothing is fed and nothing fires
+    mark = len(link.frames)
+    link.run_for(2.5 * DOCUMENTED_DEFAULTS.watchdog_timeout_ms / 1000)
+    fired = [x for x in link.since(mark) if isinstance(x.msg, m.FaultEvent)]
+    r.item("IDLE, nothing sent for 2.5 timeouts", not fired,
+           ", ".join(describe(x) for x in fired) or "no FAULT_EVENT", "no FAULT_EVENT, IDLE")
     for timeout_ms, pings in ((DOCUMENTED_DEFAULTS.watchdog_timeout_ms, False), (50, True)):
         label = f"{timeout_ms} ms"
         if timeout_ms != DOCUMENTED_DEFAULTS.watchdog_timeout_ms:
@@ -127,6 +133,9 @@ def check_watchdog(ctx: Context) -> CheckResult:
             board, ok_board, board_text = math.nan, False, "board time unknown (no telemetry " \
                 "named the last HEARTBEAT)"
         ok_wall = lo_us / 1e6 - 0.002 <= wall <= timeout_s + ctx.t(WATCHDOG_WALL_TOLERANCE_S)
+        if feed is not None:  # BRD-WDG-4 / BRD-FLT-3: detail = the elapsed microseconds
+            r.item(f"{label}: FAULT_EVENT detail", abs(ev.detail - board_us) <= tick_us,
+                   f"detail {ev.detail}", f"the elapsed board time, {board_us} us (+-1 tick)")
         r.item(f"{label}: {quiet}", ok_event and ok_board and ok_wall,
                f"FAULT_EVENT WATCHDOG {mode_name(ev.mode_before)} -> {mode_name(ev.mode_after)}"
                f" after {board_text}, host {ms(wall)}" + (f", {pongs} PONG" if pings else "")
@@ -154,6 +163,25 @@ def check_watchdog(ctx: Context) -> CheckResult:
             "" if tel is None else f", telemetry {mode_name(mode_of(tel))}, WATCHDOG_EXPIRED "
             + ("set" if status_of(tel) & m.StatusFlag.WATCHDOG_EXPIRED else "clear")),
             "ACK, TORQUE, WATCHDOG_EXPIRED clear")
+        if ok and pings:
+            # BRD-NACK-3: refused commands do not feed it (VELOCITY_COMMAND in TORQUE)
+            mark = len(link.frames)
+            end = time.monotonic() + 3 * timeout_s
+            nacked = 0
+            while time.monotonic() < end and not any(
+                    isinstance(x.msg, m.FaultEvent) for x in link.since(mark)):
+                last = link.last_telemetry.seq if link.last_telemetry else 0
+                link.send(m.VelocityCommand(telemetry_seq=last, motor_velocity=[0] * 4))
+                link.run_for(timeout_s / 5)
+            link.run_for(0.01)
+            nacked = sum(isinstance(x.msg, m.Nack) for x in link.since(mark))
+            fired = [x for x in link.since(mark) if isinstance(x.msg, m.FaultEvent)
+                     and x.msg.fault_code == m.FaultCode.WATCHDOG]
+            r.item(f"{label}: only refused commands (VELOCITY_COMMAND in TORQUE)",
+                   bool(fired) and nacked > 0,
+                   f"{nacked} NACK, " + ("FAULT_EVENT WATCHDOG" if fired else
+                                         f"no FAULT_EVENT in {3 * timeout_ms} ms"),
+                   "NACKed, and the watchdog fires all the same (BRD-NACK-3)")
         ctx.set_mode(int(Mode.IDLE))
         r.data[f"{timeout_ms}_ms"] = {"board_s": board, "wall_s": wall, "pongs": pongs}
         summary.append(f"{timeout_ms} ms: board {ms(board)}, host {ms(wall)}")

@@ -9,16 +9,9 @@ U32 = 0xFFFF_FFFF
 RESET_MAGIC = 0x52535421
 TELEMETRY_FRAME_BYTES = m.Telemetry.PAYLOAD_SIZE + m.FRAME_OVERHEAD
 
-#: the defaults after boot, from docs/firmware.md (raw catalogue units)
-DOCUMENTED_DEFAULTS = m.Parameters(
-    inner_gain=24576,            # 60 (rad/s)/(N*m) in Q4.12 of 10/4096
-    torque_ceiling=3500,         # 0.35 N*m
-    pretension_floor=200,        # 0.02 N*m
-    velocity_limit=8000,         # 8 rad/s
-    slew_limit=2000,             # 200 rad/s^2
-    telemetry_rate_hz=250,
-    watchdog_timeout_ms=100,
-)
+#: the defaults after boot: PROTOCOL.md section 8, "Hardware limits and defaults" (generated
+#: from the catalogue into protocol.messages.PARAMETER_DEFAULTS; raw catalogue units)
+DOCUMENTED_DEFAULTS = m.Parameters(**m.PARAMETER_DEFAULTS)
 
 
 
@@ -57,6 +50,10 @@ QUIET_WINDOW_S = 0.06
 KEEPALIVE_PERIOD_S = 0.02
 FIRST_FRAME_TIMEOUT_S = 1.5
 REOPEN_TIMEOUT_S = 5.0
+#: BRD-TEL-3: a tendon below this torque (raw, 0.005 N*m) is reported slack
+SLACK_THRESHOLD = 50
+#: the longest boot the spec allows (BRD-BOOT-1, PROTOCOL.md 5.5 BOOT_MAX_MS)
+BOOT_MAX_S = 0.5
 READ_SLICE_S = 0.002               # the port's read timeout: the longest a read blocks
 # measurement windows (not scaled: they set the statistics, not a deadline)
 RATE_WINDOW_S = 1.2
