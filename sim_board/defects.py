@@ -26,6 +26,19 @@ test hooks and stays what would be flashed.
 - `no-lockout`: never enters LOCKOUT; `lockout` (with a stalled motor).
 - `pong-flood-starves-telemetry`: every PING answered at once; `ping-flood`.
 
+One defect per requirement of protocol/PROTOCOL.md that a check verifies (BREAKS: defect ->
+the requirement IDs it breaks; tests/aecom/test_conformance_defects.py runs each against the
+checks covering them, bench/bench_conformance_matrix.py every defect against every check):
+`bad-resync`, `seq-not-consumed-on-drop`, `telemetry-divider-floor`, `clock-fast`,
+`slack-inverted`, `clamp-flag-per-setpoint`, `saturation-flag-missing`,
+`last-command-seq-frozen`, `bad-boot`, `no-session-check`, `hello-resets-mode`,
+`strict-schema`, `wrong-schema-hash`, `wrong-nack-precedence`, `wrong-nack-detail`,
+`nack-feeds-watchdog`, `acks-setpoints`, `ping-feeds-watchdog`, `watchdog-flag-not-kept`,
+`watchdog-in-idle`, `watchdog-detail-zero`, `reset-ignores-magic`, `reset-keeps-parameters`,
+`pong-wrong-token`, `idle-refuses-hold`, `setpoint-in-any-mode`, `not-bumpless`,
+`velocity-entry-keeps-command`, `init-stops`, `latch-leaks`, `estop-never-clears`,
+`accepts-floor-above-ceiling` (DEFECTS says what each does).
+
 The defects patch the firmware through its methods and its HAL, so they hold whether or not
 the firmware implements the safety rules (they then undo them).
 """
@@ -37,9 +50,11 @@ from typing import Any
 from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
 from firmware_py.hal import Hal
+from firmware_py.modes import PARAMETER_MODES
 from protocol import messages as m
 from protocol.base import Message
-from protocol.framing import FrameEncoder
+from protocol.catalogue import Direction
+from protocol.framing import FrameEncoder, crc16
 from sim_board.board import EmulatedBoard
 from sim_board.plant_params import PlantParams
 
@@ -50,6 +65,10 @@ CRC_CORRUPT_EVERY = 50
 #: watchdog-late / watchdog-early: how far off the watchdog fires, us
 WATCHDOG_SHIFT_US = 30_000
 _LOCKOUT = int(m.Mode.LOCKOUT)
+_M = m.Mode
+_S = m.StatusFlag
+_U32 = 0xFFFF_FFFF
+_RESET_MAGIC = 0x52535421
 _MOVING = frozenset(int(x) for x in (m.Mode.INIT, m.Mode.TORQUE, m.Mode.VELOCITY))
 
 DEFECTS: dict[str, str] = {
@@ -68,6 +87,144 @@ DEFECTS: dict[str, str] = {
     "accepts-parameters-beyond-limits": "SET_PARAMETERS beyond the hardware limits ACKed",
     "no-lockout": "never enters LOCKOUT",
     "pong-flood-starves-telemetry": "every PING answered at once (no PONG rate limit)",
+    "bad-resync": "after a rejected frame the decoder skips the claimed length (MAVLink's bug)",
+    "seq-not-consumed-on-drop": "a frame dropped on a full TX queue gives its number to the next",
+    "telemetry-divider-floor": "telemetry every floor(tick / rate)-th tick instead of ceil",
+    "clock-fast": "telemetry's board_time_us runs 5 % fast",
+    "slack-inverted": "SLACK_Tn set when the tendon is not slack",
+    "clamp-flag-per-setpoint": "TORQUE_CLAMPED only after a received setpoint, not per tick",
+    "saturation-flag-missing": "VELOCITY_SATURATED never set",
+    "last-command-seq-frozen": "telemetry's last_command_seq stays 0",
+    "bad-boot": "a TELEMETRY frame in BOOT, before the boot's BOARD_INFO",
+    "no-session-check": "commands taken without a session",
+    "hello-resets-mode": "a HELLO in an open session puts the board in IDLE",
+    "strict-schema": "HELLO refused on any other schema hash (the v1.0 rule)",
+    "wrong-schema-hash": "BOARD_INFO carries a wrong schema hash",
+    "wrong-nack-precedence": "the session checked before the wire range, the hardware limits "
+                             "before the mode",
+    "wrong-nack-detail": "NACK BAD_MAGIC carries the low half of the magic as detail",
+    "nack-feeds-watchdog": "a NACKed command feeds the watchdog",
+    "acks-setpoints": "TORQUE_SETPOINT is ACKed",
+    "ping-feeds-watchdog": "PING feeds the watchdog",
+    "watchdog-flag-not-kept": "WATCHDOG_EXPIRED only in the first frame after the watchdog",
+    "watchdog-in-idle": "the watchdog also fires in IDLE",
+    "watchdog-detail-zero": "FAULT_EVENT WATCHDOG carries detail 0",
+    "reset-ignores-magic": "RESET with any magic reboots",
+    "reset-keeps-parameters": "the parameters survive a RESET",
+    "pong-wrong-token": "PONG carries the token with its lowest bit flipped",
+    "idle-refuses-hold": "SET_MODE HOLD from IDLE refused",
+    "setpoint-in-any-mode": "TORQUE_SETPOINT taken (silently) in VELOCITY too",
+    "not-bumpless": "entering TORQUE keeps the setpoint of the previous TORQUE stint",
+    "velocity-entry-keeps-command": "entering VELOCITY keeps the previous velocity command",
+    "init-stops": "INIT leaves the motors still",
+    "latch-leaks": "SET_MODE TORQUE leaves ESTOP",
+    "estop-never-clears": "SET_MODE IDLE out of a commanded ESTOP refused (FAULT_PERSISTS)",
+    "accepts-floor-above-ceiling": "SET_PARAMETERS with pretension_floor > torque_ceiling ACKed",
+}
+
+#: defect -> the requirements of protocol/PROTOCOL.md it breaks
+BREAKS: dict[str, tuple[str, ...]] = {
+    "no-watchdog": ("BRD-WDG-2",),
+    "bad-seq": ("BRD-SEQ-1",),
+    "bad-crc": ("BRD-FRM-1",),
+    "no-nack": ("BRD-RNG-1",),
+    "flags-clamp-without-clamping": ("BRD-CLAMP-1",),
+    "ignores-velocity-limit": ("BRD-VEL-1",),
+    "ignores-slew-limit": ("BRD-VEL-2",),
+    "hold-winds-out": ("BRD-WDG-3",),
+    "watchdog-late": ("BRD-WDG-2",),
+    "watchdog-early": ("BRD-WDG-2",),
+    "clears-latch-while-cause-persists": ("BRD-LATCH-2",),
+    "accepts-parameters-beyond-limits": ("BRD-LIM-1",),
+    "no-lockout": ("BRD-LOCK-1", "BRD-LOCK-2"),
+    "pong-flood-starves-telemetry": ("BRD-PONG-1", "BRD-PONG-2"),
+    "bad-resync": ("BRD-FRM-2",),
+    "seq-not-consumed-on-drop": ("BRD-SEQ-2",),
+    "telemetry-divider-floor": ("BRD-TEL-1",),
+    "clock-fast": ("BRD-TEL-2",),
+    "slack-inverted": ("BRD-TEL-3",),
+    "clamp-flag-per-setpoint": ("BRD-CLAMP-2",),
+    "saturation-flag-missing": ("BRD-VEL-3",),
+    "last-command-seq-frozen": ("BRD-TEL-5",),
+    "bad-boot": ("BRD-BOOT-1",),
+    "no-session-check": ("BRD-SES-1",),
+    "hello-resets-mode": ("BRD-SES-2",),
+    "strict-schema": ("BRD-VER-1",),
+    "wrong-schema-hash": ("BRD-VER-2",),
+    "wrong-nack-precedence": ("BRD-NACK-1",),
+    "wrong-nack-detail": ("BRD-NACK-2",),
+    "nack-feeds-watchdog": ("BRD-NACK-3",),
+    "acks-setpoints": ("BRD-CMD-1",),
+    "ping-feeds-watchdog": ("BRD-WDG-1",),
+    "watchdog-flag-not-kept": ("BRD-WDG-4",),
+    "watchdog-in-idle": ("BRD-WDG-5",),
+    "watchdog-detail-zero": ("BRD-FLT-3",),
+    "reset-ignores-magic": ("BRD-RST-1",),
+    "reset-keeps-parameters": ("BRD-RST-2",),
+    "pong-wrong-token": ("BRD-PING-1",),
+    "idle-refuses-hold": ("BRD-MODE-1",),
+    "setpoint-in-any-mode": ("BRD-MODE-2",),
+    "not-bumpless": ("BRD-MODE-3",),
+    "velocity-entry-keeps-command": ("BRD-MODE-4",),
+    "init-stops": ("BRD-MODE-5",),
+    "latch-leaks": ("BRD-LATCH-1",),
+    "estop-never-clears": ("BRD-LATCH-3",),
+    "accepts-floor-above-ceiling": ("BRD-LIM-2",),
+}
+
+#: defect -> the checks of aecom-conformance that must FAIL on it (the defect matrix)
+MUST_FAIL: dict[str, tuple[str, ...]] = {
+    "no-watchdog": ("watchdog",),
+    "bad-seq": ("sequence",),
+    "bad-crc": ("integrity",),
+    "no-nack": ("out-of-range",),
+    "flags-clamp-without-clamping": ("out-of-range",),
+    "ignores-velocity-limit": ("velocity-limit",),
+    "ignores-slew-limit": ("slew-limit",),
+    "hold-winds-out": ("hold",),
+    "watchdog-late": ("watchdog",),
+    "watchdog-early": ("watchdog",),
+    "clears-latch-while-cause-persists": ("stuck-sensor",),
+    "accepts-parameters-beyond-limits": ("limits",),
+    "no-lockout": ("lockout",),
+    "pong-flood-starves-telemetry": ("ping-flood",),
+    "bad-resync": ("malformed",),
+    "seq-not-consumed-on-drop": ("tx-overflow",),
+    "telemetry-divider-floor": ("telemetry-rate",),
+    "clock-fast": ("telemetry-rate",),
+    "slack-inverted": ("integrity",),
+    "clamp-flag-per-setpoint": ("out-of-range",),
+    "saturation-flag-missing": ("velocity-limit", "slew-limit",),
+    "last-command-seq-frozen": ("watchdog",),
+    "bad-boot": ("boot",),
+    "no-session-check": ("handshake",),
+    "hello-resets-mode": ("handshake",),
+    "strict-schema": ("handshake",),
+    "wrong-schema-hash": ("handshake",),
+    "wrong-nack-precedence": ("nacks",),
+    "wrong-nack-detail": ("nacks",),
+    "nack-feeds-watchdog": ("watchdog",),
+    "acks-setpoints": ("transitions",),
+    "ping-feeds-watchdog": ("watchdog",),
+    "watchdog-flag-not-kept": ("watchdog",),
+    "watchdog-in-idle": ("watchdog",),
+    "watchdog-detail-zero": ("watchdog",),
+    "reset-ignores-magic": ("reset",),
+    "reset-keeps-parameters": ("reset",),
+    "pong-wrong-token": ("ping",),
+    "idle-refuses-hold": ("transitions",),
+    "setpoint-in-any-mode": ("transitions",),
+    "not-bumpless": ("bumpless",),
+    "velocity-entry-keeps-command": ("bumpless",),
+    "init-stops": ("bumpless",),
+    "latch-leaks": ("latch",),
+    "estop-never-clears": ("latch",),
+    "accepts-floor-above-ceiling": ("out-of-range",),
+}
+#: the board arguments a defect needs (a fault the check must meet)
+BOARD_ARGS: dict[str, tuple[str, ...]] = {
+    "clears-latch-while-cause-persists": ("--fault", "stuck_torque:channel=0@0.3"),
+    "no-lockout": ("--fault", "motor_stall:channel=0"),
 }
 
 
@@ -88,6 +245,42 @@ class DefectiveEncoder(FrameEncoder):
         if self.corrupt_every and self.frames % self.corrupt_every == 0:
             frame = frame[:-1] + bytes((frame[-1] ^ 0x5A,))
         return frame
+
+
+class NaiveDecoder:
+    """bad-resync: a decoder that, after a rejected candidate, skips the whole claimed frame
+    (the resync bug of many MAVLink parsers; PROTOCOL.md section 2 forbids it)."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[tuple[int, Message]]:
+        buf = self._buf
+        buf += data
+        out: list[tuple[int, Message]] = []
+        while True:
+            start = buf.find(bytes((m.MAGIC,)))
+            if start < 0:
+                buf.clear()
+                return out
+            del buf[:start]
+            if len(buf) < 4:
+                return out
+            length, seq, mid = buf[1], buf[2], buf[3]
+            cls = m.MESSAGES_BY_ID.get(mid)
+            if len(buf) < 6 + length:
+                if cls is not None and length == cls.PAYLOAD_SIZE:
+                    return out  # wait for the rest
+                if length > m.MAX_PAYLOAD_SIZE:
+                    del buf[:1]
+                    continue
+                return out
+            frame = bytes(buf[:6 + length])
+            del buf[:6 + length]  # the bug: the claimed length goes, whatever it held
+            if cls is None or length != cls.PAYLOAD_SIZE or \
+                    crc16(frame[:-2]) != int.from_bytes(frame[-2:], "little"):
+                continue
+            out.append((seq, cls.decode_payload(frame, 4)))
 
 
 class MotorPatch:
@@ -120,6 +313,11 @@ class DefectiveFirmware(Firmware):
         super().__init__(self._motor_patch if self._patches_motors() else hal, config)
         self._motor_patch.firmware = self
         self._fed = False
+        self._setpoint_since_telemetry = False
+        self._watchdog_shown = False
+        self._boot_telemetry_sent = False
+        if "bad-resync" in defects:
+            self.decoder = NaiveDecoder()  # type: ignore[assignment]
         if "bad-seq" in defects or "bad-crc" in defects:
             self.encoder = DefectiveEncoder(
                 skip_every=SEQ_SKIP_EVERY if "bad-seq" in defects else 0,
@@ -127,7 +325,7 @@ class DefectiveFirmware(Firmware):
 
     def _patches_motors(self) -> bool:
         return bool(self.defects & {"flags-clamp-without-clamping", "ignores-velocity-limit",
-                                    "ignores-slew-limit", "hold-winds-out"})
+                                    "ignores-slew-limit", "hold-winds-out", "init-stops"})
 
     # the motion defects: the motor output recomputed from the firmware's state
     def patched_output(self, out: list[int], prev: list[int]) -> list[int]:
@@ -140,6 +338,8 @@ class DefectiveFirmware(Firmware):
                 self._events |= m.StatusFlag.TORQUE_CLAMPED
                 out = [_lim((k * (sp[i] - self.torque[i])) >> 12, self.velocity_limit)
                        for i in range(4)]
+        if "init-stops" in d and mode == int(_M.INIT):
+            out = [0, 0, 0, 0]
         if "hold-winds-out" in d and mode == int(m.Mode.HOLD):
             floor = self.pretension_floor
             out = [_lim((k * (floor - t)) >> 12, self.velocity_limit) for t in self.torque]
@@ -157,8 +357,32 @@ class DefectiveFirmware(Firmware):
                 out.append(v)
         return out
 
+    def _derive_parameters(self) -> None:
+        super()._derive_parameters()
+        if "telemetry-divider-floor" in self.defects:
+            self.telemetry_divider = max(1, self.config.tick_rate_hz // self.telemetry_rate_hz)
+
+    def board_info_message(self) -> m.BoardInfo:
+        info = super().board_info_message()
+        if "wrong-schema-hash" in self.defects:
+            values = info.to_dict()
+            values["schema_hash"] = m.SCHEMA_HASH ^ 1
+            info = m.BoardInfo(**values)
+        return info
+
     def tick(self) -> None:
         d = self.defects
+        if "bad-boot" in d and self.mode == int(_M.BOOT) and not self._boot_telemetry_sent:
+            self._boot_telemetry_sent = True
+            self._send_telemetry(self.hal.now_us())
+        if "watchdog-in-idle" in d and self.mode == int(_M.IDLE) and self.session_open:
+            now = self.hal.now_us()
+            elapsed = (now - self._last_feed_us) & _U32
+            if elapsed >= self.watchdog_timeout_ms * 1000:
+                self._send(m.FaultEvent(now, m.FaultCode.WATCHDOG, int(_M.IDLE), int(_M.HOLD),
+                                        elapsed & 0x7FFF_FFFF))
+                self.mode = int(_M.HOLD)
+                self.watchdog_expired = True
         if "no-watchdog" in d:
             self._last_feed_us = self.hal.now_us()  # as if the host had just fed it
         real = self._last_feed_us
@@ -188,7 +412,11 @@ class DefectiveFirmware(Firmware):
         if "no-nack" in self.defects and error == m.Error.OUT_OF_RANGE:
             self._send(m.Ack(command_id=msg_id, command_seq=seq))  # "fine", and drops it
             return
+        if "wrong-nack-detail" in self.defects and error == m.Error.BAD_MAGIC:
+            detail = 0x5253
         super()._nack(msg_id, seq, error, detail)
+        if "nack-feeds-watchdog" in self.defects and self.session_open:
+            self._feed_watchdog(seq, self.hal.now_us())
 
     def _raise_fault(self, flag: int, code: int, detail: int, now: int) -> None:
         if "flags-clamp-without-clamping" in self.defects and code in (
@@ -198,7 +426,50 @@ class DefectiveFirmware(Firmware):
         if "no-lockout" in self.defects:
             self._unlock()
 
+    def _telemetry_patched(self, msg: m.Telemetry) -> m.Telemetry:
+        d = self.defects
+        v = msg.to_dict()
+        status = v["status_flags"]
+        if "clock-fast" in d:
+            v["board_time_us"] = (v["board_time_us"] * 21 // 20) & _U32
+        if "slack-inverted" in d:
+            status ^= 0xF
+        if "clamp-flag-per-setpoint" in d:
+            if not self._setpoint_since_telemetry:
+                status &= ~int(_S.TORQUE_CLAMPED)
+            self._setpoint_since_telemetry = False
+        if "saturation-flag-missing" in d:
+            status &= ~int(_S.VELOCITY_SATURATED)
+        if "last-command-seq-frozen" in d:
+            v["last_command_seq"] = 0
+        if "watchdog-flag-not-kept" in d:
+            if status & _S.WATCHDOG_EXPIRED:
+                if self._watchdog_shown:
+                    status &= ~int(_S.WATCHDOG_EXPIRED)
+                self._watchdog_shown = True
+            else:
+                self._watchdog_shown = False
+        v["status_flags"] = status
+        return m.Telemetry(**v)
+
     def _send(self, msg: Message) -> int:
+        d = self.defects
+        if isinstance(msg, m.Telemetry) and d & {
+                "clock-fast", "slack-inverted", "clamp-flag-per-setpoint",
+                "saturation-flag-missing", "last-command-seq-frozen", "watchdog-flag-not-kept"}:
+            msg = self._telemetry_patched(msg)
+        if "watchdog-detail-zero" in d and isinstance(msg, m.FaultEvent) and \
+                msg.fault_code == m.FaultCode.WATCHDOG:
+            msg = m.FaultEvent(msg.board_time_us, msg.fault_code, msg.mode_before,
+                               msg.mode_after, 0)
+        if "pong-wrong-token" in d and isinstance(msg, m.Pong):
+            msg = m.Pong(token=msg.token ^ 1, board_time_us=msg.board_time_us)
+        if "seq-not-consumed-on-drop" in d and not self.resetting:
+            seq = self.encoder.seq
+            if not self.hal.uart_write(self.encoder.encode(msg)):
+                self._events |= _S.TX_OVERFLOW
+                self.encoder.seq = seq  # the defect: the next frame takes this number
+            return seq
         if "no-lockout" in self.defects and isinstance(msg, m.FaultEvent):
             if msg.fault_code == m.FaultCode.LOCKOUT:
                 return self.encoder.seq
@@ -220,9 +491,57 @@ class DefectiveFirmware(Firmware):
         if "pong-flood-starves-telemetry" in d and isinstance(msg, m.Ping):
             self._send(m.Pong(token=msg.token, board_time_us=now))
             return
+        to_board = msg.DIRECTION is Direction.HOST_TO_BOARD
+        if isinstance(msg, m.TorqueSetpoint):
+            self._setpoint_since_telemetry = True
+        if "wrong-nack-precedence" in d and to_board:
+            if not self.session_open and not isinstance(msg, m.Hello | m.Ping):
+                self._nack(msg.MSG_ID, seq, m.Error.NO_SESSION)
+                return
+            if isinstance(msg, m.SetParameters) and self.mode not in PARAMETER_MODES and \
+                    msg.out_of_range() is None:
+                for i, name in enumerate(m.SetParameters.FIELD_NAMES):
+                    lo, hi = m.PARAMETER_LIMITS[name]
+                    if not lo <= msg[i] <= hi:
+                        self._nack(msg.MSG_ID, seq, m.Error.OUT_OF_RANGE, i)
+                        return
+        if "reset-ignores-magic" in d and isinstance(msg, m.Reset):
+            msg = m.Reset(magic=_RESET_MAGIC)
+        if "setpoint-in-any-mode" in d and isinstance(msg, m.TorqueSetpoint) and \
+                self.session_open and self.mode == int(_M.VELOCITY) and msg.out_of_range() is None:
+            self.torque_setpoint = list(msg.tendon_torque)
+            self._feed_watchdog(seq, now)
+            return
+        if "no-session-check" in d and to_board and not self.session_open and \
+                not isinstance(msg, m.Hello | m.Ping):
+            self.session_open = True
+            try:
+                super()._dispatch(seq, msg, now)
+            finally:
+                self.session_open = False
+            return
         super()._dispatch(seq, msg, now)
+        if "acks-setpoints" in d and isinstance(msg, m.TorqueSetpoint) and self.session_open \
+                and self.mode == int(_M.TORQUE):
+            self._send(m.Ack(command_id=msg.MSG_ID, command_seq=seq))
+        if "ping-feeds-watchdog" in d and isinstance(msg, m.Ping) and self.session_open:
+            self._feed_watchdog(seq, now)
         if "no-lockout" in d:
             self._unlock()
+
+    def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
+        d = self.defects
+        if "strict-schema" in d and msg.protocol_major == m.PROTOCOL_VERSION_MAJOR and \
+                msg.schema_hash != m.SCHEMA_HASH:
+            mine = (m.PROTOCOL_VERSION_MAJOR << 8) | m.PROTOCOL_VERSION_MINOR
+            self._nack(msg.MSG_ID, seq, m.Error.SCHEMA_MISMATCH, mine)
+            self._send(self.board_info_message())
+            return
+        was_open = self.session_open
+        super()._handle_hello(seq, msg, now)
+        if "hello-resets-mode" in d and was_open and self.session_open and \
+                self.mode not in (int(_M.FAULT), int(_M.ESTOP), _LOCKOUT):
+            self.mode = int(_M.IDLE)
 
     def _handle_set_mode(self, seq: int, requested: int, now: int) -> None:
         if "clears-latch-while-cause-persists" in self.defects and requested == int(
@@ -240,12 +559,39 @@ class DefectiveFirmware(Firmware):
             self._feed_watchdog(seq, now)
             self._send(m.Ack(command_id=m.SetMode.MSG_ID, command_seq=seq))
             return
+        d = self.defects
+        current = self.mode
+        mid = m.SetMode.MSG_ID
+        if "idle-refuses-hold" in d and current == int(_M.IDLE) and requested == int(_M.HOLD):
+            self._nack(mid, seq, m.Error.INVALID_TRANSITION, current)
+            return
+        if "estop-never-clears" in d and current == int(_M.ESTOP) and \
+                requested == int(_M.IDLE) and not self.fault_flags:
+            self._nack(mid, seq, m.Error.FAULT_PERSISTS, 0)
+            return
+        if "latch-leaks" in d and current == int(_M.ESTOP) and requested == int(_M.TORQUE):
+            self.hal.set_motors_enabled(True)
+            self.mode = int(_M.TORQUE)
+            self._feed_watchdog(seq, now)
+            self._send(m.Ack(command_id=mid, command_seq=seq))
+            return
+        setpoint, command = list(self.torque_setpoint), list(self.velocity_command)
         super()._handle_set_mode(seq, requested, now)
+        if "not-bumpless" in d and current != int(_M.TORQUE) and self.mode == int(_M.TORQUE):
+            self.torque_setpoint = setpoint
+        if "velocity-entry-keeps-command" in d and current != int(_M.VELOCITY) and \
+                self.mode == int(_M.VELOCITY):
+            self.velocity_command = command
 
     def _handle_set_parameters(self, seq: int, msg: m.SetParameters, now: int) -> None:
-        if "accepts-parameters-beyond-limits" in self.defects and self.mode in (
-                int(m.Mode.IDLE), int(m.Mode.HOLD)) and msg.pretension_floor <= \
-                msg.torque_ceiling and msg.telemetry_rate_hz <= self.config.tick_rate_hz:
+        d = self.defects
+        within = all(m.PARAMETER_LIMITS[name][0] <= msg[i] <= m.PARAMETER_LIMITS[name][1]
+                     for i, name in enumerate(m.SetParameters.FIELD_NAMES))
+        beyond_ok = "accepts-parameters-beyond-limits" in d and \
+            msg.pretension_floor <= msg.torque_ceiling
+        floor_ok = "accepts-floor-above-ceiling" in d and within
+        if (beyond_ok or floor_ok) and self.mode in (int(m.Mode.IDLE), int(m.Mode.HOLD)) and \
+                msg.telemetry_rate_hz <= self.config.tick_rate_hz:
             # the wire ranges only (the dispatcher checked them), not the hardware limits
             for name in m.SetParameters.FIELD_NAMES:
                 setattr(self, name, getattr(msg, name))
@@ -274,8 +620,14 @@ class DefectiveBoard(EmulatedBoard):
         super().__init__(plant_params, **kwargs)
 
     def _boot(self) -> Firmware:
+        old = getattr(self, "firmware", None)
         super()._boot()  # the board's own boot housekeeping (the plain firmware is discarded)
-        return DefectiveFirmware(self.hal, self.firmware_config(), self.defects)
+        fw = DefectiveFirmware(self.hal, self.firmware_config(), self.defects)
+        if "reset-keeps-parameters" in self.defects and old is not None:
+            for name in m.SetParameters.FIELD_NAMES:
+                setattr(fw, name, getattr(old, name))
+            fw._derive_parameters()
+        return fw
 
 
 def make_board(defects: list[str], plant_params: PlantParams | None = None,
@@ -284,3 +636,19 @@ def make_board(defects: list[str], plant_params: PlantParams | None = None,
     if defects:
         return DefectiveBoard(defects, plant_params, **kwargs)
     return EmulatedBoard(plant_params, **kwargs)
+
+
+def defects_table() -> str:
+    """The defect table of docs/conformance.md (markdown; `python -m sim_board.defects`)."""
+    rows = ["| defect | what the board does wrong | breaks | must fail |",
+            "| --- | --- | --- | --- |"]
+    for name, what in DEFECTS.items():
+        extra = " ".join(BOARD_ARGS.get(name, ()))
+        fails = ", ".join(f"`{c}`" for c in MUST_FAIL[name]) + (
+            f" (board with `{extra}`)" if extra else "")
+        rows.append(f"| `{name}` | {what} | {', '.join(BREAKS[name])} | {fails} |")
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    print(defects_table(), end="")

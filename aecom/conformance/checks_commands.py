@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 
@@ -63,7 +62,8 @@ def check_out_of_range(ctx: Context) -> CheckResult:
         ("watchdog_timeout_ms = 1", params(watchdog_timeout_ms=1),
          {names.index("watchdog_timeout_ms")}),
         ("slew_limit = 0", params(slew_limit=0), {names.index("slew_limit")}),
-        ("pretension_floor > torque_ceiling", params(pretension_floor=3000, torque_ceiling=2000),
+        ("pretension_floor 0.09 > torque_ceiling 0.05 N*m (both within their limits)",
+         params(pretension_floor=900, torque_ceiling=500),
          {names.index("pretension_floor")}),
     ]
     for label, msg, fields in cases:

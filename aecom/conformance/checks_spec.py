@@ -4,6 +4,7 @@ setpoint on entering TORQUE and VELOCITY (bumpless)."""
 
 from __future__ import annotations
 
+import itertools
 import time
 
 from aecom.conformance.context import Context, mode_of, telemetry_of
@@ -186,7 +187,7 @@ def check_tx_overflow(ctx: Context) -> CheckResult:
         isinstance(x.msg, m.Ack | m.Nack) and x.msg.command_id == m.Hello.MSG_ID
         and x.msg.command_seq in seqs))
     missing = 3 * HELLO_BURST - answers
-    gaps = sum(((b.seq - a.seq) & 0xFF) - 1 for a, b in zip(frames, frames[1:], strict=False))
+    gaps = sum(((b.seq - a.seq) & 0xFF) - 1 for a, b in itertools.pairwise(frames))
     overflow = any(t.status_flags & m.StatusFlag.TX_OVERFLOW for _, t in telemetry_of(frames))
     clean = link.dec.stats.rejected == rejected0
     r.data.update({"answers": answers, "missing": missing, "gaps": gaps, "tx_overflow": overflow})

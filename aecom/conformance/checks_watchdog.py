@@ -136,10 +136,17 @@ def check_watchdog(ctx: Context) -> CheckResult:
         if feed is not None:  # BRD-WDG-4 / BRD-FLT-3: detail = the elapsed microseconds
             r.item(f"{label}: FAULT_EVENT detail", abs(ev.detail - board_us) <= tick_us,
                    f"detail {ev.detail}", f"the elapsed board time, {board_us} us (+-1 tick)")
-        r.item(f"{label}: {quiet}", ok_event and ok_board and ok_wall,
+        # within the window only because the board says it missed ticks: overloaded, not
+        # judged (a late watchdog would hide in the widening)
+        widened = ok_board and feed is not None and board_us > timeout_us + tol_ticks * tick_us
+        verdict: bool | None = None if widened and ok_event and ok_wall else (
+            ok_event and ok_board and ok_wall)
+        r.item(f"{label}: {quiet}", verdict,
                f"FAULT_EVENT WATCHDOG {mode_name(ev.mode_before)} -> {mode_name(ev.mode_after)}"
                f" after {board_text}, host {ms(wall)}" + (f", {pongs} PONG" if pings else "")
-               + (f", {missed} missed ticks" if missed else ""),
+               + (f", {missed} missed ticks" if missed else "")
+               + ("; board overloaded (in the window only by its missed ticks): not judged"
+                  if widened else ""),
                f"TORQUE -> HOLD after {lo_us} .. {hi_us} us of board time (-{early_ticks} tick, "
                + (f"+{tol_ticks} ticks + {missed} missed)" if missed else
                   f"+{tol_ticks} ticks)")

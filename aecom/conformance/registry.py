@@ -19,6 +19,12 @@ from aecom.conformance.checks_safety import (
     check_stuck_sensor,
 )
 from aecom.conformance.checks_session import check_handshake, check_ping, check_reset
+from aecom.conformance.checks_spec import (
+    check_boot,
+    check_bumpless,
+    check_nacks,
+    check_tx_overflow,
+)
 from aecom.conformance.checks_stream import (
     check_integrity,
     check_malformed,
@@ -26,16 +32,11 @@ from aecom.conformance.checks_stream import (
     check_telemetry_rate,
 )
 from aecom.conformance.checks_watchdog import check_watchdog
-from aecom.conformance.checks_spec import (
-    check_boot,
-    check_bumpless,
-    check_nacks,
-    check_tx_overflow,
-)
 from aecom.conformance.context import Context
+from aecom.conformance.report import CheckResult
 from aecom.conformance.requirements import Requirement, load_requirements
 from aecom.conformance.requirements import requirements_table as _table
-from aecom.conformance.report import CheckResult
+
 
 @dataclass(frozen=True)
 class Check:

@@ -25,19 +25,24 @@ HOST_TESTS: dict[str, tuple[str, ...]] = {
     "HST-SEQ-1": ("tests/protocol/test_decoder_fuzz.py::test_sequence_gaps_count_lost_frames",),
     "HST-TIME-1": ("tests/host_daemon/test_safety.py::test_reset_detection_follows_section_4_5",),
     "HST-VER-1": (
-        "tests/host_daemon/test_daemon_board.py::test_version_mismatch_is_refused_naming_both_versions",
-        "tests/host_daemon/test_safety.py::test_a_board_that_acks_hello_with_another_schema_is_refused",
-        "tests/host_daemon/test_safety.py::test_an_unsolicited_foreign_board_info_ends_the_session",
+        "tests/host_daemon/test_daemon_board.py::"
+        "test_version_mismatch_is_refused_naming_both_versions",
+        "tests/host_daemon/test_safety.py::"
+        "test_a_board_that_acks_hello_with_another_schema_is_refused",
+        "tests/host_daemon/test_safety.py::"
+        "test_an_unsolicited_foreign_board_info_ends_the_session",
         "tests/protocol/test_spec_versioning.py::test_the_host_takes_another_minor_of_its_major",
     ),
-    "HST-VER-2": ("tests/protocol/test_spec_versioning.py::test_unknown_enum_values_and_flag_bits_are_decoded",),
-    "HST-WDG-1": (
-        "tests/host_daemon/test_daemon_board.py::"
-        "test_wall_clock_cycles_answer_telemetry_and_deadlines_cover_a_silent_link",),
+    "HST-VER-2": ("tests/protocol/test_spec_versioning.py::"
+                  "test_unknown_enum_values_and_flag_bits_are_decoded",),
+    "HST-WDG-1": ("tests/host_daemon/test_daemon_board.py::"
+                  "test_wall_clock_cycles_answer_telemetry_and_deadlines_cover_a_silent_link",),
     "HST-RST-1": ("tests/host_daemon/test_safety.py::test_reset_detection_follows_section_4_5",),
     "HST-LATCH-1": (
-        "tests/host_daemon/test_safety.py::test_a_faulted_board_refuses_every_start_and_no_idle_is_sent",
-        "tests/host_daemon/test_safety.py::test_watchdog_hold_resumes_but_a_latch_is_never_resumed",
+        "tests/host_daemon/test_safety.py::"
+        "test_a_faulted_board_refuses_every_start_and_no_idle_is_sent",
+        "tests/host_daemon/test_safety.py::"
+        "test_watchdog_hold_resumes_but_a_latch_is_never_resumed",
     ),
 }
 
