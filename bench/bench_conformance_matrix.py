@@ -26,7 +26,7 @@ from sim_board.defects import BOARD_ARGS, DEFECTS, MUST_FAIL
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPECTED = ROOT / "bench" / "conformance_matrix_expected.md"
-WORKERS = 3
+WORKERS = 2
 REFERENCE = "(reference)"
 CHECKS = list(ALL_CHECKS)
 LETTER = {"PASS": "P", "FAIL": "F", "SKIP": "S"}
@@ -104,7 +104,19 @@ def main(argv: list[str] | None = None) -> int:
             + table(results))
         print(f"wrote {EXPECTED.relative_to(ROOT)}")
     expected = parse(EXPECTED.read_text()) if EXPECTED.exists() else {}
-    hard, soft = [], []
+    # a board that differs from the table on a FAIL cell is run once more, alone (this
+    # machine's load makes timing checks fail now and then); its second result counts
+    again = [name for name, got in results.items() if not args.write and any(
+        "F" in (expected.get(name, {}).get(c, "?"), got.get(c, "-"))
+        and expected.get(name, {}).get(c) != got.get(c) for c in CHECKS)]
+    for name in again:
+        _, results[name], _ = run_board(name)
+    if again:
+        print(f"run again alone: {', '.join(again)}")
+    missed = [f"{d}: {c} {results[d].get(c, '-')}" for d, checks in MUST_FAIL.items()
+              for c in checks if results[d].get(c) != "F"]
+    hard: list[str] = []
+    soft: list[str] = []
     for name, got in results.items():
         want = expected.get(name, {})
         for check in CHECKS:

@@ -54,7 +54,7 @@ from firmware_py.modes import PARAMETER_MODES
 from protocol import messages as m
 from protocol.base import Message
 from protocol.catalogue import Direction
-from protocol.framing import FrameEncoder, crc16
+from protocol.framing import DecoderStats, FrameEncoder, crc16
 from sim_board.board import EmulatedBoard
 from sim_board.plant_params import PlantParams
 
@@ -253,10 +253,12 @@ class NaiveDecoder:
 
     def __init__(self) -> None:
         self._buf = bytearray()
+        self.stats = DecoderStats()
 
     def feed(self, data: bytes) -> list[tuple[int, Message]]:
         buf = self._buf
         buf += data
+        self.stats.bytes_in += len(data)
         out: list[tuple[int, Message]] = []
         while True:
             start = buf.find(bytes((m.MAGIC,)))
