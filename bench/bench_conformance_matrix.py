@@ -6,8 +6,10 @@ results committed in bench/conformance_matrix_expected.md.
 
 Each board (a real-time process of its own) gets the full checker, then `--only stuck-sensor,
 lockout` (the checks that need a board fault: SKIP on a board without one). Three boards run at
-once. A cell is P (PASS), F (FAIL) or S (SKIP). A difference between F and not-F exits 1; a
-P/S difference (a timing item a loaded machine could not judge) is printed as a warning.
+once. A cell is P (PASS), F (FAIL) or S (SKIP); the table's * is "not judged". A board that
+differs from the table on an F cell is run again alone; a difference between F and not-F that
+stays exits 1; a P/S difference (a timing item a loaded machine could not judge) is printed as
+a warning.
 `--write` rewrites the expected table from this run (review it before committing).
 """
 
@@ -108,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     # machine's load makes timing checks fail now and then); its second result counts
     again = [name for name, got in results.items() if not args.write and any(
         "F" in (expected.get(name, {}).get(c, "?"), got.get(c, "-"))
-        and expected.get(name, {}).get(c) != got.get(c) for c in CHECKS)]
+        and expected.get(name, {}).get(c) not in (got.get(c), "*") for c in CHECKS)]
     for name in again:
         _, results[name], _ = run_board(name)
     if again:
@@ -121,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         want = expected.get(name, {})
         for check in CHECKS:
             a, b = want.get(check, "?"), got.get(check, "-")
-            if a == b:
+            if a in (b, "*"):
                 continue
             (hard if "F" in (a, b) or "?" in (a, b) or "-" in (a, b) else soft).append(
                 f"{name} x {check}: expected {a}, got {b}")
