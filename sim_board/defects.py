@@ -63,7 +63,7 @@ SEQ_SKIP_EVERY = 97
 #: bad-crc: one frame in this many has its CRC damaged
 CRC_CORRUPT_EVERY = 50
 #: watchdog-late / watchdog-early: how far off the watchdog fires, us
-WATCHDOG_SHIFT_US = 30_000
+WATCHDOG_SHIFT_US = 50_000
 _LOCKOUT = int(m.Mode.LOCKOUT)
 _M = m.Mode
 _S = m.StatusFlag
