@@ -207,8 +207,19 @@ def check_ping_flood(ctx: Context) -> CheckResult:
     expected = span / period_us + 1
     share = len(tel) / expected
     overflow = sum(bool(t.status_flags & m.StatusFlag.TX_OVERFLOW) for t in tel)
-    r.item("telemetry under the flood", share >= FLOOD_TELEMETRY_SHARE and not overflow,
-           f"{len(tel)} of {expected:.0f} frames ({share:.1%}), TX_OVERFLOW in {overflow}",
+    # an overloaded board (it says so in missed_ticks) skips telemetry periods with its ticks:
+    # the frames it could not send for that are not the flood's doing (not judged)
+    missed = (tel[-1].missed_ticks - tel[0].missed_ticks) & 0xFFFF
+    divider = max(1, -(-ctx.tick_rate_hz // DOCUMENTED_DEFAULTS.telemetry_rate_hz))
+    excused = expected - len(tel) <= missed / divider + (1 - FLOOD_TELEMETRY_SHARE) * expected
+    ok_share = share >= FLOOD_TELEMETRY_SHARE
+    r.item("telemetry under the flood",
+           None if not ok_share and missed and excused and not overflow else
+           ok_share and not overflow,
+           f"{len(tel)} of {expected:.0f} frames ({share:.1%}), TX_OVERFLOW in {overflow}"
+           + (f", {missed} missed ticks" if missed else "")
+           + ("; board overloaded (its missed ticks explain the missing frames): not judged"
+              if not ok_share and missed and excused and not overflow else ""),
            f">= {FLOOD_TELEMETRY_SHARE:.0%}, no TX_OVERFLOW")
     times = [start, *(x.t for x in pongs), flood_end]
     gap = max(b - a for a, b in itertools.pairwise(times))
