@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench lint generate clean
+.PHONY: run test bench bench-soak lint generate clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,12 +24,20 @@ bench: $(STAMP)
 	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done
 	@echo; $(VENV)/bin/aecom campaign --out out/campaign
 
+bench-soak: $(STAMP)
+	$(PY) bench/bench_safety.py --soak
+
+# ruff, mypy, the rooms of ARCHITECTURE.md (import-linter contracts in pyproject.toml), the
+# module-size rule and the firmware's integer-only rules (tools/)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
+	$(PY) -m tools.check_module_size
+	$(PY) -m tools.check_firmware_rules firmware_py
 
 generate: $(STAMP)
 	$(PY) -m protocol.generate
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis out
+	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache .hypothesis .import_linter_cache out

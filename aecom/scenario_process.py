@@ -17,10 +17,7 @@ from typing import Any
 
 from aecom.scenarios import RunContext, all_scenarios
 from aecom.series import SeriesRecorder
-from host_daemon.config import load_config
-from host_daemon.daemon import BoardLatchedError, Daemon
-from host_daemon.logs import configure_logging
-from host_daemon.session import SessionError
+from host_daemon.api import BoardLatchedError, Daemon, SessionError, configure_logging, load_config
 
 
 def emit(kind: str, payload: dict[str, Any]) -> None:
@@ -43,12 +40,12 @@ async def run(args: argparse.Namespace) -> int:
     await daemon.start()
     try:
         with contextlib.suppress(ImportError):
-            from aecom.recording import Recorder
+            from host_daemon.api import Recorder
 
             recorder = Recorder(out / "recording.mcap")
             recorder.attach(daemon)
         if args.mqtt:
-            from host_daemon.integration import attach_mqtt
+            from host_daemon.api import attach_mqtt
 
             mqtt_task = attach_mqtt(daemon, args.mqtt, commands=False, log=log)
         daemon.event_listeners.append(

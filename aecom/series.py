@@ -13,16 +13,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from host_daemon.control import ArmState
-from host_daemon.daemon import Daemon
-from host_daemon.kinematics import config_from_tendon_lengths, forward_kinematics
+from host_daemon.api import CycleSample, Daemon, forward_kinematics, tendon_model_config
+from protocol.truth import TRUTH_KEYS, TruthRecord, read_truth
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass
 class SeriesRecorder:
-    """Samples the daemon's state at `rate_hz` (board time) into lists."""
+    """Samples the daemon's `CycleSample`s at `rate_hz` (board time) into lists."""
 
     daemon: Daemon
     rate_hz: float = 50.0
@@ -34,37 +33,31 @@ class SeriesRecorder:
     phase: str = ""
 
     def attach(self) -> None:
-        self.daemon.state_listeners.append(self.sample)
+        self.daemon.subscribe(self.sample)
         self.daemon.event_listeners.append(self._on_event)
 
     def _on_event(self, name: str, payload: dict[str, Any]) -> None:
         if name == "initialized":
             self.tendon_zero = self.daemon.state.motor_angle_rad
 
-    def sample(self, st: ArmState) -> None:
+    def sample(self, s: CycleSample) -> None:
+        st = s.state
         if st.time_s < self._next_t:
             return
         self._next_t = st.time_s + 1.0 / self.rate_hz
-        d = self.daemon
-        if d.run_mode == "run":
-            theta_d, phi_d = d.target.at(st.time_s - d.target_t0)
-        elif d.run_mode == "init":
-            theta_d, phi_d = 0.0, 0.0
-        else:
-            theta_d, phi_d = math.nan, math.nan
-        length = d.cfg.arm.length_m
+        theta_d, phi_d = s.target_or_nan
+        arm = self.daemon.cfg.arm
         tm = (math.nan, math.nan, math.nan)
         if self.tendon_zero is not None:
-            dl = [d.cfg.arm.pulley_radius_m * (st.motor_angle_rad[i] - self.tendon_zero[i])
-                  for i in range(4)]
-            t_theta, t_phi = config_from_tendon_lengths(dl, d.cfg.arm.disk_radius_m)
-            tm = forward_kinematics(t_theta, t_phi, length)
+            t_theta, t_phi = tendon_model_config(st, self.tendon_zero, arm.pulley_radius_m,
+                                                 arm.disk_radius_m)
+            tm = forward_kinematics(t_theta, t_phi, arm.length_m)
         row = {
             "t_s": st.time_s, "theta_rad": st.theta_rad, "phi_rad": st.phi_rad,
             "theta_d_rad": theta_d, "phi_d_rad": phi_d,
             "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
-            "slack": [bool(st.status_flags & (1 << i)) for i in range(4)],
-            "board_mode": st.mode, "run_mode": d.run_mode, "phase": self.phase,
+            "slack": list(s.slack),
+            "board_mode": st.mode, "run_mode": s.run_mode, "phase": self.phase,
             "ee_pos_imu_m": list(st.ee_pos_b_m), "ee_pos_tendon_m": list(tm),
             "ee_roll_rad": st.ee_roll_rad, "ee_pitch_rad": st.ee_pitch_rad,
         }
@@ -83,15 +76,17 @@ def load_series(path: Path) -> dict[str, FloatArray]:
     return out
 
 
+def truth_arrays(rows: list[TruthRecord]) -> dict[str, FloatArray]:
+    """Truth records as one float array per key of `protocol.truth.TRUTH_FIELDS` ((N,) or
+    (N, k); slack as 0/1, mode as its number)."""
+    plain: list[dict[str, Any]] = [dict(r) for r in rows]
+    return {k: np.asarray([r[k] for r in plain], dtype=float) for k in TRUTH_KEYS}
+
+
 def load_truth(path: Path) -> dict[str, FloatArray] | None:
-    """The emulated board's truth file (JSON lines), or None (a real board has none)."""
-    if not path.exists():
-        return None
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if not rows:
-        return None
-    return {k: np.asarray([r[k] for r in rows], dtype=float)
-            for k in ("t_s", "theta_rad", "phi_rad", "ee_pos_b_m", "tension_n", "payload_kg")}
+    """The emulated board's truth file as arrays, or None (a real board has none)."""
+    rows = read_truth(path)
+    return truth_arrays(rows) if rows else None
 
 
 def truth_at(truth: dict[str, FloatArray], t: FloatArray, key: str) -> FloatArray:

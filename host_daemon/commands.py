@@ -16,6 +16,7 @@ angles, as in the figures; metres in the arm base frame ``B``; rad/s for rates).
 control side converts to radians.
 
 Run ``python -m host_daemon.commands`` to print the schema section of ``docs/mqtt.md``.
+The controller vocabulary is the registry's (`host_daemon.controllers`).
 """
 
 from __future__ import annotations
@@ -31,33 +32,16 @@ from typing import Any, ClassVar, Final, Literal
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import ValidationError, best_match
 
-__all__ = [
-    "COMMAND_KINDS",
-    "COMMAND_SCHEMAS",
-    "CONTROLLER_SCHEMA",
-    "GAINS_SCHEMA",
-    "MAX_PAYLOAD_BYTES",
-    "MODE_SCHEMA",
-    "TARGET_SCHEMA",
-    "UAV_POSE_SCHEMA",
-    "Command",
-    "CommandError",
-    "ConfigTarget",
-    "ControllerCommand",
-    "ControllerKind",
-    "DualSwingTrajectory",
-    "GainsCommand",
-    "Mode",
-    "ModeCommand",
-    "PointToPointTrajectory",
-    "PositionTarget",
-    "SwingTrajectory",
-    "TargetCommand",
-    "UavPoseCommand",
-    "parse_command",
-    "schema_json",
-    "schemas_markdown",
-]
+import host_daemon.control  # noqa: F401  (registers the built-in controllers)
+from host_daemon import controllers
+from host_daemon.modes import RunMode
+
+__all__ = ["COMMAND_KINDS", "COMMAND_SCHEMAS", "CONTROLLER_SCHEMA", "GAINS_SCHEMA",
+           "MAX_PAYLOAD_BYTES", "MODE_SCHEMA", "TARGET_SCHEMA", "UAV_POSE_SCHEMA", "Command",
+           "CommandError", "ConfigTarget", "ControllerCommand", "ControllerKind",
+           "DualSwingTrajectory", "GainsCommand", "Mode", "ModeCommand", "PointToPointTrajectory",
+           "PositionTarget", "SwingTrajectory", "TargetCommand", "UavPoseCommand",
+           "parse_command", "schema_json", "schemas_markdown"]
 
 MAX_PAYLOAD_BYTES: Final = 4096
 """Largest accepted command payload (4 KiB); anything larger is refused unparsed."""
@@ -65,25 +49,18 @@ MAX_PAYLOAD_BYTES: Final = 4096
 _DRAFT: Final = "https://json-schema.org/draft/2020-12/schema"
 
 
-class Mode(StrEnum):
-    """Operating modes the daemon can be asked to enter."""
+#: operating modes the daemon can be asked to enter: the daemon's own run modes
+Mode = RunMode
 
-    IDLE = "idle"
-    INIT = "init"
-    RUN = "run"
-    HOLD = "hold"
-    ESTOP = "estop"
-    CLEAR_FAULT = "clear_fault"
-    """The operator's explicit clear of a FAULT or ESTOP latch (SET_MODE IDLE on the wire);
-    nothing else ever clears it."""
+#: the registered controllers (host_daemon.controllers) when this module was imported, as an
+#: enum; a controller registered later parses too (ControllerCommand.controller is its name)
+ControllerKind = StrEnum(  # type: ignore[misc]
+    "ControllerKind", [(n.upper(), n) for n in controllers.names()])
 
 
-class ControllerKind(StrEnum):
-    """Manipulator controllers (paper, Sec. IV)."""
-
-    CASCADED = "cascaded"  # eq. 23 outer configuration PI + eq. 25 inner torque loop
-    OPEN_LOOP = "open_loop"  # eq. 20 conventional tendon-length (open-loop) control
-    CONFIG_PI = "config_pi"  # eq. 21 configuration-feedback PI, no torque loop
+def _controller_description() -> str:
+    *rest, last = [f"{s.name} ({s.description})" for s in controllers.specs()]
+    return f"Select the manipulator controller: {', '.join(rest)} or {last}."
 
 
 # --------------------------------------------------------------------------------------
@@ -196,12 +173,9 @@ CONTROLLER_SCHEMA: Final[dict[str, Any]] = {
     "$schema": _DRAFT,
     "$id": "urn:aecom:host:command:controller",
     "title": "controller",
-    "description": (
-        "Select the manipulator controller: cascaded (eq. 23 + eq. 25), open_loop "
-        "(eq. 20) or config_pi (eq. 21)."
-    ),
+    "description": _controller_description(),
     "type": "object",
-    "properties": {"controller": {"enum": [c.value for c in ControllerKind]}},
+    "properties": {"controller": {"enum": list(controllers.names())}},
     "required": ["controller"],
     "additionalProperties": False,
 }
@@ -261,6 +235,14 @@ COMMAND_SCHEMAS: Final[Mapping[str, dict[str, Any]]] = MappingProxyType(
 """One JSON Schema per command topic kind, in documentation order."""
 
 COMMAND_KINDS: Final[tuple[str, ...]] = tuple(COMMAND_SCHEMAS)
+
+
+def _refresh_controller_schema() -> None:  # the validators read the schema live
+    CONTROLLER_SCHEMA["description"] = _controller_description()
+    CONTROLLER_SCHEMA["properties"]["controller"]["enum"] = list(controllers.names())
+
+
+controllers.on_change(_refresh_controller_schema)
 
 for _schema in COMMAND_SCHEMAS.values():
     Draft202012Validator.check_schema(_schema)
@@ -391,11 +373,13 @@ class ModeCommand:
 
 @dataclass(frozen=True, slots=True)
 class ControllerCommand:
+    """Select a registered controller by name (a `ControllerKind` member equals its name)."""
+
     kind: ClassVar[str] = "controller"
-    controller: ControllerKind
+    controller: str
 
     def to_payload(self) -> dict[str, Any]:
-        return {"controller": self.controller.value}
+        return {"controller": str(self.controller)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -545,7 +529,7 @@ def _build(kind: str, doc: dict[str, Any]) -> Command:
     if kind == "mode":
         return ModeCommand(Mode(doc["mode"]))
     if kind == "controller":
-        return ControllerCommand(ControllerKind(doc["controller"]))
+        return ControllerCommand(doc["controller"])
     if kind == "gains":
         return GainsCommand(**{name: _num(value) for name, value in doc.items()})
     if kind == "uav_pose":

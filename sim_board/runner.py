@@ -35,14 +35,15 @@ from pathlib import Path
 from typing import IO, Any
 
 from protocol import messages as m
+from protocol.truth import TruthRecord, truth_line
 from sim_board.board import FIRMWARE_COUNTERS, EmulatedBoard
 from sim_board.uart import UartPort
 
 CLOCKS = ("realtime", "fast", "lockstep")
 
 
-def truth_record(board: EmulatedBoard) -> dict[str, Any]:
-    """One line of the truth file: the simulator's VICON, SI units."""
+def truth_record(board: EmulatedBoard) -> TruthRecord:
+    """One line of the truth file (`protocol.truth`'s schema): the simulator's VICON, SI units."""
     t = board.truth()
     return {
         "t_s": round(board.time_s, 6),
@@ -51,7 +52,7 @@ def truth_record(board: EmulatedBoard) -> dict[str, Any]:
         "ee_pos_w_m": t.ee_pos_w_m.tolist(), "ee_quat_w_wxyz": t.ee_quat_w_wxyz.tolist(),
         "joint_angles_rad": t.joint_angles_rad.tolist(), "tension_n": t.tension_n.tolist(),
         "slack": t.slack.tolist(), "payload_kg": t.payload_kg,
-        "mode": board.firmware.mode, "resets": board.resets,
+        "mode": int(board.firmware.mode), "resets": board.resets,
     }
 
 
@@ -61,8 +62,8 @@ class BoardRunner:
     def __init__(self, board: EmulatedBoard, port: UartPort, *, clock: str = "realtime",
                  baud: int = 921600, lockstep_timeout_s: float = 1.0,
                  truth_path: Path | None = None, truth_rate_hz: float = 50.0,
-                 scheduled_faults: list[tuple[float, str, dict[str, float]]] | None = None
-                 ) -> None:
+                 scheduled_faults: list[tuple[float, str, dict[str, float]]] | None = None,
+                 mavlink: Any = None) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
         if baud <= 0:
@@ -75,6 +76,9 @@ class BoardRunner:
         self.truth_every = max(1, round(board.tick_rate_hz / truth_rate_hz))
         self._truth_file: IO[str] | None = truth_path.open("w") if truth_path else None
         self.faults = sorted(scheduled_faults or [], key=lambda f: f[0])
+        #: the simulated flight controller's MAVLink link (sim_board.mavlink_fc.MavlinkFc):
+        #: stepped after every tick, before the tick's bytes go to the serial port
+        self.mavlink = mavlink
         self.missed_deadlines = 0
         self.stopped = False
         #: the port is closed by an `unplug` fault (until board time unplug_until_s)
@@ -109,8 +113,10 @@ class BoardRunner:
                 self._unplug()
         elif self.unplugged:
             self._replug()
+        if self.mavlink is not None:
+            self.mavlink.step(board.time_s)
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
-            self._truth_file.write(json.dumps(truth_record(board)) + "\n")
+            self._truth_file.write(truth_line(truth_record(board)) + "\n")
 
     def _event(self, name: str, **fields: Any) -> None:
         print(json.dumps({"event": name, "t_s": round(self.board.time_s, 6),

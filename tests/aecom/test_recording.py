@@ -22,22 +22,20 @@ from mcap_ros2._dynamic import serialize_dynamic
 from rosbags.highlevel import AnyReader, AnyReaderError
 
 from aecom.figures import make_figures, slack_onsets
-from aecom.recording import (
-    _DICT_BUILDERS,
-    _FAST_ENCODERS,
-    TOPICS,
-    Recorder,
-    Snapshot,
-    _Frame,
-    iter_messages,
-    quat_from_rot,
-    recover,
-)
 from aecom.replay import load_recording, main, topic_counts
 from host_daemon.config import load_config
 from host_daemon.control import ArmState
 from host_daemon.daemon import Daemon
 from host_daemon.kinematics import forward_kinematics, rotation_b_e
+from host_daemon.recording import (
+    TOPICS,
+    Recorder,
+    Snapshot,
+    iter_messages,
+    quat_from_rot,
+    recover,
+)
+from host_daemon.ros2msgs import _DICT_BUILDERS, _FAST_ENCODERS, _Frame
 from protocol import messages as m
 from tests.host_daemon.conftest import BoardProcess, start_board
 
@@ -241,7 +239,7 @@ def test_truncated_files_read_up_to_the_last_complete_chunk(tmp_path: Path) -> N
 
 CHILD = r"""
 import sys, time
-from aecom.recording import Recorder
+from host_daemon.recording import Recorder
 from tests.aecom.test_recording import synthetic_snapshot
 rec = Recorder(sys.argv[1], chunk_size=64 * 1024)
 print("ready", flush=True)
@@ -330,7 +328,7 @@ def test_figures_mark_slack_onsets() -> None:
 
 
 def test_aecom_tooling_never_imports_the_board() -> None:
-    code = ("import sys, aecom.recording, aecom.replay, aecom.figures; "
+    code = ("import sys, host_daemon.recording, aecom.replay, aecom.figures; "
             "print(sorted({m.split('.')[0] for m in sys.modules} & {'firmware_py', 'sim_board'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parents[2])

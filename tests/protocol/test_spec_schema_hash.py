@@ -51,13 +51,20 @@ def canonical_text(cat: dict[str, Any]) -> str:
         "messages": messages,
         "version_major": cat["protocol"]["version_major"],
     }
-    if "limits" in cat:
-        lim = cat["limits"]
+    if "limits" in cat or "constants" in cat:
+        lim = cat.get("limits", {})
+        constants = {**lim.get("constants", {}), **cat.get("constants", {})}
         value["limits"] = {
             "constants": sorted([k, v["value"], v.get("unit", ""), scale_text(v.get("scale", 1.0))]
-                                for k, v in lim.get("constants", {}).items()),
+                                for k, v in constants.items()),
             "parameters": sorted([k, v["default"], v["min"], v["max"]]
                                  for k, v in lim.get("parameters", {}).items()),
+        }
+    if "modes" in cat:
+        modes = cat["modes"]
+        value["modes"] = {
+            "sticky": sorted(modes.get("sticky", [])),
+            "transitions": sorted([k, sorted(v)] for k, v in modes.get("transitions", {}).items()),
         }
     return _dump(value)
 

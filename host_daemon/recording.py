@@ -34,432 +34,40 @@ import io
 import json
 import math
 import os
-import struct
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, cast
 
-import numpy as np
 from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from mcap_ros2.writer import Writer as Ros2Writer
+from mcap_ros2._dynamic import EncoderFunction, serialize_dynamic
 
-from host_daemon.control import ArmState
-from host_daemon.kinematics import config_error, rotation_b_e, transform_v_b, transform_w_v
-from protocol import messages as m
+from host_daemon.kinematics import ERROR_FORMS, ee_pose_world, rotation_b_e
+from host_daemon.ros2msgs import (
+    _DICT_BUILDERS,
+    _FAST_ENCODERS,
+    FRAME_B,
+    Q_IDENTITY,
+    TOPICS,
+    Snapshot,
+    _Frame,
+    _pose_msg,
+    quat_from_rot,
+    seconds_to_ns,
+    stamp,
+)
+from host_daemon.sample import CycleSample, imu_si
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-ACCEL_SCALE = m.Telemetry.SCALE["ee_accel"]
-GYRO_SCALE = m.Telemetry.SCALE["ee_gyro"]
-BASE_ACCEL_SCALE = m.Telemetry.SCALE["base_accel"]
-BASE_GYRO_SCALE = m.Telemetry.SCALE["base_gyro"]
-
-# ------------------------------------------------------------------------------------------------
-# schemas (ROS 2 .msg text, concatenated with their dependencies as `ros2 bag record` writes them)
-# ------------------------------------------------------------------------------------------------
-
-_SEP = "=" * 80 + "\n"
-_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
-_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
-_VECTOR3 = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
-_POINT = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
-_QUATERNION = "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
-
-
-def _msgdef(main: str, *deps: str) -> str:
-    return main + "".join(_SEP + d for d in deps)
-
-
-IMU_MSGDEF = _msgdef(
-    "std_msgs/Header header\n"
-    "geometry_msgs/Quaternion orientation\n"
-    "float64[9] orientation_covariance\n"
-    "geometry_msgs/Vector3 angular_velocity\n"
-    "float64[9] angular_velocity_covariance\n"
-    "geometry_msgs/Vector3 linear_acceleration\n"
-    "float64[9] linear_acceleration_covariance\n",
-    _HEADER, _TIME, _QUATERNION, _VECTOR3)
-
-POSE_STAMPED_MSGDEF = _msgdef(
-    "std_msgs/Header header\ngeometry_msgs/Pose pose\n",
-    _HEADER, _TIME,
-    "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\n"
-    "geometry_msgs/Quaternion orientation\n",
-    _POINT, _QUATERNION)
-
-TF_MESSAGE_MSGDEF = _msgdef(
-    "geometry_msgs/TransformStamped[] transforms\n",
-    "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n"
-    "geometry_msgs/Transform transform\n",
-    _HEADER, _TIME,
-    "MSG: geometry_msgs/Transform\ngeometry_msgs/Vector3 translation\n"
-    "geometry_msgs/Quaternion rotation\n",
-    _VECTOR3, _QUATERNION)
-
-STRING_MSGDEF = "string data\n"
-
-TENDON_STATE_MSGDEF = _msgdef(
-    "# The tendon loop at one telemetry frame (SI). Tendon i sits at (i-1) pi/2 in B.\n"
-    "std_msgs/Header header\n"
-    "uint32 telemetry_seq\n"
-    "uint32 board_time_us  # the board's raw clock (wraps at 2^32)\n"
-    "float64[4] torque_nm\n"
-    "float64[4] motor_angle_rad\n"
-    "float64[4] motor_velocity_rad_s\n"
-    "bool[4] slack  # status_flags bits 0-3\n"
-    "uint16 status_flags\n"
-    "uint16 fault_flags\n"
-    "uint8 mode  # protocol Mode: 0 IDLE ...\n"
-    "string mode_name\n",
-    _HEADER, _TIME)
-
-CONTROLLER_STATE_MSGDEF = _msgdef(
-    "# The outer loop at one telemetry frame. Angles in rad; targets NaN when no target runs.\n"
-    "std_msgs/Header header\n"
-    "float64 time_s  # the daemon's clock (ArmState.time_s)\n"
-    "float64 theta\n"
-    "float64 phi\n"
-    "float64 theta_d\n"
-    "float64 phi_d\n"
-    "float64 e_x  # eq. 17-19, physically consistent form, on x_B (T1/T3)\n"
-    "float64 e_y  # on y_B (T2/T4)\n"
-    "float64 ee_roll\n"
-    "float64 ee_pitch\n"
-    "string controller\n"
-    "string run_mode\n"
-    "bool initialized\n",
-    _HEADER, _TIME)
-
-GROUND_TRUTH_MSGDEF = _msgdef(
-    "# The emulated board's ground truth (its VICON), one line of `aecom-board --truth`.\n"
-    "std_msgs/Header header\n"
-    "float64 t_s  # board time\n"
-    "float64 theta\n"
-    "float64 phi\n"
-    "float64[3] ee_pos_b_m\n"
-    "float64[4] ee_quat_b_wxyz\n"
-    "float64[3] ee_pos_w_m\n"
-    "float64[4] ee_quat_w_wxyz\n"
-    "float64[] joint_angles_rad\n"
-    "float64[4] tension_n\n"
-    "bool[4] slack\n"
-    "float64 payload_kg\n"
-    "uint8 mode\n"
-    "uint32 resets\n",
-    _HEADER, _TIME)
-
-#: topic -> (schema name, schema text)
-TOPICS: dict[str, tuple[str, str]] = {
-    "/aecom/imu/ee": ("sensor_msgs/msg/Imu", IMU_MSGDEF),
-    "/aecom/imu/base": ("sensor_msgs/msg/Imu", IMU_MSGDEF),
-    "/aecom/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
-    "/aecom/ee_pose_world": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
-    "/tf": ("tf2_msgs/msg/TFMessage", TF_MESSAGE_MSGDEF),
-    "/aecom/tendons": ("aecom_msgs/msg/TendonState", TENDON_STATE_MSGDEF),
-    "/aecom/controller": ("aecom_msgs/msg/ControllerState", CONTROLLER_STATE_MSGDEF),
-    "/aecom/events": ("std_msgs/msg/String", STRING_MSGDEF),
-    "/aecom/truth": ("aecom_msgs/msg/GroundTruth", GROUND_TRUTH_MSGDEF),
-    "/aecom/truth/ee_pose": ("geometry_msgs/msg/PoseStamped", POSE_STAMPED_MSGDEF),
-}
-
-#: frame ids
-FRAME_W, FRAME_V, FRAME_B, FRAME_E = "W", "V", "B", "E"
-FRAME_IMU_EE, FRAME_IMU_BASE = "imu_ee", "imu_base"
-#: R_V^B = Rx(pi) as [w, x, y, z]; the EE IMU frame is E Rx(pi); the base IMU frame is V
-Q_RX_PI: Quat = (0.0, 1.0, 0.0, 0.0)
-Q_IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
-
-_ZERO9 = [0.0] * 9
-_MODE_NAMES = {int(v): v.name for v in m.Mode}
-
-
-# ------------------------------------------------------------------------------------------------
-# small helpers
-# ------------------------------------------------------------------------------------------------
-
-def quat_from_rot(r: Any) -> Quat:
-    """[w, x, y, z] of a rotation matrix (Shepperd's method, w >= 0)."""
-    r00, r01, r02 = float(r[0][0]), float(r[0][1]), float(r[0][2])
-    r10, r11, r12 = float(r[1][0]), float(r[1][1]), float(r[1][2])
-    r20, r21, r22 = float(r[2][0]), float(r[2][1]), float(r[2][2])
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
-
-
-def stamp(t_ns: int) -> dict[str, int]:
-    """builtin_interfaces/Time of a nanosecond count."""
-    t_ns = max(0, int(t_ns))
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
-
-
-def seconds_to_ns(t_s: float) -> int:
-    return max(0, round(t_s * 1e9))
-
-
-def _quat_msg(q_wxyz: Sequence[float]) -> dict[str, float]:
-    return {"x": float(q_wxyz[1]), "y": float(q_wxyz[2]), "z": float(q_wxyz[3]),
-            "w": float(q_wxyz[0])}
-
-
-def _vec_msg(v: Sequence[float]) -> dict[str, float]:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
-
-
-def _pose_msg(t_ns: int, frame: str, pos: Sequence[float], q_wxyz: Sequence[float]
-              ) -> dict[str, Any]:
-    return {"header": {"stamp": stamp(t_ns), "frame_id": frame},
-            "pose": {"position": _vec_msg(pos), "orientation": _quat_msg(q_wxyz)}}
-
-
-def _tf(t_ns: int, parent: str, child: str, pos: Sequence[float], q_wxyz: Sequence[float]
-        ) -> dict[str, Any]:
-    return {"header": {"stamp": stamp(t_ns), "frame_id": parent}, "child_frame_id": child,
-            "transform": {"translation": _vec_msg(pos), "rotation": _quat_msg(q_wxyz)}}
-
-
-def imu_si(t: m.Telemetry) -> tuple[Vec3, Vec3, Vec3, Vec3]:
-    """(ee_gyro rad/s, ee_accel m/s^2, base_gyro, base_accel) of a telemetry frame."""
-    def sc(v: Sequence[int], s: float) -> Vec3:
-        return (v[0] * s, v[1] * s, v[2] * s)
-    return (sc(t.ee_gyro, GYRO_SCALE), sc(t.ee_accel, ACCEL_SCALE),
-            sc(t.base_gyro, BASE_GYRO_SCALE), sc(t.base_accel, BASE_ACCEL_SCALE))
-
-
-@dataclass
-class Snapshot:
-    """Everything one telemetry frame records. `Recorder.attach` builds these from a daemon;
-    tests and offline converters can build them by hand."""
-
-    state: ArmState
-    #: the recording clock (board time, s); None: `state.time_s`
-    board_time_s: float | None = None
-    ee_gyro_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    ee_accel_m_s2: Vec3 = (0.0, 0.0, 0.0)
-    base_gyro_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    base_accel_m_s2: Vec3 = (0.0, 0.0, 0.0)
-    #: the filters' attitudes R_W^S, [w, x, y, z]
-    q_ee_wxyz: Quat = Q_IDENTITY
-    q_base_wxyz: Quat = Q_IDENTITY
-    theta_d: float = math.nan
-    phi_d: float = math.nan
-    controller: str = ""
-    run_mode: str = ""
-    initialized: bool = False
-    uav_position_m: Vec3 = (0.0, 0.0, 0.0)
-    uav_quat_wxyz: Quat = Q_IDENTITY
-    #: the board's raw clock of the frame (0 when unknown)
-    board_time_us: int = 0
-
-
-# ------------------------------------------------------------------------------------------------
-# per-frame messages: as dicts for mcap_ros2's encoder, and hand-written CDR encoders that
-# produce the same bytes ~10x faster (tests/aecom checks that both agree byte for byte)
-# ------------------------------------------------------------------------------------------------
-
-@dataclass
-class _Frame:
-    t: int
-    snap: Snapshot
-    q_b_e: Quat
-    p_w_e: Vec3
-    q_w_e: Quat
-    e_x: float
-    e_y: float
-    base_offset_m: float
-
-
-def _xyzw(q: Sequence[float]) -> tuple[float, float, float, float]:
-    return (float(q[1]), float(q[2]), float(q[3]), float(q[0]))
-
-
-_ZERO9T = (0.0,) * 9
-_I32U32 = struct.Struct("<iI")
-_U32 = struct.Struct("<I")
-_F64 = {n: struct.Struct(f"<{n}d") for n in (7, 9, 12, 37)}
-
-
-class _Cdr:
-    """Little-endian CDR (encapsulation 0x0001), alignment counted after the 4-byte header."""
-
-    __slots__ = ("b",)
-
-    def __init__(self) -> None:
-        self.b = bytearray(b"\x00\x01\x00\x00")
-
-    def align(self, n: int) -> None:
-        pad = -(len(self.b) - 4) % n
-        if pad:
-            self.b += bytes(pad)
-
-    def string(self, s: str) -> None:
-        d = s.encode("utf-8")
-        self.align(4)
-        self.b += _U32.pack(len(d) + 1)
-        self.b += d
-        self.b += b"\x00"
-
-    def header(self, t_ns: int, frame: str) -> None:
-        self.align(4)
-        self.b += _I32U32.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
-        self.string(frame)
-
-    def f64(self, vals: Sequence[float]) -> None:
-        self.align(8)
-        self.b += _F64[len(vals)].pack(*vals)
-
-
-def _imu_values(f: _Frame, base: bool) -> tuple[str, Quat, Vec3, Vec3]:
-    s = f.snap
-    if base:
-        return FRAME_IMU_BASE, s.q_base_wxyz, s.base_gyro_rad_s, s.base_accel_m_s2
-    return FRAME_IMU_EE, s.q_ee_wxyz, s.ee_gyro_rad_s, s.ee_accel_m_s2
-
-
-def _imu_dict(f: _Frame, base: bool) -> dict[str, Any]:
-    frame, q, g, a = _imu_values(f, base)
-    return {"header": {"stamp": stamp(f.t), "frame_id": frame}, "orientation": _quat_msg(q),
-            "orientation_covariance": _ZERO9, "angular_velocity": _vec_msg(g),
-            "angular_velocity_covariance": _ZERO9, "linear_acceleration": _vec_msg(a),
-            "linear_acceleration_covariance": _ZERO9}
-
-
-def _imu_cdr(f: _Frame, base: bool) -> bytes:
-    frame, q, g, a = _imu_values(f, base)
-    c = _Cdr()
-    c.header(f.t, frame)
-    c.f64((*_xyzw(q), *_ZERO9T, *g, *_ZERO9T, *a, *_ZERO9T))
-    return bytes(c.b)
-
-
-def _pose_cdr(t_ns: int, frame: str, p: Sequence[float], q: Sequence[float]) -> bytes:
-    c = _Cdr()
-    c.header(t_ns, frame)
-    c.f64((float(p[0]), float(p[1]), float(p[2]), *_xyzw(q)))
-    return bytes(c.b)
-
-
-def _tf_list(f: _Frame) -> list[tuple[str, str, Sequence[float], Quat]]:
-    s = f.snap
-    return [(FRAME_W, FRAME_V, s.uav_position_m, s.uav_quat_wxyz),
-            (FRAME_V, FRAME_B, (0.0, 0.0, -f.base_offset_m), Q_RX_PI),
-            (FRAME_B, FRAME_E, s.state.ee_pos_b_m, f.q_b_e),
-            (FRAME_E, FRAME_IMU_EE, (0.0, 0.0, 0.0), Q_RX_PI),
-            (FRAME_V, FRAME_IMU_BASE, (0.0, 0.0, 0.0), Q_IDENTITY)]
-
-
-def _tf_dict(f: _Frame) -> dict[str, Any]:
-    return {"transforms": [_tf(f.t, a, b, p, q) for a, b, p, q in _tf_list(f)]}
-
-
-def _tf_cdr(f: _Frame) -> bytes:
-    tfs = _tf_list(f)
-    c = _Cdr()
-    c.b += _U32.pack(len(tfs))
-    for parent, child, p, q in tfs:
-        c.header(f.t, parent)
-        c.string(child)
-        c.f64((float(p[0]), float(p[1]), float(p[2]), *_xyzw(q)))
-    return bytes(c.b)
-
-
-def _tendon_dict(f: _Frame) -> dict[str, Any]:
-    st, flags = f.snap.state, f.snap.state.status_flags
-    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B},
-            "telemetry_seq": st.telemetry_seq & 0xFFFF_FFFF,
-            "board_time_us": f.snap.board_time_us & 0xFFFF_FFFF,
-            "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
-            "motor_velocity_rad_s": list(st.motor_velocity_rad_s),
-            "slack": [bool(flags >> i & 1) for i in range(4)],
-            "status_flags": flags & 0xFFFF, "fault_flags": st.fault_flags & 0xFFFF,
-            "mode": st.mode & 0xFF, "mode_name": _MODE_NAMES.get(st.mode, str(st.mode))}
-
-
-_TENDON_MID = struct.Struct("<4BHHB")
-
-
-def _tendon_cdr(f: _Frame) -> bytes:
-    st, flags = f.snap.state, f.snap.state.status_flags
-    c = _Cdr()
-    c.header(f.t, FRAME_B)
-    c.align(4)
-    c.b += _U32.pack(st.telemetry_seq & 0xFFFF_FFFF)
-    c.b += _U32.pack(f.snap.board_time_us & 0xFFFF_FFFF)
-    c.f64((*st.torque_nm, *st.motor_angle_rad, *st.motor_velocity_rad_s))
-    # four bools, then uint16 (offset is 4-aligned + 4: already 2-aligned), uint16, uint8
-    c.b += _TENDON_MID.pack(flags & 1, flags >> 1 & 1, flags >> 2 & 1, flags >> 3 & 1,
-                            flags & 0xFFFF, st.fault_flags & 0xFFFF, st.mode & 0xFF)
-    c.string(_MODE_NAMES.get(st.mode, str(st.mode)))
-    return bytes(c.b)
-
-
-def _controller_values(f: _Frame) -> tuple[float, ...]:
-    st, s = f.snap.state, f.snap
-    return (float(st.time_s), float(st.theta_rad), float(st.phi_rad), float(s.theta_d),
-            float(s.phi_d), float(f.e_x), float(f.e_y), float(st.ee_roll_rad),
-            float(st.ee_pitch_rad))
-
-
-def _controller_dict(f: _Frame) -> dict[str, Any]:
-    v = _controller_values(f)
-    s = f.snap
-    return {"header": {"stamp": stamp(f.t), "frame_id": FRAME_B}, "time_s": v[0],
-            "theta": v[1], "phi": v[2], "theta_d": v[3], "phi_d": v[4], "e_x": v[5],
-            "e_y": v[6], "ee_roll": v[7], "ee_pitch": v[8], "controller": s.controller,
-            "run_mode": s.run_mode, "initialized": s.initialized}
-
-
-def _controller_cdr(f: _Frame) -> bytes:
-    s = f.snap
-    c = _Cdr()
-    c.header(f.t, FRAME_B)
-    c.f64(_controller_values(f))
-    c.string(s.controller)
-    c.string(s.run_mode)
-    c.b += b"\x01" if s.initialized else b"\x00"
-    return bytes(c.b)
-
-
-_FAST_ENCODERS: list[tuple[str, Callable[[_Frame], bytes]]] = [
-    ("/aecom/imu/ee", lambda f: _imu_cdr(f, False)),
-    ("/aecom/imu/base", lambda f: _imu_cdr(f, True)),
-    ("/aecom/ee_pose", lambda f: _pose_cdr(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
-    ("/aecom/ee_pose_world", lambda f: _pose_cdr(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
-    ("/tf", _tf_cdr),
-    ("/aecom/tendons", _tendon_cdr),
-    ("/aecom/controller", _controller_cdr),
-]
-
-_DICT_BUILDERS: list[tuple[str, Callable[[_Frame], dict[str, Any]]]] = [
-    ("/aecom/imu/ee", lambda f: _imu_dict(f, False)),
-    ("/aecom/imu/base", lambda f: _imu_dict(f, True)),
-    ("/aecom/ee_pose", lambda f: _pose_msg(f.t, FRAME_B, f.snap.state.ee_pos_b_m, f.q_b_e)),
-    ("/aecom/ee_pose_world", lambda f: _pose_msg(f.t, FRAME_W, f.p_w_e, f.q_w_e)),
-    ("/tf", _tf_dict),
-    ("/aecom/tendons", _tendon_dict),
-    ("/aecom/controller", _controller_dict),
-]
-
+__all__ = ["TOPICS", "Recorder", "ScanResult", "Snapshot", "imu_si", "iter_messages",
+           "quat_from_rot", "recover", "resolve_paths"]
 
 # ------------------------------------------------------------------------------------------------
 # the file underneath: every write goes to the OS at once (records are written whole)
@@ -595,9 +203,12 @@ class Recorder:
         self.every_n = int(every_n)
         self.flush_interval_s = float(flush_interval_s)
         self._file = _SyncFile(self.mcap_path, fsync)
-        self._w = Ros2Writer(cast(IO[Any], self._file), chunk_size=chunk_size,
+        self._w = McapWriter(cast(IO[Any], self._file), chunk_size=chunk_size,
                              compression=_COMPRESSION[compression])
-        self._schemas: dict[str, Schema] = {}
+        self._w.start(profile="ros2", library="aecom host_daemon.recording")
+        #: schema name -> schema id, and -> the generic (dict) CDR encoder
+        self._schemas: dict[str, int] = {}
+        self._encoders: dict[str, EncoderFunction] = {}
         self.counts: dict[str, int] = {}
         self.t_first_ns: int | None = None
         self.t_last_ns: int | None = None
@@ -608,7 +219,6 @@ class Recorder:
         self._now_ns = 0
         self._detach: list[Callable[[], None]] = []
         self._t_offset_s: float | None = None
-        self._last_telemetry: m.Telemetry | None = None
         #: set when writing failed while attached (e.g. a full disk); recording then stops
         self.error: Exception | None = None
         self.fast_cdr = bool(fast_cdr)
@@ -620,38 +230,37 @@ class Recorder:
             self._write_metadata()
 
     # -------------------------------------------------------------------------- low level
-    def _schema(self, topic: str) -> Schema:
+    def _schema(self, topic: str) -> int:
+        """The id of a topic's schema (ros2msg encoding), registered on first use."""
         name, text = TOPICS[topic]
-        sch = self._schemas.get(name)
-        if sch is None:
-            sch = self._w.register_msgdef(name, text)
-            self._schemas[name] = sch
-        return sch
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self._w.register_schema(name, SchemaEncoding.ROS2, text.encode())
+            self._schemas[name] = sid
+        return sid
 
     def _channel(self, topic: str) -> int:
-        """The channel of a topic, registered with the mcap_ros2 writer's own table."""
+        """The channel of a topic (CDR messages), registered on first use."""
         cid = self._channels.get(topic)
         if cid is None:
-            sch = self._schema(topic)
-            cid = self._w._writer.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=sch.id)
-            assert isinstance(cid, int)
-            self._w._channel_ids[topic] = cid
+            cid = self._w.register_channel(topic=topic, message_encoding=MessageEncoding.CDR,
+                                           schema_id=self._schema(topic))
             self._channels[topic] = cid
         return cid
+
+    def _encoder(self, topic: str) -> EncoderFunction:
+        name, text = TOPICS[topic]
+        enc = self._encoders.get(name)
+        if enc is None:
+            enc = self._encoders[name] = serialize_dynamic(name, text)[name]
+        return enc
 
     def write(self, topic: str, msg: Mapping[str, Any], t_ns: int) -> None:
         """One message (a dict in the topic's schema) at log time t_ns."""
         if self.closed:
             raise ValueError("the recorder is closed")
         self._channel(topic)
-        self._w.write_message(topic, self._schema(topic), msg, log_time=t_ns, publish_time=t_ns,
-                              sequence=self.counts.get(topic, 0))
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        if self.t_first_ns is None or t_ns < self.t_first_ns:
-            self.t_first_ns = t_ns
-        if self.t_last_ns is None or t_ns > self.t_last_ns:
-            self.t_last_ns = t_ns
+        self._add(topic, self._encoder(topic)(msg), t_ns)
 
     def _maybe_flush(self) -> None:
         """A chunk closed by size went out already; close a partial one after the interval."""
@@ -664,7 +273,7 @@ class Recorder:
 
     def flush(self) -> None:
         """Closes the chunk in progress and hands it to the OS."""
-        self._w._writer.flush()  # type: ignore[no-untyped-call]
+        self._w.flush()  # type: ignore[no-untyped-call]
         self._last_written = self._file.written
         self._last_flush = time.monotonic()
 
@@ -677,17 +286,17 @@ class Recorder:
         st = snap.state
         t = seconds_to_ns(st.time_s if snap.board_time_s is None else snap.board_time_s)
         self._now_ns = t
-        # poses: T_B^E (eq. 12 + the constant-curvature rotation), T_W^E = T_W^V T_V^B T_B^E
+        # poses: R_B^E (the constant-curvature rotation), T_W^E = T_W^V T_V^B T_B^E (eq. 1-2)
         r_b_e = rotation_b_e(st.theta_rad, st.phi_rad)
-        t_b_e = np.eye(4)
-        t_b_e[:3, :3] = r_b_e
-        t_b_e[:3, 3] = st.ee_pos_b_m
-        t_w_e = (transform_w_v(snap.uav_position_m, snap.uav_quat_wxyz)
-                 @ transform_v_b(self.base_offset_m) @ t_b_e)
-        if math.isnan(snap.theta_d) or math.isnan(snap.phi_d):
+        t_w_e = ee_pose_world(snap.uav_position_m, snap.uav_quat_wxyz, self.base_offset_m,
+                              st.theta_rad, st.phi_rad, self.arm_length_m)
+        if snap.error is not None:  # what the controller used
+            e_x, e_y = snap.error
+        elif math.isnan(snap.theta_d) or math.isnan(snap.phi_d):
             e_x = e_y = math.nan
         else:
-            e_x, e_y = config_error(st.theta_rad, st.phi_rad, snap.theta_d, snap.phi_d)
+            e_x, e_y = ERROR_FORMS[snap.error_form](st.theta_rad, st.phi_rad, snap.theta_d,
+                                                    snap.phi_d)
         f = _Frame(t=t, snap=snap, q_b_e=quat_from_rot(r_b_e),
                    p_w_e=(float(t_w_e[0, 3]), float(t_w_e[1, 3]), float(t_w_e[2, 3])),
                    q_w_e=quat_from_rot(t_w_e[:3, :3]), e_x=e_x, e_y=e_y,
@@ -705,7 +314,7 @@ class Recorder:
         if self.closed:
             raise ValueError("the recorder is closed")
         n = self.counts.get(topic, 0)
-        self._w._writer.add_message(
+        self._w.add_message(
             channel_id=self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns,
             sequence=n)
         self.counts[topic] = n + 1
@@ -761,19 +370,12 @@ class Recorder:
 
     # -------------------------------------------------------------------------- the daemon
     def attach(self, daemon: Any) -> None:
-        """Records `daemon` from now on: a state listener (one Snapshot per telemetry frame),
-        an event listener, and a tap in front of `daemon.session.on_telemetry` that keeps the
-        frame's raw IMU counts and board time and then calls the daemon's own handler."""
+        """Records `daemon` from now on: a subscriber to its `CycleSample`s (one Snapshot per
+        telemetry frame: the raw IMU in SI, the board time, the target and the error its
+        controller used) and an event listener."""
         arm = daemon.cfg.arm
         self.arm_length_m = float(arm.length_m)
         self.base_offset_m = float(arm.base_offset_m)
-        session = daemon.session
-        inner = session.on_telemetry
-
-        def tap(seq: int, msg: m.Telemetry, rx_time: float) -> None:
-            self._last_telemetry = msg
-            if inner is not None:
-                inner(seq, msg, rx_time)
 
         def failed(exc: Exception) -> None:
             # a recorder must never take the control loop down: stop recording, say so once
@@ -781,11 +383,11 @@ class Recorder:
             with contextlib.suppress(Exception):
                 daemon.log.error("recording_failed", path=str(self.path), error=repr(exc))
 
-        def on_state(st: ArmState) -> None:
+        def on_sample(sample: CycleSample) -> None:
             if self.closed or self.error is not None:
                 return
             try:
-                self.record(self.snapshot_of(daemon, st))
+                self.record(self.snapshot_of(sample))
             except Exception as exc:
                 failed(exc)
 
@@ -797,47 +399,23 @@ class Recorder:
             except Exception as exc:
                 failed(exc)
 
-        session.on_telemetry = tap
-        daemon.state_listeners.append(on_state)
+        unsubscribe = daemon.subscribe(on_sample)
         daemon.event_listeners.append(on_event)
 
         def undo() -> None:
-            if session.on_telemetry is tap:
-                session.on_telemetry = inner
-            with contextlib.suppress(ValueError):
-                daemon.state_listeners.remove(on_state)
+            unsubscribe()
             with contextlib.suppress(ValueError):
                 daemon.event_listeners.remove(on_event)
 
         self._detach.append(undo)
 
-    def snapshot_of(self, daemon: Any, st: ArmState) -> Snapshot:
-        """The Snapshot of the daemon's current frame (called from its state listener)."""
-        tel = self._last_telemetry
-        board_us = 0
-        if tel is not None:
-            board_us = int(tel.board_time_us)
-            ee_g, ee_a, base_g, base_a = imu_si(tel)
-            if self._t_offset_s is None:
-                self._t_offset_s = board_us * 1e-6 - st.time_s
-        else:
-            ee_g = ee_a = base_g = base_a = (0.0, 0.0, 0.0)
-        offset = self._t_offset_s or 0.0
-        mode = daemon.run_mode
-        theta_d, phi_d = math.nan, math.nan
-        if mode == "init":
-            theta_d, phi_d = 0.0, 0.0
-        elif mode == "run":
-            theta_d, phi_d = daemon.target.at(st.time_s - daemon.target_t0)
-        est = daemon.estimator
-        return Snapshot(
-            state=st, board_time_s=st.time_s + offset, ee_gyro_rad_s=ee_g, ee_accel_m_s2=ee_a,
-            base_gyro_rad_s=base_g, base_accel_m_s2=base_a,
-            q_ee_wxyz=cast(Quat, tuple(est.ee.q)), q_base_wxyz=cast(Quat, tuple(est.base.q)),
-            theta_d=float(theta_d), phi_d=float(phi_d), controller=str(daemon.controller_name),
-            run_mode=str(mode), initialized=bool(daemon.initialized),
-            uav_position_m=cast(Vec3, tuple(daemon.uav_position_m)),
-            uav_quat_wxyz=cast(Quat, tuple(daemon.uav_quat_wxyz)), board_time_us=board_us)
+    def snapshot_of(self, sample: CycleSample) -> Snapshot:
+        """The Snapshot of one of the daemon's samples, on the recording's clock: the board's
+        (`board_time_us`), continued by the daemon's unwrapped clock."""
+        st = sample.state
+        if self._t_offset_s is None:
+            self._t_offset_s = int(sample.telemetry.board_time_us) * 1e-6 - st.time_s
+        return Snapshot.of(sample, board_time_s=st.time_s + self._t_offset_s)
 
     def detach(self) -> None:
         while self._detach:
@@ -945,7 +523,7 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> ScanRes
     t1: int | None = None
     with open(dst_mcap, "wb") as out:
         w = McapWriter(out, compression=CompressionType.ZSTD)
-        w.start(profile="ros2", library="aecom.recording.recover")
+        w.start(profile="ros2", library="host_daemon.recording.recover")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         for schema, ch, msg in iter_messages(src_mcap, res):

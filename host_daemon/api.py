@@ -1,0 +1,66 @@
+"""The public API of the host daemon: the one module `aecom` (the tools) may import.
+
+`aecom` runs the daemon's loop in-process for the scenarios and the campaign, reads its
+configuration and reuses the kinematics to score runs; everything it needs is re-exported
+here, so the daemon's modules can be split and renamed without touching the tools. An
+import-linter contract (pyproject.toml, `make lint`) keeps `aecom` out of every other
+`host_daemon` module. Add a name here, not an import of a private module, when a tool needs
+more.
+"""
+
+from __future__ import annotations
+
+from host_daemon.config import config_path, load_config, mqtt_url
+from host_daemon.control import ArmState, tendon_model_config
+from host_daemon.daemon import BoardLatchedError, Daemon
+from host_daemon.integration import attach_mqtt
+from host_daemon.kinematics import (
+    config_error,
+    config_from_tendon_lengths,
+    forward_kinematics,
+    rotation_b_e,
+    transform_v_b,
+    transform_w_v,
+)
+from host_daemon.logs import configure_logging
+from host_daemon.recording import Recorder, ScanResult, iter_messages, resolve_paths
+from host_daemon.sample import CycleSample
+from host_daemon.session import SessionError
+from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
+from host_daemon.transport import TransportError, open_port
+from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
+from host_daemon.urlhandlers.protocol_mem import fresh_url
+
+__all__ = [
+    "ArmState",
+    "BoardLatchedError",
+    "CycleSample",
+    "Daemon",
+    "DualSwing",
+    "Hold",
+    "PointToPoint",
+    "Recorder",
+    "ScanResult",
+    "ScriptedBoard",
+    "SessionError",
+    "Swing",
+    "Target",
+    "TransportError",
+    "attach_mqtt",
+    "config_error",
+    "config_from_tendon_lengths",
+    "config_path",
+    "configure_logging",
+    "forward_kinematics",
+    "fresh_url",
+    "iter_messages",
+    "load_config",
+    "mqtt_url",
+    "open_port",
+    "resolve_paths",
+    "rotation_b_e",
+    "telemetry",
+    "tendon_model_config",
+    "transform_v_b",
+    "transform_w_v",
+]
