@@ -41,6 +41,8 @@ class FirmwareCore:
         self.mode = BOOT
         self.reset_cause = hal.reset_cause()
         self.session_open = False
+        #: an accepted RESET: the rest of this boot handles and sends nothing (BRD-RST-2)
+        self.resetting = False
         # parameters in force (raw catalogue units)
         d = cfg.defaults
         self.inner_gain = d["inner_gain"]
@@ -145,8 +147,11 @@ class FirmwareCore:
     # ------------------------------------------------------------------------------------------
 
     def _send(self, msg: Message) -> int:
-        """Queues one frame; returns its sequence number. A full TX queue drops it (counted)."""
+        """Queues one frame; returns its sequence number. A full TX queue drops it (counted);
+        the dropped frame keeps its number (BRD-SEQ-2). After an accepted RESET: nothing."""
         seq = self.encoder.seq
+        if self.resetting:
+            return seq
         if not self.hal.uart_write(self.encoder.encode(msg)):
             self._events |= S.TX_OVERFLOW
         return seq
@@ -270,7 +275,7 @@ class FirmwareCore:
                 last[i] = a
             if a <= 0 or a >= 4095:
                 rail[i] += ticks
-                if rail[i] >= 10:
+                if rail[i] >= c.SENSOR_RAIL_TICKS:
                     self._raise_fault(_TORQUE_SENSOR_FLAGS[i], m.FaultCode.TORQUE_SENSOR, i, now)
             elif rail[i]:
                 rail[i] = 0

@@ -55,6 +55,7 @@ from firmware_py.modes import (
 from protocol import messages as m
 from protocol.base import Message
 from protocol.catalogue import Direction
+from protocol.handshake import version_error
 
 __all__ = ["RESET_MAGIC", "Firmware", "FirmwareCore"]
 
@@ -180,17 +181,17 @@ class Firmware(FirmwareCore):
             self._nack(mid, seq, E.BAD_MAGIC)
             return
         self._send(m.Ack(command_id=mid, command_seq=seq))
+        self.resetting = True  # BRD-RST-2: nothing more is handled or sent before the boot
         self.hal.request_reset()
 
 
     def _handle_hello(self, seq: int, msg: m.Hello, now: int) -> None:
         mine = (m.PROTOCOL_VERSION_MAJOR << 8) | m.PROTOCOL_VERSION_MINOR
-        if msg.protocol_major != m.PROTOCOL_VERSION_MAJOR:
-            self._nack(msg.MSG_ID, seq, E.VERSION_MISMATCH, mine)
-            self._send(self.board_info_message())
-            return
-        if msg.schema_hash != m.SCHEMA_HASH:
-            self._nack(msg.MSG_ID, seq, E.SCHEMA_MISMATCH, mine)
+        # section 6: another major is refused; the schema hash is compared only within one
+        # major.minor (another minor of the same major is compatible by the versioning rule)
+        error = version_error(msg.protocol_major, msg.protocol_minor, msg.schema_hash)
+        if error:
+            self._nack(msg.MSG_ID, seq, error, mine)
             self._send(self.board_info_message())
             return
         self.session_open = True
@@ -278,6 +279,8 @@ class Firmware(FirmwareCore):
         if data:
             t = self.hal.now_us() if now is None else now
             for seq, msg in self.decoder.feed(data):
+                if self.resetting:  # BRD-RST-2: the bytes behind an accepted RESET are lost
+                    break
                 self._dispatch(seq, msg, t)
 
     def tick(self) -> None:
@@ -339,7 +342,8 @@ class Firmware(FirmwareCore):
             self.mode = mode = IDLE
             if not self.session_open:  # a HELLO during boot was answered with BOARD_INFO
                 self._send(self.board_info_message())
-        if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 > \
+        # BRD-WDG-2: fires at the first tick whose start is >= timeout after the feed's stamp
+        if mode in WATCHDOG_MODES and (now - self._last_feed_us) & U32 >= \
                 self.watchdog_timeout_ms * 1000:
             self.watchdog_expired = True
             self.mode = HOLD
