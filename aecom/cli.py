@@ -43,6 +43,7 @@ from protocol.argtypes import (
     new_dir,
     one_of,
 )
+from protocol.release import version_line
 
 PAPER_ROWS_FILE = "summary.md"
 
@@ -269,6 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     names = [*all_scenarios(), *GROUPS]
     ap = ArgumentParser(prog="aecom", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=version_line("aecom"))
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run scenarios (default: demo)")
     r.add_argument("scenario", nargs="*", type=one_of(names, "scenario"),

@@ -3,6 +3,11 @@
     aecom-daemon --port /dev/ttyACM0
     aecom-daemon --port /dev/pts/3 --init --target-theta-deg 40 --target-phi-deg 0
     aecom-daemon --port socket://127.0.0.1:5760 --mqtt mqtt://localhost:1883 --mqtt-commands
+    aecom-daemon --port /dev/ttyACM0 --swing pitch --swing-deg 60 --swing-rate-rad-s 0.52 \
+        --swing-cycles 3
+
+Flags carry their unit in their name (--rate-hz, --duration-s, --swing-rate-rad-s); the
+older spellings --rate, --duration and --swing-rate are kept as aliases.
 
 It never imports the board's code: the port is its only way to the board, real or emulated.
 
@@ -41,6 +46,7 @@ from protocol.argtypes import (
     port_url,
     validator,
 )
+from protocol.release import version_line
 
 #: --log-level values (logging level names, any case)
 LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
@@ -64,6 +70,7 @@ def timeout_or_forever(text: str) -> float:
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-daemon", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=version_line("aecom-daemon"))
     ap.add_argument("--port", required=True, metavar="URL", type=port_url,
                     help="the board's port: /dev/ttyACM0, /dev/pts/N, socket://HOST:PORT, "
                          "rfc2217://HOST:PORT")
@@ -71,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="baud rate (default 921600; ignored by USB CDC-ACM)")
     ap.add_argument("--config", type=config_path,
                     help="TOML overriding host_daemon/default_config.toml")
-    ap.add_argument("--rate", type=finite_float(1, 1000, unit="Hz"),
+    ap.add_argument("--rate-hz", "--rate", dest="rate", metavar="HZ",
+                    type=finite_float(1, 1000, unit="Hz"),
                     help="outer loop rate, 1..1000 Hz (default from the config: 250)")
     ap.add_argument("--clock", choices=("auto", "wall", "telemetry"), default="auto",
                     help="drive the loop by a wall-clock timer or by the board's telemetry; "
@@ -87,9 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run a swing trajectory after start (amplitude --swing-deg)")
     ap.add_argument("--swing-deg", type=finite_float(0, 90, lo_open=True, unit="deg"),
                     default=90.0, help="swing amplitude, deg (0 < A <= 90, default 90)")
-    ap.add_argument("--swing-rate", type=finite_float(0.01, 3, unit="rad/s"), default=0.52,
-                    help="rad/s (0.01..3, default 0.52)")
-    ap.add_argument("--duration", type=finite_float(0, 1e7, lo_open=True, unit="s"),
+    ap.add_argument("--swing-rate-rad-s", "--swing-rate", dest="swing_rate", metavar="RAD_S",
+                    type=finite_float(0.01, 3, unit="rad/s"), default=0.52,
+                    help="swing angular rate, rad/s (0.01..3, default 0.52)")
+    ap.add_argument("--swing-cycles", type=finite_float(0, 1e6, lo_open=True, unit="cycles"),
+                    default=1000.0, metavar="N",
+                    help="swing this many periods, then hold the end (default 1000: until "
+                         "--duration-s or Ctrl-C)")
+    ap.add_argument("--duration-s", "--duration", dest="duration", metavar="S",
+                    type=finite_float(0, 1e7, lo_open=True, unit="s"),
                     help="stop after this many seconds (> 0)")
     ap.add_argument("--mqtt", metavar="URL", type=mqtt_url, help="publish state to this broker "
                     "(mqtt://[user:pass@]host[:port] or mqtts://)")
@@ -124,9 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def target_from_args(args: argparse.Namespace) -> Target | None:
     if args.swing == "dual":
-        return DualSwing(math.radians(args.swing_deg), args.swing_rate, cycles=1000)
+        return DualSwing(math.radians(args.swing_deg), args.swing_rate,
+                         cycles=args.swing_cycles)
     if args.swing:
-        return Swing(args.swing, math.radians(args.swing_deg), args.swing_rate, cycles=1000)
+        return Swing(args.swing, math.radians(args.swing_deg), args.swing_rate,
+                     cycles=args.swing_cycles)
     if args.target_theta_deg is not None:
         return Hold(math.radians(args.target_theta_deg), math.radians(args.target_phi_deg))
     return None

@@ -15,6 +15,7 @@ from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
+from protocol.release import version_line
 
 
 def exchange() -> list[Message]:
@@ -43,6 +44,7 @@ def exchange() -> list[Message]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--version", action="version", version=version_line("aecom-protocol-demo"))
     ap.add_argument("--seed", type=int, default=1, help="seed of the damage (default 1)")
     ap.add_argument("--corrupt", type=float, default=0.2,
                     help="fraction of frames to damage, 0..1 (default 0.2)")

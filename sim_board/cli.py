@@ -2,12 +2,14 @@
 
     aecom-board                       # pty, real time; prints the port's path first
     aecom-board --tcp 127.0.0.1:5760  # pyserial: socket://127.0.0.1:5760
+    aecom-board --device /dev/ttyUSB0 # a real serial port (a null-modem cable to the host)
     aecom-board --clock lockstep --seed 3 --payload-kg 0.26 --truth truth.jsonl
     aecom-board --fault corrupt:p=0.01@5 --fault snap:channel=1@20
     aecom-board --plant mypkg.myplant:make_plant   # another plant (sim_board.plant_api.Plant)
 
-The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path, or
-socket://HOST:PORT); --port-file writes it to a file as well. The TCP server takes one host at
+The first line of output is the URL a host opens (the pty's /dev/pts/N, the --link path,
+socket://HOST:PORT, or the --device path: the host opens its own end of the cable);
+--port-file writes it to a file as well. The TCP server takes one host at
 a time: a second client while one is connected is closed at once (counted, one JSON line on
 stderr). BOARD_INFO's board_id is --board-id, by default a fixed function of --seed. Faults are
 KIND[:k=v,...][@T]: KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset
@@ -32,7 +34,9 @@ import argparse
 import gc
 import json
 import math
+import os
 import signal
+import stat
 import sys
 from types import FrameType
 
@@ -46,13 +50,14 @@ from protocol.argtypes import (
     tcp_address,
     validator,
 )
+from protocol.release import version_line
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS
-from sim_board.uart import PtyUart, TcpUart, UartPort
+from sim_board.uart import DeviceUart, PtyUart, TcpUart, UartPort
 
 #: one fault argument: (lowest, highest, integer?)
 Arg = tuple[float, float, bool]
@@ -137,13 +142,29 @@ def plant_arg(text: str) -> PlantFactory:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+@validator("an existing serial device (a character device such as /dev/ttyUSB0)")
+def serial_device(text: str) -> str:
+    """--device: a path that exists now and is a character device."""
+    try:
+        mode = os.stat(text).st_mode
+    except OSError:
+        raise argparse.ArgumentTypeError(f"{text}: no such device") from None
+    if not stat.S_ISCHR(mode):
+        raise argparse.ArgumentTypeError(f"{text} is not a serial (character) device")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-board", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=version_line("aecom-board"))
     where = ap.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="a pseudo-terminal (the default)")
     where.add_argument("--tcp", metavar="[HOST:]PORT", type=tcp_address,
                        help="a TCP server instead of a pty")
+    where.add_argument("--device", metavar="PATH", type=serial_device,
+                       help="an existing serial device instead of a pty (/dev/ttyUSB0 with a "
+                            "null-modem cable to the host's machine), raw at --baud")
     ap.add_argument("--link", metavar="PATH", type=new_file,
                     help="also make PATH a symlink to the pty (its directory must exist)")
     ap.add_argument("--port-file", type=new_file, help="write the port's URL to this file")
@@ -194,7 +215,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.payload_kg is not None:
         board.plant.set_payload(args.payload_kg)
     port: UartPort
-    if args.tcp:
+    if args.device:
+        if args.link:
+            ap.error("--link is for the pty (the device has its own path)")
+        try:
+            port = DeviceUart(args.device, args.baud)
+        except (ValueError, OSError) as e:
+            ap.error(f"--device {args.device}: {e}")
+    elif args.tcp:
         host, _, p = args.tcp.rpartition(":")
         try:
             port = TcpUart(host or "127.0.0.1", int(p))

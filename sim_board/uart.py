@@ -1,4 +1,5 @@
-"""The emulated board's UART to the outside world: a pty (a virtual serial port) or TCP.
+"""The emulated board's UART to the outside world: a pty (a virtual serial port), an existing
+serial device (a real null-modem cable) or TCP.
 
 Both are non-blocking byte pipes with a file descriptor to wait on, so the runner can sleep in
 `select` until the next tick deadline or the next host byte, whichever comes first.
@@ -110,6 +111,81 @@ class PtyUart:
         if self.link_path:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.link_path)
+
+
+class DeviceUart:
+    """An existing serial device (`aecom-board --device /dev/ttyUSB0`): a USB-serial adapter
+    with a null-modem cable to the host's machine, or one end of a socat pty pair. Opened
+    raw (8N1, no flow control, no echo) at `baud`; unplug closes it, replug opens it again.
+    """
+
+    def __init__(self, path: str, baud: int = 921600) -> None:
+        speed = getattr(termios, f"B{baud}", None)
+        if speed is None:
+            raise ValueError(f"{baud} baud is not a standard termios rate on this system")
+        self.path = self.url = path
+        self._speed = speed
+        self.dropped_tx_bytes = 0
+        self._fd = -1
+        self._open()
+
+    def _open(self) -> None:
+        fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            if not os.isatty(fd):
+                raise OSError(errno.ENOTTY, f"{self.path} is not a serial device (a tty)")
+            tty.setraw(fd, termios.TCSANOW)
+            attrs = termios.tcgetattr(fd)
+            attrs[2] = (attrs[2] | termios.CLOCAL | termios.CREAD) & ~termios.CRTSCTS
+            attrs[3] &= ~termios.ECHO
+            attrs[4] = attrs[5] = self._speed
+            termios.tcsetattr(fd, termios.TCSANOW, attrs)
+            termios.tcflush(fd, termios.TCIOFLUSH)
+        except (OSError, termios.error) as e:
+            os.close(fd)
+            raise OSError(f"{self.path}: {e}") from None
+        self._fd = fd
+
+    def unplug(self) -> None:
+        """The cable is pulled: the device is closed until `replug`."""
+        self.close()
+
+    def replug(self) -> None:
+        self._open()
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def read(self) -> bytes:
+        try:
+            return os.read(self._fd, 65536)
+        except BlockingIOError:
+            return b""
+        except OSError as e:  # EIO: the other end of a pty pair is not open right now
+            if e.errno == errno.EIO:
+                return b""
+            raise
+
+    def write(self, data: bytes) -> int:
+        try:
+            n = os.write(self._fd, data)
+        except BlockingIOError:
+            n = 0
+        except OSError as e:
+            if e.errno != errno.EIO:
+                raise
+            n = 0
+        self.dropped_tx_bytes += len(data) - n
+        return n
+
+    def poll(self) -> None:
+        """Nothing to do for a device."""
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+        self._fd = -1
 
 
 class TcpUart:

@@ -22,6 +22,7 @@ from aecom.conformance.report import (
 from aecom.conformance.spec import FIRST_FRAME_TIMEOUT_S, Mode
 from protocol import argtypes
 from protocol import messages as m
+from protocol.release import version_line
 
 DESCRIPTION = ("aecom-conformance: checks an AeCoM tendon board against the protocol spec over "
                "a serial port.")
@@ -87,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         "need a board fault and leave the board latched): "
         + ", ".join(n for n, c in ALL_CHECKS.items() if not c.default)
         + ". Details: docs/conformance.md")
+    ap.add_argument("--version", action="version", version=version_line("aecom-conformance"))
     ap.add_argument("--port", required=True, metavar="URL", type=argtypes.port_url,
                     help="serial port or pyserial URL: /dev/ttyACM0, /dev/pts/N, socket://H:P")
     ap.add_argument("--baud", type=argtypes.int_range(1, 10_000_000), default=921600,
