@@ -31,6 +31,7 @@ import contextlib
 import errno
 import json
 import os
+import queue
 import select
 import signal
 import sys
@@ -39,7 +40,7 @@ import threading
 import time
 import tty
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import IO, Any, NoReturn
@@ -57,7 +58,7 @@ from protocol.argtypes import (
 )
 from protocol.base import Message
 from protocol.catalogue import Direction, load_catalogue
-from protocol.framing import DecoderStats, StreamDecoder
+from protocol.framing import MAX_FRAME_SIZE, DecoderStats, StreamDecoder, encode_frame
 from protocol.release import version_line
 
 PROG = "aecom-dump"
@@ -137,7 +138,7 @@ def format_frame(t: float, direction: Direction, seq: int, msg: Message, *,
                 else _num(v, name))
         unit = units[name].unit if name in units else ""
         parts.append(f"{name}={text}{' ' + unit if unit else ''}")
-    stamp = f"@{int(t):>9d}" if offset else f"{t:11.6f}"
+    stamp = f"{'@' + str(int(t)):>11s}" if offset else f"{t:11.6f}"
     return f"{stamp} {ARROW[direction]} #{seq:<3d} {msg.NAME} " + ", ".join(parts)
 
 
@@ -149,37 +150,83 @@ def frame_record(t: float, direction: Direction, seq: int, msg: Message, *,
             "name": msg.NAME, "fields": physical_fields(msg), "raw": msg.to_dict()}
 
 
+#: lines a tap may hold for a slow reader of its output before it drops some
+QUEUE_LINES = 200_000
+
+#: what the writer is handed: a frame (t, direction, seq, message, offset?) or a ready line
+_Item = tuple[float, Direction, int, Message, bool] | tuple[dict[str, Any], str]
+
+
 @dataclass
 class Printer:
-    """Writes frames and decoder counters, text or JSON lines, from any thread."""
+    """Writes frames and decoder counters, text or JSON lines. `start_writer()` (the tap)
+    moves formatting and writing to a thread of its own behind a bounded queue, so that a
+    slow reader of the output (a pipe, a terminal) never holds up the bytes being forwarded:
+    past QUEUE_LINES waiting lines, lines are dropped and counted (`dropped`)."""
 
     out: IO[str]
     json_lines: bool = False
     only: frozenset[str] | None = None
-    lock: threading.Lock = field(default_factory=threading.Lock)
     frames: int = 0
+    dropped: int = 0
+    _queue: queue.Queue[_Item | None] | None = None
+    _writer: threading.Thread | None = None
+
+    def start_writer(self) -> None:
+        self._queue = queue.Queue(QUEUE_LINES)
+        self._writer = threading.Thread(target=self._drain, name="dump-writer", daemon=True)
+        self._writer.start()
+
+    def close(self) -> None:
+        """Writes what is queued and stops the writer thread."""
+        if self._queue is not None and self._writer is not None:
+            self._queue.put(None)
+            self._writer.join()
+            self._queue = None
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while (item := self._queue.get()) is not None:
+            self._write(item)
+            if self._queue.empty():
+                self.out.flush()
+
+    def _put(self, item: _Item) -> None:
+        if self._queue is None:
+            self._write(item)
+            self.out.flush()
+            return
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def _write(self, item: _Item) -> None:
+        if len(item) == 2:
+            obj, text = item
+            line = json.dumps(obj) if self.json_lines else text
+        else:
+            t, direction, seq, msg, offset = item
+            line = (json.dumps(frame_record(t, direction, seq, msg, offset=offset))
+                    if self.json_lines else format_frame(t, direction, seq, msg, offset=offset))
+        self.out.write(line + "\n")
 
     def emit(self, obj: dict[str, Any], text: str) -> None:
-        line = json.dumps(obj) if self.json_lines else text
-        with self.lock:
-            self.out.write(line + "\n")
-            self.out.flush()
+        self._put((obj, text))
 
     def frame(self, t: float, direction: Direction, seq: int, msg: Message,
               offset: bool = False) -> None:
         if self.only is not None and msg.NAME not in self.only:
             return
         self.frames += 1
-        line = "" if self.json_lines else format_frame(t, direction, seq, msg, offset=offset)
-        obj = frame_record(t, direction, seq, msg, offset=offset) if self.json_lines else {}
-        self.emit(obj, line)
+        self._put((t, direction, seq, msg, offset))
 
     def counters(self, label: str, stats: DecoderStats, *, final: bool = False) -> None:
         d = stats.as_dict()
         kind = "totals" if final else "decoder"
         text = f"-- {label} decoder {'totals' if final else 'rejected bytes'}: " + ", ".join(
             f"{k} {v}" for k, v in d.items() if final or v)
-        self.emit({"event": kind, "dir": label, "counters": d}, text)
+        self._put(({"event": kind, "dir": label, "counters": d}, text))
 
 
 class DirectionDecoder:
@@ -190,25 +237,33 @@ class DirectionDecoder:
         self.printer = printer
         self.direction = direction
         self.decoder = StreamDecoder()
-        self._pos = 0  # a capture: the offset of the next frame's first byte
+        #: a capture: the bytes after the last frame found, and their offset in the file
+        self._window = bytearray()
+        self._window_at = 0
         self._reported = tuple(0 for _ in REPORTED)
 
     def feed(self, data: bytes, t: float, *, offset: bool = False) -> None:
-        """Decodes `data` received at time `t`; for a capture (`offset`), `t` is the offset
-        of `data` in the file and each frame is stamped with its own offset (exact unless
-        the decoder skipped bytes in this chunk: they are put before its first frame)."""
-        stats = self.decoder.stats
-        skipped = stats.garbage_bytes
+        """Decodes `data` received at time `t`; for a capture (`offset`) each frame is
+        stamped with the offset of its first byte in the file instead."""
         frames = self.decoder.feed(data)
         if offset:
-            pos = self._pos + stats.garbage_bytes - skipped
+            # a decoded frame re-encodes to its own bytes: found in the bytes not yet matched
+            win = self._window
+            win += data
             for seq, msg in frames:
-                self.printer.frame(pos, self.direction or msg.DIRECTION, seq, msg, offset=True)
-                pos += msg.PAYLOAD_SIZE + m.FRAME_OVERHEAD
-            self._pos = pos
+                raw = encode_frame(msg, seq, check=False)
+                i = win.find(raw)
+                self.printer.frame(self._window_at + i, self.direction or msg.DIRECTION, seq,
+                                   msg, offset=True)
+                del win[:i + len(raw)]
+                self._window_at += i + len(raw)
+            if len(win) > MAX_FRAME_SIZE:  # (never part of a frame still to come)
+                self._window_at += len(win) - MAX_FRAME_SIZE
+                del win[:len(win) - MAX_FRAME_SIZE]
         else:
             for seq, msg in frames:
                 self.printer.frame(t, self.direction or msg.DIRECTION, seq, msg)
+        stats = self.decoder.stats
         now = tuple(getattr(stats, k) for k in REPORTED)
         if now != self._reported:
             self._reported = now
@@ -375,6 +430,7 @@ def run_tap(args: argparse.Namespace, printer: Printer,
     tap = Tap(board, host, printer)
     printer.emit({"event": "tap", "port": host.url, "pty": host.path, "board": args.port},
                  host.url)
+    printer.start_writer()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         tap.stop.set()
@@ -387,6 +443,10 @@ def run_tap(args: argparse.Namespace, printer: Printer,
         host.close()
         with contextlib.suppress(Exception):
             board.close()
+        printer.close()
+    if printer.dropped:
+        print(f"{PROG}: {printer.dropped} lines not printed (the output was read too slowly)",
+              file=sys.stderr)
     if host.dropped:
         print(f"{PROG}: {host.dropped} bytes for the host dropped (no host reading the pty)",
               file=sys.stderr)

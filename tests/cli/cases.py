@@ -9,7 +9,7 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from aecom import campaign, conformance, replay
+from aecom import campaign, conformance, dump, replay
 from aecom import cli as aecom_cli
 from host_daemon import cli as daemon_cli
 from sim_board import cli as board_cli
@@ -21,6 +21,7 @@ MAINS: dict[str, Callable[[list[str]], int]] = {
     "aecom": aecom_cli.main,
     "aecom-conformance": conformance.main,
     "python -m aecom.replay": replay.main,
+    "aecom-dump": dump.main,
 }
 PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom-daemon": daemon_cli.build_parser,
@@ -29,11 +30,12 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom campaign": campaign.build_parser,
     "aecom-conformance": conformance.build_parser,
     "python -m aecom.replay": replay.build_parser,
+    "aecom-dump": dump.build_parser,
 }
 #: `python -m` module of each CLI (subprocess cases)
 MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
            "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
-           "python -m aecom.replay": "aecom.replay"}
+           "python -m aecom.replay": "aecom.replay", "aecom-dump": "aecom.dump"}
 #: prepended to every case's argv: what the CLI requires, and for the board a short run in
 #: case a bad value slipped through (the test then fails on the exit code, not a hang)
 BASE: dict[str, list[str]] = {
@@ -42,6 +44,7 @@ BASE: dict[str, list[str]] = {
     "aecom": [],
     "aecom-conformance": ["--port", "/dev/nope"],
     "python -m aecom.replay": [],
+    "aecom-dump": [],
 }
 
 
@@ -74,12 +77,12 @@ CASES: list[Case] = [
     # --- the issue's 23 (item 8) ----------------------------------------------------------
     C(D, "--target-phi-deg nan", "aecom-daemon --target-phi-deg", "--target-phi-deg",
       issue=True),
-    C(D, "--swing pitch --swing-rate nan", "aecom-daemon --swing-rate", "--swing-rate",
+    C(D, "--swing pitch --swing-rate nan", "aecom-daemon --swing-rate-rad-s", "--swing-rate",
       issue=True),
     C(D, "--swing pitch --swing-deg 720", "aecom-daemon --swing-deg", "0, 90]", issue=True),
-    C(D, "--rate 0", "aecom-daemon --rate", "1..1000 Hz", issue=True),
-    C(D, "--duration nan", "aecom-daemon --duration", "--duration", issue=True),
-    C(D, "--duration -5", "aecom-daemon --duration", "--duration", issue=True),
+    C(D, "--rate 0", "aecom-daemon --rate-hz", "1..1000 Hz", issue=True),
+    C(D, "--duration nan", "aecom-daemon --duration-s", "--duration", issue=True),
+    C(D, "--duration -5", "aecom-daemon --duration-s", "--duration", issue=True),
     C(B, "--fault corrupt:q=1", "aecom-board --fault", "unknown argument 'q'", issue=True),
     C(B, "--fault unplug:s=-5", "aecom-board --fault", "s=-5", issue=True),
     C(A, "campaign --only bogus", "aecom campaign --only", "stuck_torque", issue=True),
@@ -95,8 +98,8 @@ CASES: list[Case] = [
     C(D, "--config {tmp}/c.toml", "config [board] watchdog_timeout_ms",
       "watchdog_timeout_ms = 0", issue=True,
       files={"c.toml": "[board]\nwatchdog_timeout_ms = 0\n"}),
-    C(D, "--rate nan", "aecom-daemon --rate", "--rate", issue=True),
-    C(D, "--rate 5000", "aecom-daemon --rate", "1..1000 Hz", issue=True),
+    C(D, "--rate nan", "aecom-daemon --rate-hz", "--rate", issue=True),
+    C(D, "--rate 5000", "aecom-daemon --rate-hz", "1..1000 Hz", issue=True),
     C(D, "--mqtt http://broker:1883", "aecom-daemon --mqtt", "mqtt://", issue=True),
     C(B, "--fault corrupt:p=2", "aecom-board --fault", "p=2", issue=True),
     C(B, "--fault drop:p=-1", "aecom-board --fault", "p=-1", issue=True),
@@ -132,6 +135,12 @@ CASES: list[Case] = [
     C(D, "--board-lost-timeout-s nan", "aecom-daemon --board-lost-timeout-s",
       "--board-lost-timeout-s"),
     C(D, "--board-lost-timeout-s -1", "aecom-daemon --board-lost-timeout-s", "out of range"),
+    # the unit-named spellings (the old ones above are their aliases) and --swing-cycles
+    C(D, "--rate-hz 0", "aecom-daemon --rate-hz", "1..1000 Hz"),
+    C(D, "--duration-s 0", "aecom-daemon --duration-s", "--duration-s"),
+    C(D, "--swing pitch --swing-rate-rad-s 9", "aecom-daemon --swing-rate-rad-s", "0.01..3"),
+    C(D, "--swing pitch --swing-cycles 0", "aecom-daemon --swing-cycles", "--swing-cycles"),
+    C(D, "--swing pitch --swing-cycles many", "aecom-daemon --swing-cycles", "not a number"),
     # --- the board ------------------------------------------------------------------------
     C(B, "--tcp 127.0.0.1:notaport", "aecom-board --tcp", "notaport"),
     C(B, "--link {tmp}/missing/port", "aecom-board --link", "does not exist"),
@@ -153,6 +162,23 @@ CASES: list[Case] = [
     C(B, "--fault snap:channel=1.5", "aecom-board --fault", "integer"),
     C(B, "--fault snap@-1", "aecom-board --fault", "fault time"),
     C(B, "--fault reset:cause=7", "aecom-board --fault", "cause=7"),
+    C(B, "--device {tmp}/no-such-tty", "aecom-board --device", "no such device"),
+    C(B, "--device {tmp}", "aecom-board --device", "not a serial"),
+    C(B, "--device /dev/null", "aecom-board --device", "not a serial device"),
+    C(B, "--device /dev/null --tcp 5760", "aecom-board --tcp", "not allowed with"),
+    # --- the wire sniffer -----------------------------------------------------------------
+    C("aecom-dump", "{tmp}/none.bin", "aecom-dump capture", "no such file"),
+    C("aecom-dump", "--port bogus://x", "aecom-dump --port", "unknown port scheme"),
+    C("aecom-dump", "--port {tmp}/no-such-port", "aecom-dump --port", "no such port"),
+    C("aecom-dump", "--port /dev/null --link {tmp}/missing/tap", "aecom-dump --link",
+      "does not exist"),
+    C("aecom-dump", "--port /dev/null --baud 0", "aecom-dump --baud", "--baud"),
+    C("aecom-dump", "--port /dev/null --duration-s -1", "aecom-dump --duration-s",
+      "--duration-s"),
+    C("aecom-dump", "--only TELEMETRI {tmp}/c.bin", "aecom-dump --only", "known: BOARD_INFO",
+      files={"c.bin": ""}),
+    C("aecom-dump", "--link {tmp}/tap {tmp}/c.bin", "aecom-dump --link", "--link needs --port",
+      files={"c.bin": ""}),
     # --- aecom run / replay / campaign ----------------------------------------------------
     C(A, "run nope", "aecom run scenario", "unknown scenario 'nope'"),
     C(A, "run --out {tmp}/missing/out", "aecom run --out", "does not exist"),

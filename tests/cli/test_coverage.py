@@ -66,7 +66,7 @@ def test_every_flag_of_every_cli_has_a_validator_and_a_bad_case() -> None:
     names = {f"{p} {argtypes.action_name(a)}" for ps in parsers.values()
              for p, a in argtypes.walk_actions(ps)}
     assert {"aecom run --port", "aecom replay file", "aecom-board --fault",
-            "aecom-daemon --rate", "aecom campaign --only"} <= names
+            "aecom-daemon --rate-hz", "aecom campaign --only", "aecom-dump --port"} <= names
     assert len(names) > 50
 
 
