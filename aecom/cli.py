@@ -7,6 +7,7 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
     aecom list                     # the scenarios and groups
     aecom replay out/demo/recording.mcap  # figures from a recording
+    aecom export out/demo/recording.mcap --csv csv/   # or --parquet run.parquet
     aecom campaign --quick         # the fault campaign (docs/campaign.md)
 
 This launcher never imports the board's code and does not run the daemon's loop: it starts
@@ -30,7 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from aecom import boardproc
+from aecom import boardproc, export
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
 from host_daemon.api import config_path, mqtt_url
@@ -293,6 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("file", type=existing_path)
     rp.add_argument("--out", type=new_dir, default=Path("."))
     rp.set_defaults(func=cmd_replay)
+    export.add_subparser(sub)
     cp = sub.add_parser("campaign", add_help=False,
                         help="the fault campaign: every link and board fault at its levels, "
                              "one table (aecom campaign --help)")

@@ -65,14 +65,31 @@ class SeriesRecorder:
             self.rows.setdefault(k, []).append(v)
 
     def save(self, path: Path) -> None:
-        path.write_text(json.dumps(self.rows))
+        """Strict JSON: a NaN (no target yet, no tendon model before initialization) is null."""
+        path.write_text(json.dumps(strict_json(self.rows), allow_nan=False))
+
+
+def strict_json(obj: Any) -> Any:
+    """`obj` with every non-finite float (NaN, inf) replaced by None (JSON null)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    return obj
 
 
 def load_series(path: Path) -> dict[str, FloatArray]:
+    """series.json as arrays; null (and a bare NaN of an older file) reads as NaN."""
     raw = json.loads(path.read_text())
     out: dict[str, Any] = {}
     for k, v in raw.items():
-        out[k] = np.asarray(v) if k not in ("run_mode", "phase") else np.asarray(v, dtype=object)
+        if k in ("run_mode", "phase"):
+            out[k] = np.asarray(v, dtype=object)
+            continue
+        arr = np.asarray(v)
+        out[k] = np.asarray(v, dtype=float) if arr.dtype == object else arr  # nulls
     return out
 
 
