@@ -171,7 +171,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         result["reason"] = reason
     (out / "result.json").write_text(json.dumps(result, indent=1))
     if len(series["t_s"]):
-        from aecom.plots import run_figure
+        from aecom.figures import run_figure
 
         run_figure(series, truth, f"{scenario.name}: {scenario.title}", out / "run.png")
     return result
@@ -225,13 +225,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     extra = []
     loads = [r["metrics"] for r in results if r["scenario"].startswith("load_")]
     if len(loads) > 1:
-        from aecom.plots import load_sweep_figure
+        from aecom.figures import load_sweep_figure
 
         extra.append(f"load sweep figure: {load_sweep_figure(loads, out_root / 'load_sweep.png')}")
     inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in results
              if r["scenario"] == "init"]
     if len(inits) > 1:
-        from aecom.plots import init_repeatability_figure
+        from aecom.figures import init_repeatability_figure
 
         extra.append("initialization figure: "
                      f"{init_repeatability_figure(inits, out_root / 'init_seeds.png')}")

@@ -1,8 +1,11 @@
-"""The paper's figures from a loaded recording (`aecom.replay.load_recording`), as PNG files.
+"""Every figure of the tools, as PNG files: the one plotting module (matplotlib, Agg).
 
-Each function takes the arrays and an output path and returns the path. They draw on their own
-`matplotlib.figure.Figure` with the Agg canvas, so they never touch pyplot's global state or
-need a display.
+From a loaded recording (`aecom.replay.load_recording`, `aecom replay`) and from a scenario
+run's series (`aecom run`: run.png, the load sweep, the initialization over seeds). Each
+function takes the arrays and an output path and returns the path. They all draw on their own
+`matplotlib.figure.Figure` with the Agg canvas (never pyplot's global state, no display
+needed) with one style: the same tendon colours, torques in mN·m, angles in degrees, time in
+seconds of the board clock.
 
 - `plot_configuration`: theta and phi against their targets (Fig. 10, 12), and the eq. 17-19
   error; the ground truth's theta and phi when the recording has it.
@@ -10,6 +13,10 @@ need a display.
   bits; the truth's slack tendons too when present).
 - `plot_ee_position`: the EE position in B from the IMU model (eq. 9-13) against the ground
   truth, and the error norm with its RMSE (Fig. 13, 14).
+- `run_figure`: a scenario run's bending angle (estimate, target, truth), pitch/roll
+  components and tendon torques (run.png).
+- `load_sweep_figure`: Fig. 13/14, the EE position RMSE of both models against the payload.
+- `init_repeatability_figure`: Fig. 9 over seeds, time to converge after the release.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -27,8 +35,8 @@ Arrays = dict[str, np.ndarray]
 TENDON_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
 
-def _new(rows: int, height: float = 2.4) -> tuple[Figure, list[Axes]]:
-    fig = Figure(figsize=(8.0, 0.6 + height * rows), dpi=110, layout="constrained")
+def _new(rows: int, height: float = 2.4, width: float = 8.0) -> tuple[Figure, list[Axes]]:
+    fig = Figure(figsize=(width, 0.6 + height * rows), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     axes = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
     for ax in axes[1:]:
@@ -176,3 +184,71 @@ def make_figures(rec: Arrays, out_dir: str | os.PathLike[str]) -> list[Path]:
     return [plot_configuration(rec, d / "configuration.png"),
             plot_torques(rec, d / "torques.png"),
             plot_ee_position(rec, d / "ee_position.png")]
+
+
+# ------------------------------------------------------------------------------------------
+# a scenario run's series (aecom run)
+# ------------------------------------------------------------------------------------------
+
+def run_figure(series: Arrays, truth: Arrays | None, title: str,
+               out: str | os.PathLike[str]) -> Path:
+    """Three panels of a run (run.png): bending angle (IMU estimate, target, ground truth),
+    the pitch and roll components theta*cos(phi), theta*sin(phi) (continuous where phi wraps)
+    against their targets, and the tendon torques with the samples where one was slack."""
+    from aecom.series import truth_at
+
+    fig, (a_th, a_pr, a_tq) = _new(3, 2.5, width=9.0)
+    t = series["t_s"] - series["t_s"][0]
+    deg = np.degrees
+    a_th.plot(t, deg(series["theta_rad"]), label="θ (IMU estimate)")
+    a_th.plot(t, deg(series["theta_d_rad"]), "--", label="θ_d")
+    if truth is not None:
+        a_th.plot(t, deg(truth_at(truth, series["t_s"], "theta_rad")), ":", color="k",
+                  label="θ truth")
+    a_th.set_ylabel("θ [deg]")
+    for name, f in (("pitch", np.cos), ("roll", np.sin)):
+        a_pr.plot(t, deg(series["theta_rad"] * f(series["phi_rad"])), label=f"{name}")
+        a_pr.plot(t, deg(series["theta_d_rad"] * f(series["phi_d_rad"])), "--",
+                  label=f"{name} target")
+    a_pr.set_ylabel("EE pitch / roll [deg]")
+    tq = np.asarray(series["torque_nm"], dtype=float)
+    for i in range(tq.shape[1]):
+        a_tq.plot(t, tq[:, i] * 1e3, color=TENDON_COLORS[i], label=f"T{i + 1}")
+    slack = np.asarray(series["slack"], dtype=bool).reshape(len(t), -1).any(axis=1)
+    if slack.any():
+        a_tq.plot(t[slack], np.zeros(int(slack.sum())), "rx", label="slack")
+    a_tq.set_ylabel("torque [mN·m]")
+    a_tq.set_xlabel("board time [s]")
+    for ax in (a_th, a_pr, a_tq):
+        ax.legend(loc="upper right", fontsize="small", ncol=5 if ax is a_tq else 1)
+        ax.grid(True, alpha=0.3)
+    a_th.set_title(title, fontsize="medium")
+    return _save(fig, out)
+
+
+def load_sweep_figure(rows: list[dict[str, Any]], out: str | os.PathLike[str]) -> Path:
+    """Fig. 13/14: EE position RMSE of both models (vs the ground truth) against the payload."""
+    rows = sorted(rows, key=lambda r: r.get("payload_kg", 0.0))
+    grams = [1000 * r.get("payload_kg", 0.0) for r in rows]
+    fig, (ax,) = _new(1, 3.4, width=6.0)
+    ax.plot(grams, [r.get("imu_model_rmse_mm", np.nan) for r in rows], "o-",
+            label="IMU model (eq. 9-12)")
+    ax.plot(grams, [r.get("tendon_model_rmse_mm", np.nan) for r in rows], "s-",
+            label="tendon-length model (eq. 3)")
+    ax.set_xlabel("payload [g]")
+    ax.set_ylabel("EE position RMSE vs truth [mm]")
+    ax.legend(fontsize="small")
+    ax.grid(True, alpha=0.3)
+    return _save(fig, out)
+
+
+def init_repeatability_figure(times_s: list[float], out: str | os.PathLike[str]) -> Path:
+    """Fig. 9 over seeds: the time to converge after the disturbance is released."""
+    fig, (ax,) = _new(1, 2.9, width=6.0)
+    ax.bar(range(1, len(times_s) + 1), times_s)
+    ax.axhline(10.0, color="r", ls="--", label="paper: within 10 s")
+    ax.set_xlabel("run (seed)")
+    ax.set_ylabel("converged after release [s]")
+    ax.legend(fontsize="small")
+    ax.grid(True, axis="y", alpha=0.3)
+    return _save(fig, out)

@@ -50,7 +50,9 @@ async def run(args: argparse.Namespace) -> int:
             mqtt_task = attach_mqtt(daemon, args.mqtt, commands=False, log=log)
         daemon.event_listeners.append(
             lambda name, payload: emit("daemon", {"name": name, **payload})
-            if name in ("initialized", "board_fault", "init_timeout", "session_reset",
+            # (not "initialized": the scenario's own progress line says it, timed from the
+            # step that asked for it, so the run's log has it once)
+            if name in ("board_fault", "init_timeout", "session_reset",
                         "session_lost", "resumed_after_hold", "board_latched",
                         "implausible_hold", "daemon_failed") else None)
 
@@ -73,7 +75,11 @@ async def run(args: argparse.Namespace) -> int:
             raise daemon.failure.result()
         steps.result()
         emit("done", {"board_s": round(daemon.state.time_s, 2), "cycles": daemon.stats.cycles,
-                      "slack_events": daemon.stats.slack_events,
+                      # the summary counts slack in the scored phases, after the
+                      # initialization; the start-up slack before tensioning is apart
+                      "slack_events_after_init": daemon.stats.slack_events_after_init,
+                      "slack_events_before_init": daemon.stats.slack_events
+                      - daemon.stats.slack_events_after_init,
                       "link": daemon.session.counters()})
     except SessionError as e:  # another board, a foreign one, or the board gone
         emit("failed", {"error": str(e), "reason": type(e).__name__})

@@ -244,9 +244,11 @@ class Daemon(RunModePolicy):
                 await t
         await self.session.aclose()
 
-    def emit(self, name: str, payload: dict[str, Any]) -> None:
-        """One structured event per state change (log + listeners), never per cycle."""
-        self.log.info(name, **payload)
+    def emit(self, name: str, payload: dict[str, Any], *, log: bool = True) -> None:
+        """One structured event per state change (log + listeners), never per cycle;
+        `log=False` when the line is already in the log under another hand."""
+        if log:
+            self.log.info(name, **payload)
         for listener in self.event_listeners:
             listener(name, payload)
 
@@ -438,7 +440,10 @@ class Daemon(RunModePolicy):
                     self._resume_if_held(m.Mode.HOLD)
 
     def _on_session_state(self, what: str) -> None:
-        self.emit("session_" + what, {})
+        # the session has logged the change itself (session_ready with the board's version,
+        # id and reset cause; port_lost; board_reset_detected): listeners only, so the log
+        # has no bare duplicate `session_ready` line
+        self.emit("session_" + what, {}, log=False)
         if what == "lost" and self._lost_timer is None and \
                 math.isfinite(self.board_lost_timeout_s):
             self._lost_timer = asyncio.get_running_loop().call_later(

@@ -24,8 +24,9 @@ USB CDC-ACM port disappears) and the --link path goes; the board keeps running
 (its watchdog puts it in HOLD; in lockstep it runs free meanwhile); then a new pty appears at
 the same --link path (give --link, since the new pty has a new /dev/pts/N) or a new server at
 the same TCP address. Each unplug and replug is a JSON line on stderr; when the board stops
-it prints its own counters there as one line `BOARD_STATS {json}` (link damage, the
-firmware decoder's rejections summed over resets, resets, unplugs).
+it prints its own counters there (link damage, the firmware decoder's rejections summed over
+resets, resets, unplugs): as one machine line `BOARD_STATS {json}` when stderr is a file or
+a pipe (what launchers parse), as a readable line on a terminal.
 """
 
 from __future__ import annotations
@@ -263,7 +264,15 @@ def main(argv: list[str] | None = None) -> int:
         port.close()
     print(f"board stopped at t = {board.time_s:.3f} s after {board.ticks} ticks, "
           f"{runner.missed_deadlines} missed deadlines", file=sys.stderr)
-    print("BOARD_STATS " + json.dumps(runner.final_stats()), file=sys.stderr, flush=True)
+    stats = runner.final_stats()
+    if sys.stderr.isatty():  # a person at a terminal: the counters, readable
+        flat = {f"{k}.{k2}" if isinstance(v, dict) else k: v2
+                for k, v in stats.items() for k2, v2 in (v.items() if isinstance(v, dict)
+                                                         else [(k, v)])}
+        print("board counters: " + ", ".join(f"{k} {v}" for k, v in flat.items()),
+              file=sys.stderr, flush=True)
+    else:  # a log file or a launcher's pipe (aecom.boardproc parses it)
+        print("BOARD_STATS " + json.dumps(stats), file=sys.stderr, flush=True)
     return 0
 
 

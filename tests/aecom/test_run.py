@@ -17,6 +17,9 @@ def test_aecom_run_demo_end_to_end(tmp_path: Path) -> None:
                            str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "initialized" in proc.stdout and "| demo |" in proc.stdout
+    # one line per event: "initialized" once; the done line's slack count is the summary's
+    assert proc.stdout.count("] initialized") == 1
+    assert "slack_events_after_init=0" in proc.stdout
     result = json.loads((tmp_path / "demo" / "result.json").read_text())
     assert result["status"] == "ok" and result["ground_truth"]
     metrics = result["metrics"]
