@@ -3,6 +3,7 @@
     aecom-dump --port /dev/ttyUSB0 --link /tmp/aecom-tap   # tap: the daemon opens /tmp/aecom-tap
     aecom-daemon --port /tmp/aecom-tap --init               # (in another terminal)
     aecom-dump capture.bin                                  # a byte capture (one direction each)
+    aecom-dump --spy wire.txt                               # pyserial's spy:// hex dump
     aecom-dump --json --only TELEMETRY capture.bin | jq .fields.tendon_torque
 
 Tap (--port): opens the board's port (a device, /dev/pts/N or any pyserial URL), makes a new
@@ -13,6 +14,8 @@ tap sees them all. Ctrl-C (or --duration-s) ends it.
 
 Capture (FILE...): the bytes one side sent, e.g. what `socat -r FILE` writes per direction;
 each file is decoded by a decoder of its own, frames labelled by their catalogue direction.
+--spy FILE: the hex dump of pyserial's spy:// (`aecom-daemon --port
+'spy:///dev/ttyUSB0?file=wire.txt'`), both directions, with its times.
 
 One line per frame: time (s since the tap started; the byte offset for a capture), direction
 (B>H board to host, H>B host to board), sequence number, message name, then every field in
@@ -32,6 +35,7 @@ import errno
 import json
 import os
 import queue
+import re
 import select
 import signal
 import sys
@@ -294,6 +298,43 @@ def dump_capture(paths: Iterable[Path], printer: Printer) -> int:
 
 
 # ------------------------------------------------------------------------------------------
+# pyserial's spy:// hex dump
+# ------------------------------------------------------------------------------------------
+
+#: a spy:// line: `000001.234 RX   0010  A5 02 ...  ascii`: time, label, offset, then 16 hex
+#: columns in a fixed-width field (8 bytes, a space, 8 bytes)
+_SPY_LINE = re.compile(r"^(\d+\.\d+) (RX|TX)\s+[0-9A-F]{4}  ")
+_SPY_HEX_WIDTH = 16 * 3 + 1
+_HEX_BYTE = re.compile(r"[0-9A-F]{2}")
+_COLOR = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def dump_spy(path: Path, printer: Printer) -> int:
+    """Decodes what pyserial's `spy://PORT?file=PATH` wrote: RX lines are what the host read
+    (board to host), TX what it wrote (host to board); each line is fed with its time."""
+    decs = {"RX": DirectionDecoder("board>host", printer, Direction.BOARD_TO_HOST),
+            "TX": DirectionDecoder("host>board", printer, Direction.HOST_TO_BOARD)}
+    lines = 0
+    with path.open(errors="replace") as fh:
+        for line in fh:
+            line = _COLOR.sub("", line)  # (spy://...&color)
+            found = _SPY_LINE.match(line)
+            if found is None:
+                continue
+            lines += 1
+            start = found.end()
+            data = bytes(int(h, 16) for h in _HEX_BYTE.findall(line[start:start +
+                                                                     _SPY_HEX_WIDTH]))
+            decs[found.group(2)].feed(data, float(found.group(1)))
+    if not lines:
+        print(f"{PROG}: {path}: no RX/TX lines of a spy:// hex dump", file=sys.stderr)
+        return 2
+    for dec in decs.values():
+        dec.totals()
+    return 0
+
+
+# ------------------------------------------------------------------------------------------
 # the tap
 # ------------------------------------------------------------------------------------------
 
@@ -462,6 +503,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=version_line(PROG))
     ap.add_argument("capture", nargs="*", type=existing_file, metavar="FILE",
                     help="byte capture(s) to decode (one direction per file)")
+    ap.add_argument("--spy", type=existing_file, metavar="FILE",
+                    help="decode the hex dump pyserial's spy://PORT?file=FILE wrote")
     ap.add_argument("--port", type=existing_port, metavar="URL",
                     help="tap the board at this port: /dev/ttyUSB0, /dev/pts/N, "
                          "socket://HOST:PORT, ...")
@@ -482,8 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if bool(args.capture) == bool(args.port):
-        ap.error("give either --port URL (a tap) or capture FILEs")
+    if sum(map(bool, (args.capture, args.port, args.spy))) != 1:
+        ap.error("give either --port URL (a tap), --spy FILE or capture FILEs")
     if args.link is not None and not args.port:
         ap.error("--link needs --port")
     only = frozenset(n.strip() for n in args.only.split(",")) if args.only else None
@@ -491,6 +534,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.capture:
             return dump_capture(args.capture, printer)
+        if args.spy:
+            return dump_spy(args.spy, printer)
         return run_tap(args, printer, ap.error)
     except BrokenPipeError:  # `aecom-dump ... | head`
         with contextlib.suppress(OSError):

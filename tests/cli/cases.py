@@ -168,6 +168,7 @@ CASES: list[Case] = [
     C(B, "--device /dev/null --tcp 5760", "aecom-board --tcp", "not allowed with"),
     # --- the wire sniffer -----------------------------------------------------------------
     C("aecom-dump", "{tmp}/none.bin", "aecom-dump capture", "no such file"),
+    C("aecom-dump", "--spy {tmp}/none.txt", "aecom-dump --spy", "no such file"),
     C("aecom-dump", "--port bogus://x", "aecom-dump --port", "unknown port scheme"),
     C("aecom-dump", "--port {tmp}/no-such-port", "aecom-dump --port", "no such port"),
     C("aecom-dump", "--port /dev/null --link {tmp}/missing/tap", "aecom-dump --link",

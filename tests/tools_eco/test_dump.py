@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import json
 import os
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -196,3 +198,60 @@ def test_tap_on_a_missing_port_is_one_line_exit_2(tmp_path: Path) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--port" in err
     assert not (tmp_path / "p").exists()
     _ = time  # (the live test's timing is the subprocess's timeout, never asserted)
+
+
+def test_docs_spy_recipe_the_daemon_logs_and_aecom_dump_decodes(tmp_path: Path) -> None:
+    """docs/sniffer.md: `aecom-daemon --port 'spy://PORT?file=wire.txt'`, then
+    `aecom-dump --spy wire.txt`: both directions, every byte the daemon read."""
+    wire, stats = tmp_path / "wire.txt", tmp_path / "stats.json"
+    with launch_board("--clock", "lockstep", "--seed", "6", private_link=True) as board:
+        run = subprocess.run([sys.executable, "-m", "host_daemon.cli", "--port",
+                              f"spy://{board.url}?file={wire}", "--init", "--duration-s", "3",
+                              "--stats-json", str(stats)],
+                             capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    code, out, err = run_dump("--json", "--spy", str(wire))
+    assert code == 0, err
+    objs = json_lines(out)
+    totals = {o["dir"]: o["counters"] for o in objs if o["event"] == "totals"}
+    link = json.loads(stats.read_text())["link"]
+    assert totals["board>host"]["bytes_in"] == link["bytes_in"]
+    assert totals["board>host"]["frames_ok"] == link["frames_ok"]
+    assert totals["host>board"]["frames_ok"] > 100 and totals["host>board"]["bad_crc"] == 0
+    frames = [o for o in objs if o["event"] == "frame"]
+    assert frames[0]["name"] == "HELLO" and frames[0]["dir"] == "host_to_board"
+    times = [o["t_s"] for o in frames]  # the spy's own clock, in file order
+    assert all(b >= a for a, b in itertools.pairwise(times)) and times[-1] > 1.0
+    code, _, err = run_dump("--spy", str(FIXTURE))
+    assert code == 2 and "no RX/TX lines" in err
+
+
+@pytest.mark.skipif(shutil.which("socat") is None, reason="socat is not installed")
+def test_docs_socat_recipe_captures_both_directions(tmp_path: Path) -> None:
+    """docs/sniffer.md: socat between the board's port and a pty for the daemon, -r/-R
+    writing each direction's bytes; aecom-dump decodes both files."""
+    h2b, b2h, tap = tmp_path / "h2b.bin", tmp_path / "b2h.bin", tmp_path / "tap"
+    with launch_board("--clock", "lockstep", "--seed", "7", private_link=True) as board:
+        socat = subprocess.Popen(["socat", "-r", str(h2b), "-R", str(b2h),
+                                  f"PTY,link={tap},raw,echo=0", f"{board.url},raw,echo=0"],
+                                 stderr=subprocess.DEVNULL)
+        try:
+            deadline = time.monotonic() + 20
+            while not tap.exists():
+                assert time.monotonic() < deadline, "socat made no pty"
+                time.sleep(0.05)
+            run = subprocess.run([sys.executable, "-m", "host_daemon.cli", "--port", str(tap),
+                                  "--init", "--duration-s", "3"],
+                                 capture_output=True, text=True, timeout=120)
+        finally:
+            socat.terminate()
+            socat.wait(timeout=10)
+    assert run.returncode == 0, run.stderr[-2000:]
+    code, out, err = run_dump("--json", str(b2h), str(h2b))
+    assert code == 0, err
+    objs = json_lines(out)
+    names = {(o["dir"], o["name"]) for o in objs if o["event"] == "frame"}
+    assert {("board_to_host", "BOARD_INFO"), ("board_to_host", "TELEMETRY"),
+            ("host_to_board", "HELLO"), ("host_to_board", "TORQUE_SETPOINT")} <= names
+    for t in (o for o in objs if o["event"] == "totals"):
+        assert t["counters"]["bad_crc"] == t["counters"]["garbage_bytes"] == 0
