@@ -8,9 +8,12 @@ STAMP := $(VENV)/.installed-stamp
 .PHONY: run test bench lint generate clean
 
 $(STAMP): pyproject.toml
-	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@test -x $(PY) || { echo "make: creating the virtual environment $(VENV)/"; \
+		$(PYTHON) -m venv $(VENV); }
+	@echo "make: installing the project and its test tools into $(VENV)/ (pip, once; a minute or two the first time)"
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	@echo "make: $(VENV)/ is ready"
 	touch $(STAMP)
 
 run: $(STAMP)
