@@ -7,6 +7,7 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
     aecom list                     # the scenarios and groups
     aecom replay out/demo/recording.mcap  # figures from a recording
+    aecom export out/demo/recording.mcap --csv csv/   # or --parquet run.parquet
     aecom campaign --quick         # the fault campaign (docs/campaign.md)
     aecom sweep demo --samples 40 --jobs 2   # over the plant's parameter ranges, as bands
 
@@ -31,7 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from aecom import boardproc
+from aecom import boardproc, export
 from aecom.scenarios import GROUPS, Scenario, all_scenarios
 from aecom.series import load_series, load_truth
 from host_daemon.api import LiveView, config_path, liveview_address, mqtt_url
@@ -46,6 +47,7 @@ from protocol.argtypes import (
     one_of,
     validator,
 )
+from protocol.release import version_line
 
 PAPER_ROWS_FILE = "summary.md"
 
@@ -174,7 +176,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         result["reason"] = reason
     (out / "result.json").write_text(json.dumps(result, indent=1))
     if len(series["t_s"]):
-        from aecom.plots import run_figure
+        from aecom.figures import run_figure
 
         run_figure(series, truth, f"{scenario.name}: {scenario.title}", out / "run.png")
     return result
@@ -228,13 +230,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     extra = []
     loads = [r["metrics"] for r in results if r["scenario"].startswith("load_")]
     if len(loads) > 1:
-        from aecom.plots import load_sweep_figure
+        from aecom.figures import load_sweep_figure
 
         extra.append(f"load sweep figure: {load_sweep_figure(loads, out_root / 'load_sweep.png')}")
     inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in results
              if r["scenario"] == "init"]
     if len(inits) > 1:
-        from aecom.plots import init_repeatability_figure
+        from aecom.figures import init_repeatability_figure
 
         extra.append("initialization figure: "
                      f"{init_repeatability_figure(inits, out_root / 'init_seeds.png')}")
@@ -300,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     names = [*all_scenarios(), *GROUPS]
     ap = ArgumentParser(prog="aecom", description=__doc__,
                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=version_line("aecom"))
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run scenarios (default: demo)")
     r.add_argument("scenario", nargs="*", type=one_of(names, "scenario"),
@@ -335,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     from aecom import sweep
 
     sweep.add_parser(sub, list(all_scenarios()))
+    export.add_subparser(sub)
     cp = sub.add_parser("campaign", add_help=False,
                         help="the fault campaign: every link and board fault at its levels, "
                              "one table (aecom campaign --help)")
