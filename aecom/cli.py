@@ -74,10 +74,11 @@ class BoardProcess(boardproc.BoardProcess):
             raise SystemExit(f"aecom: {e}") from None
 
 
-def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path) -> list[str]:
+def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
+               extra: tuple[str, ...] = ()) -> list[str]:
     return boardproc.board_command("--clock", "realtime" if args.realtime else "lockstep",
                                    "--seed", str(seed), "--truth", str(out / "truth.jsonl"),
-                                   *scenario.board_args)
+                                   *scenario.board_args, *extra)
 
 
 def _failed(scenario: Scenario, seed: int, out: Path, reason: str) -> dict[str, Any]:
@@ -101,15 +102,16 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         if proc is not None and proc.poll() is None:
             proc.kill()
 
+    board_extra, process_extra = scenario.launch(out) if scenario.launch else ([], [])
     if args.port:
         url = args.port
     else:
-        board = BoardProcess(_board_cmd(args, scenario, seed, out), out / "board.log",
-                             on_death=kill_daemon_side)
+        board = BoardProcess(_board_cmd(args, scenario, seed, out, tuple(board_extra)),
+                             out / "board.log", on_death=kill_daemon_side)
         url = board.url
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "aecom.scenario_process", "--port", url, "--scenario",
-           scenario.name, "--out", str(out)]
+           scenario.name, "--out", str(out), *process_extra]
     if args.mqtt:
         cmd += ["--mqtt", args.mqtt]
     if board is not None:
@@ -172,6 +174,8 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         from aecom.plots import run_figure
 
         run_figure(series, truth, f"{scenario.name}: {scenario.title}", out / "run.png")
+        if scenario.figures is not None:
+            scenario.figures(series, truth, out)
     return result
 
 

@@ -17,7 +17,16 @@ from typing import Any
 
 from aecom.scenarios import RunContext, all_scenarios
 from aecom.series import SeriesRecorder
-from host_daemon.api import BoardLatchedError, Daemon, SessionError, configure_logging, load_config
+from host_daemon.api import (
+    BoardLatchedError,
+    Daemon,
+    SessionError,
+    attach_fc,
+    configure_logging,
+    fc_url,
+    load_config,
+    open_fc_connection,
+)
 
 
 def emit(kind: str, payload: dict[str, Any]) -> None:
@@ -37,8 +46,13 @@ async def run(args: argparse.Namespace) -> int:
     series.attach()
     recorder: Any = None
     mqtt_task: asyncio.Task[Any] | None = None
+    fc_link: Any = None
+    # the FC's port is bound before the board's clock starts (it waits for the daemon's port)
+    fc_conn = open_fc_connection(args.fc) if args.fc else None
     await daemon.start()
     try:
+        if fc_conn is not None:
+            fc_link = attach_fc(daemon, args.fc, conn=fc_conn, log=log)
         with contextlib.suppress(ImportError):
             from host_daemon.api import Recorder
 
@@ -52,7 +66,8 @@ async def run(args: argparse.Namespace) -> int:
             lambda name, payload: emit("daemon", {"name": name, **payload})
             if name in ("initialized", "board_fault", "init_timeout", "session_reset",
                         "session_lost", "resumed_after_hold", "board_latched",
-                        "implausible_hold", "daemon_failed") else None)
+                        "implausible_hold", "daemon_failed", "fc_lost", "fc_regained")
+            else None)
 
         def set_phase(phase: str) -> None:
             series.phase = phase
@@ -91,6 +106,10 @@ async def run(args: argparse.Namespace) -> int:
                 # what the board has written so far (its last lines may still be buffered)
                 recorder.add_truth_file(Path(args.truth))
             recorder.close()
+        if fc_link is not None:
+            fc_link.close()
+        elif fc_conn is not None:
+            fc_conn.close()
         if mqtt_task is not None:
             mqtt_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -113,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
+    ap.add_argument("--fc", type=fc_url, help="the flight controller's MAVLink URL (its pose "
+                    "and attitude; aecom-daemon --fc)")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
                     help="fail the run when the board stays gone this long (0 or inf: never)")

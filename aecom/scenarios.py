@@ -71,6 +71,12 @@ class Scenario:
     summary: list[tuple[str, str, str]]
     controller: str = "cascaded"
     params: dict[str, Any] = field(default_factory=dict)
+    #: run-time launch hook: the run's folder -> (extra board args, extra scenario-process
+    #: args), e.g. a flight path file and a MAVLink port (aecom.scenarios_aerial)
+    launch: Callable[[Any], tuple[list[str], list[str]]] | None = None
+    #: extra figures after the evaluation: (series, truth, the run's folder) -> files written
+    figures: Callable[[dict[str, FloatArray], dict[str, FloatArray] | None, Any],
+                      list[Any]] | None = None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -373,6 +379,7 @@ def all_scenarios() -> dict[str, Scenario]:
     for a in (15, 50, 80):
         s = grasp_scenario(a)
         out[s.name] = s
+    out.update(__import__("aecom.scenarios_aerial", fromlist=["_"]).aerial_scenarios())
     return out
 
 

@@ -13,11 +13,14 @@ from __future__ import annotations
 from host_daemon.config import config_path, load_config, mqtt_url
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
+from host_daemon.fc_link import FcLink, attach_fc, fc_url
+from host_daemon.fc_link import open_connection as open_fc_connection
 from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
     config_error,
     config_from_tendon_lengths,
     forward_kinematics,
+    inverse_kinematics,
     rotation_b_e,
     transform_v_b,
     transform_w_v,
@@ -36,6 +39,7 @@ __all__ = [
     "BoardLatchedError",
     "CycleSample",
     "Daemon",
+    "FcLink",
     "DualSwing",
     "Hold",
     "PointToPoint",
@@ -46,16 +50,20 @@ __all__ = [
     "Swing",
     "Target",
     "TransportError",
+    "attach_fc",
     "attach_mqtt",
     "config_error",
     "config_from_tendon_lengths",
     "config_path",
     "configure_logging",
+    "fc_url",
     "forward_kinematics",
     "fresh_url",
+    "inverse_kinematics",
     "iter_messages",
     "load_config",
     "mqtt_url",
+    "open_fc_connection",
     "open_port",
     "resolve_paths",
     "rotation_b_e",

@@ -343,7 +343,7 @@ def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
     clock through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
     heartbeat loss -> hold the arm, an `fc_lost` event, resume on `fc_regained`."""
     if clock is None:
-        clock = "board" if getattr(daemon, "_telemetry_driven", False) else "receive"
+        clock = "board" if daemon.telemetry_driven else "receive"
     held: dict[str, str] = {}
     tasks: set[asyncio.Task[Any]] = set()
 

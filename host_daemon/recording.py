@@ -349,6 +349,11 @@ class Recorder:
             "payload_kg": float(rec.get("payload_kg", 0.0)),
             "mode": int(rec.get("mode", 0)) & 0xFF, "resets": int(rec.get("resets", 0))}, t)
         self.write("/aecom/truth/ee_pose", _pose_msg(t, FRAME_B, p_b, q_b), t)
+        if rec.get("uav_pos_w_m") is not None:  # a flying base: its true W -> V as V_truth
+            from host_daemon.ros2msgs import FRAME_W, _tf
+
+            self.write("/tf", {"transforms": [_tf(t, FRAME_W, "V_truth", rec["uav_pos_w_m"],
+                                                  rec["uav_quat_w_wxyz"])]}, t)
 
     def add_truth_file(self, path: str | os.PathLike[str]) -> int:
         """Merges a truth file (JSON lines) in; a torn last line is skipped. Returns the count."""

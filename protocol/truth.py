@@ -39,6 +39,9 @@ class TruthRecord(TypedDict):
     payload_kg: float
     mode: int
     resets: int
+    uav_pos_w_m: list[float] | None
+    uav_quat_w_wxyz: list[float] | None
+    uav_rotor_thrust_n: list[float] | None
 
 
 #: key -> (unit, what it is); the keys in the order the writer puts them
@@ -56,7 +59,13 @@ TRUTH_FIELDS: dict[str, tuple[str, str]] = {
     "payload_kg": ("kg", "payload at the EE"),
     "mode": ("protocol.messages.Mode", "the firmware's mode"),
     "resets": ("count", "MCU resets since the board started"),
+    # the flying base (`aecom-board --base flying`); null with a fixed base, absent in older files
+    "uav_pos_w_m": ("m", "UAV (frame V, its FC) position in W = ENU, (3,) or null"),
+    "uav_quat_w_wxyz": ("1", "UAV attitude q_W^V, V = FLU (REP-103), (4,) or null"),
+    "uav_rotor_thrust_n": ("N", "the four rotors' thrusts, PX4 quad_x order M1..M4, or null"),
 }
+#: keys a reader fills with None when a line lacks them (written before they existed)
+TRUTH_OPTIONAL_KEYS = ("uav_pos_w_m", "uav_quat_w_wxyz", "uav_rotor_thrust_n")
 TRUTH_KEYS = tuple(TRUTH_FIELDS)
 assert set(TRUTH_KEYS) == set(TruthRecord.__annotations__), "TRUTH_FIELDS and TruthRecord differ"
 
@@ -78,6 +87,8 @@ def parse_truth_line(line: str) -> TruthRecord | None:
         return None
     if not isinstance(raw, dict):
         raise ValueError(f"truth line is not an object: {line[:60]!r}")
+    for k in TRUTH_OPTIONAL_KEYS:
+        raw.setdefault(k, None)
     missing = [k for k in TRUTH_KEYS if k not in raw]
     if missing:
         raise ValueError(f"truth line without {', '.join(missing)}: {line[:60]!r}")

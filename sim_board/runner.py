@@ -45,6 +45,8 @@ CLOCKS = ("realtime", "fast", "lockstep")
 def truth_record(board: EmulatedBoard) -> TruthRecord:
     """One line of the truth file (`protocol.truth`'s schema): the simulator's VICON, SI units."""
     t = board.truth()
+    fb = board.flying_base
+    uav = fb.quad.base_state() if fb is not None else None
     return {
         "t_s": round(board.time_s, 6),
         "theta_rad": t.theta_rad, "phi_rad": t.phi_rad,
@@ -53,6 +55,9 @@ def truth_record(board: EmulatedBoard) -> TruthRecord:
         "joint_angles_rad": t.joint_angles_rad.tolist(), "tension_n": t.tension_n.tolist(),
         "slack": t.slack.tolist(), "payload_kg": t.payload_kg,
         "mode": int(board.firmware.mode), "resets": board.resets,
+        "uav_pos_w_m": list(uav.pos_w_m) if uav is not None else None,
+        "uav_quat_w_wxyz": list(uav.quat_wv_wxyz) if uav is not None else None,
+        "uav_rotor_thrust_n": list(fb.quad.thrust_n) if fb is not None else None,
     }
 
 

@@ -20,7 +20,7 @@ class StandInDaemon:
         self.events: list[tuple[str, dict[str, Any]]] = []
         self.poses: list[Any] = []
         self.state_listeners: list[Any] = []
-        self._telemetry_driven = True
+        self.telemetry_driven = True
 
     def set_uav_pose(self, p: Any, q: Any) -> None:
         self.poses.append((p, q))
