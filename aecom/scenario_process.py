@@ -17,16 +17,7 @@ from typing import Any
 
 from aecom.scenarios import RunContext, all_scenarios
 from aecom.series import SeriesRecorder
-from host_daemon.api import (
-    BoardLatchedError,
-    Daemon,
-    SessionError,
-    attach_fc,
-    configure_logging,
-    fc_url,
-    load_config,
-    open_fc_connection,
-)
+from host_daemon.api import BoardLatchedError, Daemon, SessionError, configure_logging, load_config
 
 
 def emit(kind: str, payload: dict[str, Any]) -> None:
@@ -48,7 +39,11 @@ async def run(args: argparse.Namespace) -> int:
     mqtt_task: asyncio.Task[Any] | None = None
     fc_link: Any = None
     # the FC's port is bound before the board's clock starts (it waits for the daemon's port)
-    fc_conn = open_fc_connection(args.fc) if args.fc else None
+    fc_conn = None
+    if args.fc:
+        from host_daemon.api import attach_fc, open_fc_connection
+
+        fc_conn = open_fc_connection(args.fc)
     await daemon.start()
     try:
         if fc_conn is not None:
@@ -132,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
-    ap.add_argument("--fc", type=fc_url, help="the flight controller's MAVLink URL (its pose "
-                    "and attitude; aecom-daemon --fc)")
+    ap.add_argument("--fc", help="the flight controller's MAVLink URL (its pose and attitude; "
+                    "aecom-daemon --fc; the launcher's scenario hook gives it)")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
                     help="fail the run when the board stays gone this long (0 or inf: never)")

@@ -34,7 +34,6 @@ from aecom.scenarios import (
 from aecom.series import FloatArray, truth_at
 from host_daemon.api import (
     Daemon,
-    Hold,
     Swing,
     Target,
     forward_kinematics,
@@ -51,6 +50,8 @@ HOVER_ENU_M: Vec3 = (0.0, 0.0, 1.0)
 YAW_NORTH_ENU_RAD = 0.5 * math.pi
 #: board time at which the flights start (the initialization in hover takes ~1-2 s)
 FLIGHT_T0_S = 6.0
+#: the board's --lockstep-timeout in these runs (wall s; see `launcher`)
+FIRST_ANSWER_WAIT_S = 4.0
 #: a rotor's maximum thrust, k_f w_max^2 of uav_params.toml (8e-6 * 1000^2)
 ROTOR_THRUST_MAX_N = 8.0
 #: R_V^B (z_B down the backbone) and t_V^B of the daemon's model (eq. 2)
@@ -172,6 +173,10 @@ class WorldEeTarget(Target):
     def at(self, t_s: float) -> tuple[float, float]:
         d = self.daemon
         t = d.target_t0 + t_s  # board time
+        if t < self.plan.t0_s:
+            # before the flight: exactly Hold(0, 0), so the frame it was set at (asyncio's,
+            # not the board's) cannot change a lockstep run
+            return (0.0, 0.0)
         p_w = self.plan.ee_w_m(t, self.base_offset_m, self.length_m)
         t_w_b = transform_w_v(d.uav_position_m, d.uav_quat_wxyz) @ self._t_v_b
         p_b = t_w_b[:3, :3].T @ (p_w - t_w_b[:3, 3])
@@ -295,7 +300,15 @@ def launcher(plan: FlightPlan | None) -> Any:
 
     def launch(out: Path) -> tuple[list[str], list[str]]:
         port = free_udp_port()
-        board = ["--base", "flying", "--fc-url", f"udpout:127.0.0.1:{port}"]
+        # a lockstep board waits its lockstep timeout for each unanswered telemetry, also for
+        # its first, sent before the daemon's process exists (no daemon ever answers it): the
+        # board time at which the daemon starts is one telemetry period per timeout that
+        # elapsed before the daemon was up (0.9-2.5 s, pymavlink included). With the default
+        # 1 s that varies from run to run; with FIRST_ANSWER_WAIT_S it is one period whenever
+        # the daemon is up within it. (The general fix belongs in sim_board.runner: end the
+        # wait for a telemetry nobody was connected to see when the host first talks.)
+        board = ["--base", "flying", "--fc-url", f"udpout:127.0.0.1:{port}",
+                 "--lockstep-timeout", f"{FIRST_ANSWER_WAIT_S:g}"]
         if plan is not None:
             path = Path(out) / "flight_path.csv"
             path.write_text(plan.csv())
@@ -308,6 +321,21 @@ def launcher(plan: FlightPlan | None) -> Any:
 # ------------------------------------------------------------------------------------------
 # Fig. 15
 # ------------------------------------------------------------------------------------------
+def phases_at(d: Daemon, ctx: RunContext, switches: list[tuple[float, str]]) -> None:
+    """Sets the series' phase at fixed board times, from the daemon's per-frame listener
+    (before the frame is published), so a lockstep run labels the same frames every time
+    (a step that sets it after an await resumes a frame or two late, as asyncio schedules)."""
+    todo = sorted(switches)
+
+    def listener(st: Any) -> None:
+        while todo and st.time_s >= todo[0][0]:
+            ctx.set_phase(todo.pop(0)[1])
+        if not todo:
+            d.state_listeners.remove(listener)
+
+    d.state_listeners.append(listener)
+
+
 def _fig15_steps(plan: FlightPlan) -> Steps:
     async def steps(d: Daemon, ctx: RunContext) -> None:
         await ctx.initialize(d)
@@ -315,15 +343,13 @@ def _fig15_steps(plan: FlightPlan) -> Steps:
             raise RuntimeError(f"initialized at {d.state.time_s:.1f} s, after the flight's "
                                f"start at {plan.t0_s:.1f} s")
         ctx.set_phase("hover")
-        d.set_target(Hold(0.0, 0.0))
-        await ctx.until(d, plan.t0_s)
-        ctx.set_phase("track")
-        target = WorldEeTarget(d, plan, plan.end_s)
+        # set now, effective from t0 (Hold(0, 0) before): every change is on board time
+        target = WorldEeTarget(d, plan, plan.end_s + 1.0)
         d.set_target(target)
-        ctx.progress("target", {"phase": "track", "duration_s": round(target.duration_s, 2)})
-        await ctx.until(d, plan.end_s)
-        ctx.set_phase("settle")
-        await ctx.hold_for(d, 1.0)
+        phases_at(d, ctx, [(plan.t0_s, "track"), (plan.end_s, "settle")])
+        ctx.progress("target", {"phase": "track", "from_s": plan.t0_s,
+                                "duration_s": round(plan.duration_s, 2)})
+        await ctx.until(d, plan.end_s + 1.0)
 
     return steps
 
@@ -354,7 +380,7 @@ def _fig15_figures(plan: FlightPlan) -> Any:
 def fig15_scenario(name: str, plan: FlightPlan, note: str) -> Scenario:
     return Scenario(
         name, f"EE tracking a world-frame path while the UAV flies {note}, 260 g gripper",
-        "Sec. V-E, Fig. 15", ["--payload-kg", "0.26"], _fig15_steps(plan), _fig15_eval(plan),
+        "Sec. V-D, Fig. 15", ["--payload-kg", "0.26"], _fig15_steps(plan), _fig15_eval(plan),
         [("ee_world_rmse_mm", "EE world-frame RMSE vs the desired path, truth (mm)",
           "EE tracks the path (no figure)"),
          ("ee_world_max_mm", "EE world-frame error max, truth (mm)", "-"),

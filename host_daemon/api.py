@@ -10,11 +10,11 @@ more.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from host_daemon.config import config_path, load_config, mqtt_url
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
-from host_daemon.fc_link import FcLink, attach_fc, fc_url
-from host_daemon.fc_link import open_connection as open_fc_connection
 from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
     config_error,
@@ -34,13 +34,31 @@ from host_daemon.transport import TransportError, open_port
 from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
 from host_daemon.urlhandlers.protocol_mem import fresh_url
 
+if TYPE_CHECKING:
+    from host_daemon.fc_link import FcLink, attach_fc, fc_url
+    from host_daemon.fc_link import open_connection as open_fc_connection
+
+#: imported on first use (pymavlink takes ~0.6 s to import: a process that does not talk to a
+#: flight controller should not pay it, least of all before it answers a lockstep board)
+_LAZY = {"FcLink": "FcLink", "attach_fc": "attach_fc", "fc_url": "fc_url",
+         "open_fc_connection": "open_connection"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from host_daemon import fc_link
+
+        return getattr(fc_link, _LAZY[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "ArmState",
     "BoardLatchedError",
     "CycleSample",
     "Daemon",
-    "FcLink",
     "DualSwing",
+    "FcLink",
     "Hold",
     "PointToPoint",
     "Recorder",
