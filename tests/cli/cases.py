@@ -9,7 +9,7 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from aecom import campaign, conformance, replay
+from aecom import campaign, conformance, replay, results_aerial
 from aecom import cli as aecom_cli
 from host_daemon import cli as daemon_cli
 from sim_board import cli as board_cli
@@ -21,6 +21,7 @@ MAINS: dict[str, Callable[[list[str]], int]] = {
     "aecom": aecom_cli.main,
     "aecom-conformance": conformance.main,
     "python -m aecom.replay": replay.main,
+    "python -m aecom.results_aerial": results_aerial.main,
 }
 PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom-daemon": daemon_cli.build_parser,
@@ -29,11 +30,13 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom campaign": campaign.build_parser,
     "aecom-conformance": conformance.build_parser,
     "python -m aecom.replay": replay.build_parser,
+    "python -m aecom.results_aerial": results_aerial.build_parser,
 }
 #: `python -m` module of each CLI (subprocess cases)
 MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
            "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
-           "python -m aecom.replay": "aecom.replay"}
+           "python -m aecom.replay": "aecom.replay",
+           "python -m aecom.results_aerial": "aecom.results_aerial"}
 #: prepended to every case's argv: what the CLI requires, and for the board a short run in
 #: case a bad value slipped through (the test then fails on the exit code, not a hang)
 BASE: dict[str, list[str]] = {
@@ -42,6 +45,7 @@ BASE: dict[str, list[str]] = {
     "aecom": [],
     "aecom-conformance": ["--port", "/dev/nope"],
     "python -m aecom.replay": [],
+    "python -m aecom.results_aerial": [],
 }
 
 
@@ -171,6 +175,10 @@ CASES: list[Case] = [
       "no such file"),
     C("python -m aecom.replay", "{tmp}/r.mcap --out {tmp}/missing/figs",
       "python -m aecom.replay --out", "does not exist", files={"r.mcap": ""}),
+    C("python -m aecom.results_aerial", "{tmp}/none", "python -m aecom.results_aerial out",
+      "no such file"),
+    C("python -m aecom.results_aerial", "{tmp} --doc {tmp}/missing/r.md",
+      "python -m aecom.results_aerial --doc", "does not exist"),
     # --- the conformance checker's arguments ----------------------------------------------
     C("aecom-conformance", "--port socket://host:99999", "aecom-conformance --port",
       "99999"),
