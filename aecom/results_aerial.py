@@ -69,7 +69,8 @@ def render(results: list[dict[str, Any]]) -> str:
                   "| scenario | status | board s | wall s | fixed-base wall s |",
                   "| --- | --- | ---: | ---: | ---: |"]
         for n in timed:
-            r, fixed = by[n], by.get(n.removesuffix("_hover"))
+            r = by[n]
+            fixed = by.get(n.removesuffix("_hover")) if n.endswith("_hover") else None
             lines.append(f"| {n} | {r['status']} | {_fmt(r.get('board_s'))} | "
                          f"{_fmt(r.get('wall_s'))} | "
                          f"{_fmt(fixed.get('wall_s')) if fixed else '-'} |")

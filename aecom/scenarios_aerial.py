@@ -409,7 +409,8 @@ def _hover_figures(plan: FlightPlan | None) -> Any:
 
 def hover_variant(base: Scenario, phases: tuple[str, ...], *, plan: FlightPlan | None = None,
                   steps: Steps | None = None, thrust: bool = False,
-                  extra_eval: Any = None) -> Scenario:
+                  extra_eval: Any = None,
+                  extra_rows: list[tuple[str, str, str]] | None = None) -> Scenario:
     """`base` with the base free in hover (or after `plan`'s flight): the same steps and
     metrics, plus the base's motion (and the rotors' thrusts) from the truth."""
 
@@ -422,7 +423,7 @@ def hover_variant(base: Scenario, phases: tuple[str, ...], *, plan: FlightPlan |
             out.update(extra_eval(series, truth))
         return out
 
-    rows = list(base.summary) + FLIGHT_ROWS
+    rows = list(base.summary) + list(extra_rows or []) + FLIGHT_ROWS
     if thrust:
         rows += [("rotor_thrust_min_n", "least-loaded rotor's thrust, min (N)", "marginal"),
                  ("rotor_thrust_max_n", "most-loaded rotor's thrust, max (N)", "-"),
@@ -503,5 +504,8 @@ def aerial_scenarios() -> dict[str, Scenario]:
         base = grasp_scenario(a)
         out.append(hover_variant(base, ("approach", "grasp"), plan=APPROACH,
                                  steps=_after_flight(base.steps, APPROACH),
-                                 extra_eval=_grasp_world(APPROACH, a)))
+                                 extra_eval=_grasp_world(APPROACH, a),
+                                 extra_rows=[("final_world_position_error_mm",
+                                              "final EE error to the object in W, truth (mm)",
+                                              "-")]))
     return {s.name: s for s in out}
