@@ -95,8 +95,17 @@ async def run(args: argparse.Namespace) -> int:
     live: Any = None
     truth_task: asyncio.Task[Any] | None = None
     mqtt_task: asyncio.Task[Any] | None = None
+    fc_link: Any = None
+    # the FC's port is bound before the board's clock starts (it waits for the daemon's port)
+    fc_conn = None
+    if args.fc:
+        from host_daemon.api import attach_fc, open_fc_connection
+
+        fc_conn = open_fc_connection(args.fc)
     await daemon.start()
     try:
+        if fc_conn is not None:
+            fc_link = attach_fc(daemon, args.fc, conn=fc_conn, log=log)
         with contextlib.suppress(ImportError):
             from host_daemon.api import Recorder
 
@@ -122,7 +131,8 @@ async def run(args: argparse.Namespace) -> int:
             # step that asked for it, so the run's log has it once)
             if name in ("board_fault", "init_timeout", "session_reset",
                         "session_lost", "resumed_after_hold", "board_latched",
-                        "implausible_hold", "daemon_failed") else None)
+                        "implausible_hold", "daemon_failed", "fc_lost", "fc_regained")
+            else None)
 
         def set_phase(phase: str) -> None:
             series.phase = phase
@@ -171,6 +181,10 @@ async def run(args: argparse.Namespace) -> int:
                 # what the board has written so far (its last lines may still be buffered)
                 recorder.add_truth_file(Path(args.truth))
             recorder.close()
+        if fc_link is not None:
+            fc_link.close()
+        elif fc_conn is not None:
+            fc_conn.close()
         if mqtt_task is not None:
             mqtt_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -195,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--foxglove", metavar="HOST:PORT", help="serve the run live to Foxglove")
     ap.add_argument("--seed", type=int, help="the emulated board's seed (the recording says it)")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
+    ap.add_argument("--fc", help="the flight controller's MAVLink URL (its pose and attitude; "
+                    "aecom-daemon --fc; the launcher's scenario hook gives it)")
     ap.add_argument("--verbose", action="store_true")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
                     help="fail the run when the board stays gone this long (0 or inf: never)")

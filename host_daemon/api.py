@@ -10,6 +10,8 @@ more.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from host_daemon.config import config_path, dump_toml, liveview_address, load_config, mqtt_url
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
@@ -19,6 +21,7 @@ from host_daemon.kinematics import (
     config_error,
     config_from_tendon_lengths,
     forward_kinematics,
+    inverse_kinematics,
     rotation_b_e,
     transform_v_b,
     transform_w_v,
@@ -39,12 +42,31 @@ from host_daemon.transport import TransportError, open_port
 from host_daemon.urlhandlers.peer import ScriptedBoard, telemetry
 from host_daemon.urlhandlers.protocol_mem import fresh_url
 
+if TYPE_CHECKING:
+    from host_daemon.fc_link import FcLink, attach_fc, fc_url
+    from host_daemon.fc_link import open_connection as open_fc_connection
+
+#: imported on first use (pymavlink takes ~0.6 s to import: a process that does not talk to a
+#: flight controller should not pay it, least of all before it answers a lockstep board)
+_LAZY = {"FcLink": "FcLink", "attach_fc": "attach_fc", "fc_url": "fc_url",
+         "open_fc_connection": "open_connection"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from host_daemon import fc_link
+
+        return getattr(fc_link, _LAZY[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "ArmState",
     "BoardLatchedError",
     "CycleSample",
     "Daemon",
     "DualSwing",
+    "FcLink",
     "Hold",
     "LiveView",
     "PointToPoint",
@@ -55,18 +77,22 @@ __all__ = [
     "Swing",
     "Target",
     "TransportError",
+    "attach_fc",
     "attach_mqtt",
     "config_error",
     "config_from_tendon_lengths",
     "config_path",
     "configure_logging",
     "dump_toml",
+    "fc_url",
     "forward_kinematics",
     "fresh_url",
+    "inverse_kinematics",
     "iter_messages",
     "liveview_address",
     "load_config",
     "mqtt_url",
+    "open_fc_connection",
     "open_port",
     "parse_address",
     "recover",

@@ -262,8 +262,12 @@ def truth_messages(rec: Mapping[str, Any], t_ns: int, frames: Frames = DEFAULT_F
         "slack": [bool(x) for x in rec.get("slack", (False,) * 4)],
         "payload_kg": float(rec.get("payload_kg", 0.0)),
         "mode": int(rec.get("mode", 0)) & 0xFF, "resets": int(rec.get("resets", 0))}
-    return [("/aecom/truth", truth),
-            ("/aecom/truth/ee_pose", _pose_msg(t_ns, frames.base, p_b, q_b))]
+    out = [("/aecom/truth", truth),
+           ("/aecom/truth/ee_pose", _pose_msg(t_ns, frames.base, p_b, q_b))]
+    if rec.get("uav_pos_w_m") is not None:  # a flying base: its true W -> V as V_truth
+        out.append(("/tf", {"transforms": [_tf(t_ns, frames.world, frames.uav + "_truth",
+                                               rec["uav_pos_w_m"], rec["uav_quat_w_wxyz"])]}))
+    return out
 
 
 @dataclass
