@@ -1,0 +1,253 @@
+"""Drives firmware_c (a host shared library over its mailbox HAL) and firmware_py side by side
+on the same per-tick input (docs/firmware.md, "C port": the mailbox's per-tick semantics)."""
+
+from __future__ import annotations
+
+import ctypes
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from firmware_py.firmware import Firmware
+from protocol.generate_c import C_DIR, SOURCE
+
+ROOT = Path(__file__).resolve().parents[2]
+FW_DIR = ROOT / "firmware_c"
+#: the firmware's own sources (the board's HAL is separate)
+FW_SOURCES = (FW_DIR / "firmware.c",)
+HOST_HAL = FW_DIR / "hal_mailbox.c"
+STRICT_CFLAGS = ("-Wall", "-Wextra", "-Werror", "-std=c99", "-pedantic")
+ARM_CFLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", *STRICT_CFLAGS)
+RX_CAP, TX_CAP, OUT_CAP = 4096, 8192, 64
+#: set_motor_velocity and set_motors_enabled in the motor log
+MOTOR_VELOCITY, MOTORS_ENABLED = 1, 2
+
+
+def run_cc(cmd: list[str]) -> None:
+    """Runs a compiler; its output in the error when it fails."""
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
+
+
+def build_host_library(out_dir: Path, cc: str) -> Path:
+    """firmware_c + the mailbox HAL + the generated codec as a shared library, strict flags."""
+    lib = out_dir / "libfirmware_c.so"
+    run_cc([cc, "-O2", *STRICT_CFLAGS, "-shared", "-fPIC", "-I", str(C_DIR), "-I", str(FW_DIR),
+            *(str(s) for s in FW_SOURCES), str(HOST_HAL), str(SOURCE), "-o", str(lib)])
+    return lib
+
+
+class Mailbox(ctypes.Structure):
+    """fwc_mailbox_t (firmware_c/hal_mailbox.h), field for field."""
+
+    _fields_ = [
+        ("now_us", ctypes.c_uint32), ("timer_us", ctypes.c_uint32 * 2),
+        ("adc", ctypes.c_int32 * 4), ("enc", ctypes.c_int32 * 4),
+        ("imu_ee", ctypes.c_int16 * 6), ("imu_base", ctypes.c_int16 * 6),
+        ("fault_line", ctypes.c_int32), ("reset_cause", ctypes.c_uint32),
+        ("board_uid", ctypes.c_uint32), ("tx_room", ctypes.c_uint32),
+        ("rx_len", ctypes.c_uint32), ("rx", ctypes.c_uint8 * RX_CAP),
+        ("rx_pos", ctypes.c_uint32), ("timer_calls", ctypes.c_uint32),
+        ("tx_len", ctypes.c_uint32), ("tx", ctypes.c_uint8 * TX_CAP),
+        ("out_len", ctypes.c_uint32), ("out", ctypes.c_int32 * OUT_CAP),
+        ("reset_requested", ctypes.c_uint32),
+    ]
+
+
+@dataclass
+class TickInput:
+    """One tick's input: what every HAL read returns during it."""
+
+    now_us: int
+    timer_us: tuple[int, int]
+    adc: tuple[int, int, int, int]
+    enc: tuple[int, int, int, int]
+    imu_ee: tuple[int, ...]
+    imu_base: tuple[int, ...]
+    fault_line: bool = False
+    rx: bytes = b""
+    tx_room: int = TX_CAP
+
+
+@dataclass
+class TickOutput:
+    """One tick's output: the TX bytes, the motor log, whether a reboot was requested."""
+
+    tx: bytes
+    motors: tuple[int, ...]
+    reset_requested: bool
+
+
+class MailboxHal:
+    """firmware_py's HAL with the mailbox's semantics (the C side's hal_mailbox.c)."""
+
+    def __init__(self, board_uid: int) -> None:
+        self.inp: TickInput | None = None
+        self.reset_cause_value = 0
+        self.board_uid_value = board_uid
+        self.begin()
+
+    def begin(self) -> None:
+        """Clears the per-tick bookkeeping (as fwc_tick does)."""
+        self.rx_taken = False
+        self.timer_calls = 0
+        self.tx = bytearray()
+        self.tx_room = self.inp.tx_room if self.inp else TX_CAP
+        self.motors: list[int] = []
+        self.reset_requested = False
+
+    def _i(self) -> TickInput:
+        assert self.inp is not None
+        return self.inp
+
+    def now_us(self) -> int:
+        return self._i().now_us
+
+    def tick_timer_us(self) -> int:
+        v = self._i().timer_us[1 if self.timer_calls else 0]
+        self.timer_calls += 1
+        return v
+
+    def read_torque_adc(self) -> list[int]:
+        return list(self._i().adc)
+
+    def read_encoders(self) -> list[int]:
+        return list(self._i().enc)
+
+    def read_imu_ee(self) -> list[int]:
+        return list(self._i().imu_ee)
+
+    def read_imu_base(self) -> list[int]:
+        return list(self._i().imu_base)
+
+    def set_motor_velocity(self, velocity_mrad_s: list[int]) -> None:
+        self.motors.append(MOTOR_VELOCITY)
+        self.motors.extend(velocity_mrad_s)
+
+    def set_motors_enabled(self, enabled: bool) -> None:
+        self.motors.extend((MOTORS_ENABLED, 1 if enabled else 0))
+
+    def uart_read(self) -> bytes:
+        if self.rx_taken:
+            return b""
+        self.rx_taken = True
+        return self._i().rx
+
+    def uart_write(self, data: bytes) -> bool:
+        if len(data) > self.tx_room or len(self.tx) + len(data) > TX_CAP:
+            return False
+        self.tx += data
+        self.tx_room -= len(data)
+        return True
+
+    def fault_line(self) -> bool:
+        return self._i().fault_line
+
+    def reset_cause(self) -> int:
+        return self.reset_cause_value
+
+    def request_reset(self) -> None:
+        self.reset_requested = True
+
+    def board_uid(self) -> int:
+        return self.board_uid_value
+
+
+class CBoard:
+    """The C firmware behind its mailbox (one per loaded library)."""
+
+    def __init__(self, lib_path: Path, board_uid: int) -> None:
+        lib = ctypes.CDLL(str(lib_path))
+        lib.fwc_mailbox.restype = ctypes.POINTER(Mailbox)
+        lib.fwc_mailbox_size.restype = ctypes.c_uint
+        lib.fwc_counters.argtypes = [ctypes.POINTER(ctypes.c_uint32)]
+        if lib.fwc_mailbox_size() != ctypes.sizeof(Mailbox):
+            raise RuntimeError("fwc_mailbox_t and harness.Mailbox differ")
+        self.lib = lib
+        self.mb = lib.fwc_mailbox().contents
+        self.mb.board_uid = board_uid
+        self._counters = (ctypes.c_uint32 * 12)()
+
+    def load(self, inp: TickInput) -> None:
+        """Writes one tick's input into the mailbox."""
+        mb = self.mb
+        mb.now_us = inp.now_us
+        mb.timer_us[0], mb.timer_us[1] = inp.timer_us
+        mb.adc[:] = inp.adc
+        mb.enc[:] = inp.enc
+        mb.imu_ee[:] = inp.imu_ee
+        mb.imu_base[:] = inp.imu_base
+        mb.fault_line = 1 if inp.fault_line else 0
+        mb.tx_room = inp.tx_room
+        n = len(inp.rx)
+        mb.rx_len = n
+        if n:
+            ctypes.memmove(ctypes.addressof(mb) + Mailbox.rx.offset, inp.rx, n)
+
+    def output(self) -> TickOutput:
+        mb = self.mb
+        tx = ctypes.string_at(ctypes.addressof(mb) + Mailbox.tx.offset, mb.tx_len)
+        return TickOutput(tx, tuple(mb.out[:mb.out_len]), bool(mb.reset_requested))
+
+    def counters(self) -> list[int]:
+        """mode, fault flags, clears refused, fault episodes, pongs sent and dropped, and the
+        decoder's frames_ok, garbage_bytes, bad_crc, bad_length, unknown_id, oversize."""
+        self.lib.fwc_counters(self._counters)
+        return list(self._counters)
+
+
+@dataclass
+class Pair:
+    """firmware_py and firmware_c booted and ticked on the same inputs."""
+
+    cboard: CBoard
+    board_uid: int = 0x1234ABCD
+    reset_cause: int = 0
+    py: Firmware | None = None
+    hal: MailboxHal = field(init=False)
+    pending_reboot: bool = True
+
+    def __post_init__(self) -> None:
+        self.hal = MailboxHal(self.board_uid)
+        self.cboard.mb.board_uid = self.board_uid
+
+    def step(self, inp: TickInput) -> tuple[TickOutput, TickOutput]:
+        """One tick on both (a boot first when one is pending: at power-on, or the tick after
+        a RESET was accepted); returns (python, c) outputs."""
+        hal = self.hal
+        cb = self.cboard
+        hal.inp = inp
+        cb.load(inp)
+        boot_tx = b""
+        boot_c = b""
+        if self.pending_reboot:
+            hal.reset_cause_value = self.reset_cause
+            cb.mb.reset_cause = self.reset_cause
+            hal.begin()
+            self.py = Firmware(hal)
+            boot_tx = bytes(hal.tx)
+            cb.lib.fwc_boot()
+            boot_c = cb.output().tx
+            cb.mb.tx_room = inp.tx_room
+            self.pending_reboot = False
+        hal.begin()
+        assert self.py is not None
+        self.py.tick()
+        cb.lib.fwc_tick()
+        out_py = TickOutput(boot_tx + bytes(hal.tx), tuple(hal.motors), hal.reset_requested)
+        oc = cb.output()
+        out_c = TickOutput(boot_c + oc.tx, oc.motors, oc.reset_requested)
+        if out_py.reset_requested:
+            self.pending_reboot = True
+            self.reset_cause = 1  # COMMAND
+        return out_py, out_c
+
+    def py_counters(self) -> list[int]:
+        """The same counters as CBoard.counters, from firmware_py."""
+        fw = self.py
+        assert fw is not None
+        s = fw.decoder.stats
+        return [fw.mode, fw.fault_flags, fw.clears_refused, fw.fault_episodes, fw.pongs_sent,
+                fw.pongs_dropped, s.frames_ok, s.garbage_bytes, s.bad_crc, s.bad_length,
+                s.unknown_id, s.oversize]

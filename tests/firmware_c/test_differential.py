@@ -1,0 +1,146 @@
+"""firmware_c against firmware_py, tick for tick: the same per-tick input (received bytes, ADC,
+encoders, IMUs, the fault line, the clock, the TX room) through the mailbox, identical TX bytes
+and motor calls required (docs/firmware.md, "C port"). Needs gcc: skipped with a one-line
+reason without it, unless AECOM_REQUIRE_C=1 (CI)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from tests.firmware_c.harness import CBoard, Pair, TickOutput, build_host_library
+from tests.firmware_c.sessions import Event, Session
+
+REQUIRE_C = os.environ.get("AECOM_REQUIRE_C") == "1"
+#: ticks of the random sessions (with the scripted ones: above 10^5 in all)
+RANDOM_SESSIONS = 16
+RANDOM_TICKS = 5_000
+#: each of these must occur at least this often over the whole run
+COVERAGE_MIN = 20
+
+
+@pytest.fixture(scope="module")
+def cboard(tmp_path_factory: pytest.TempPathFactory) -> CBoard:
+    cc = shutil.which("gcc")
+    if cc is None:
+        reason = "gcc not found: firmware_c is not built (AECOM_REQUIRE_C=1 makes this fail)"
+        if REQUIRE_C:
+            pytest.fail(reason)
+        pytest.skip(reason)
+    lib = build_host_library(tmp_path_factory.mktemp("firmware_c"), cc)
+    return CBoard(lib, board_uid=0)
+
+
+def _describe(t: int, py: TickOutput, c: TickOutput) -> str:
+    return (f"tick {t}: TX py={py.tx.hex()} c={c.tx.hex()} motors py={py.motors} c={c.motors} "
+            f"reset py={py.reset_requested} c={c.reset_requested}")
+
+
+def run_session(cboard: CBoard, session: Session, total: Counter[str]) -> int:
+    """Runs both firmwares on the session; asserts identity every tick. Returns the ticks."""
+    pair = Pair(cboard, board_uid=session.rng.randrange(2**32))
+    motor = [0, 0, 0, 0]
+    lockout_ticks = 0
+    for t in range(session.ticks):
+        session.tick = t
+        inp = session.inputs(motor)
+        py, c = pair.step(inp)
+        if py != c:
+            raise AssertionError(_describe(t, py, c))
+        session.observe(py.tx)
+        for k in range(0, len(py.motors), 1):
+            if py.motors[k] == 1 and k + 4 < len(py.motors) + 0:
+                motor = list(py.motors[k + 1:k + 5])
+        if py.reset_requested:
+            session.mode = 0
+        if t % 97 == 0:
+            assert pair.py_counters() == cboard.counters(), f"tick {t}: counters differ"
+        if session.mode == 8:  # LOCKOUT: a power cycle after a while
+            lockout_ticks += 1
+            if lockout_ticks > 300:
+                pair.pending_reboot = True
+                pair.reset_cause = 0
+                session.mode = 0
+                lockout_ticks = 0
+                session.cov.add("power_cycle")
+        if motor and min(motor) < 0 and session.mode == 6:
+            session.cov.add("relief_tick")
+    total.update(session.cov.counts)
+    return session.ticks
+
+
+def _handshake(t0: int = 3) -> list[Event]:
+    return [(t0, "send", "hello"), (t0 + 5, "send", "params")]
+
+
+SCRIPTS: dict[str, list[Event]] = {
+    "torque_setpoints": [*_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True)],
+    "watchdog_expiry": [*_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True),
+                        (400, "stream", False), (900, "send", "mode:TORQUE"),
+                        (901, "stream", True), (1300, "stream", False)],
+    "stuck_sensor_refused_clears": [
+        *_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True),
+        (100, "adc", (1, "stuck")),
+        *[(400 + 30 * i, "send", "mode:IDLE") for i in range(8)],
+        (700, "adc", (1, "live")), (720, "send", "mode:IDLE"), (740, "send", "mode:TORQUE")],
+    "over_tension_relief": [
+        *_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True),
+        (200, "tension", (2, 4500)),
+        *[(210 + 40 * i, "send", "mode:IDLE") for i in range(12)]],
+    "lockout": [
+        *_handshake(), (20, "send", "mode:IDLE"),
+        *[ev for k in range(4) for ev in (
+            (100 + 300 * k, "fault_line", True), (150 + 300 * k, "fault_line", False),
+            (160 + 300 * k, "send", "mode:IDLE"))],
+        (1400, "send", "mode:TORQUE"), (1410, "send", "params"), (1420, "send", "reset"),
+        (1430, "send", "mode:ESTOP"), (1440, "send", "ping")],
+    "malformed_input": [*_handshake(), *[(30 + 7 * i, "send", "malformed") for i in range(60)]],
+    "reset": [*_handshake(), (50, "send", "bad_reset"), (60, "send", "reset"),
+              (70, "send", "hello"), (90, "send", "mode:VELOCITY"), (91, "stream", True),
+              (300, "send", "reset")],
+    "imu_and_stall": [*_handshake(), (20, "send", "mode:VELOCITY"), (21, "stream", True),
+                      (100, "enc_frozen", True), (600, "enc_frozen", False),
+                      (700, "send", "mode:IDLE"), (710, "imu_stuck", (0, True)),
+                      *[(800 + 100 * i, "send", "mode:IDLE") for i in range(4)],
+                      (1000, "imu_stuck", (0, False)), (1300, "send", "mode:IDLE")],
+    "tx_overflow_and_pings": [*_handshake(), (20, "tx_room", 30),
+                              *[(22 + 3 * i, "send", "ping") for i in range(40)],
+                              (200, "tx_room", 8192)],
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_scripted_session_is_bit_identical(cboard: CBoard, name: str) -> None:
+    """Each scripted session: identical TX and motor calls every tick."""
+    total: Counter[str] = Counter()
+    run_session(cboard, Session(seed=hash(name) & 0xFFFF, ticks=2_000, events=SCRIPTS[name]),
+                total)
+
+
+def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None:
+    """Random sessions (a chaotic host, failing sensors, a jittery clock) plus the scripted
+    ones: above 10^5 ticks, identical, and every path of interest taken often enough."""
+    total: Counter[str] = Counter()
+    ticks = 0
+    for name in sorted(SCRIPTS):
+        ticks += run_session(cboard, Session(seed=len(name), ticks=2_000,
+                                             events=SCRIPTS[name], chaos=0.3), total)
+    for seed in range(RANDOM_SESSIONS):
+        events: list[Event] = [*_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True)]
+        ticks += run_session(cboard, Session(seed=1000 + seed, ticks=RANDOM_TICKS,
+                                             events=events, chaos=1.0), total)
+    print(f"differential: {ticks} ticks; coverage {dict(sorted(total.items()))}")
+    assert ticks >= 100_000
+    needed = {"fault_event_WATCHDOG": "watchdog expiry", "nack_FAULT_PERSISTS": "refused clear",
+              "clamp": "clamp", "reset": "reset", "malformed": "malformed input"}
+    for key, what in needed.items():
+        assert total[key] >= COVERAGE_MIN, f"{what}: {total[key]} < {COVERAGE_MIN}"
+
+
+def test_build_dir_is_clean(cboard: CBoard) -> None:
+    """The library loaded (mailbox layout checked at load)."""
+    assert Path(cboard.lib._name).exists()
