@@ -30,10 +30,12 @@ def run_cc(cmd: list[str]) -> None:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
 
 
-def build_host_library(out_dir: Path, cc: str) -> Path:
-    """firmware_c + the mailbox HAL + the generated codec as a shared library, strict flags."""
-    lib = out_dir / "libfirmware_c.so"
-    run_cc([cc, "-O2", *STRICT_CFLAGS, "-shared", "-fPIC", "-I", str(C_DIR), "-I", str(FW_DIR),
+def build_host_library(out_dir: Path, cc: str, defines: tuple[str, ...] = (),
+                       name: str = "libfirmware_c.so") -> Path:
+    """firmware_c + the mailbox HAL + the generated codec as a shared library, strict flags
+    (`defines`: extra -D options, e.g. for a deliberately different build)."""
+    lib = out_dir / name
+    run_cc([cc, "-O2", *STRICT_CFLAGS, *defines, "-shared", "-fPIC", "-I", str(C_DIR), "-I", str(FW_DIR),
             *(str(s) for s in FW_SOURCES), str(HOST_HAL), str(SOURCE), "-o", str(lib)])
     return lib
 

@@ -53,6 +53,9 @@ class Session:
         self.last_telemetry_seq = 0
         self.stream = False        # send setpoints / velocity commands every few ticks
         self.heartbeat = False
+        self.session_open = False
+        #: the host stops streaming until this tick (a watchdog expiry)
+        self.pause_until = 0
         self.pending_rx = b""      # a frame split across ticks
         self.tx_room = TX_CAP
         self.cov = Coverage()
@@ -151,6 +154,10 @@ class Session:
                     cov.add("clamp")
                 if msg.status_flags & m.StatusFlag.TX_OVERFLOW:
                     cov.add("tx_overflow")
+                if msg.status_flags & m.StatusFlag.PONG_DROPPED:
+                    cov.add("pong_dropped")
+                if msg.status_flags & m.StatusFlag.MISSED_TICK:
+                    cov.add("missed_tick")
                 if msg.mode == m.Mode.FAULT and msg.fault_flags & m.FaultFlag.OVER_TENSION:
                     cov.add("over_tension_telemetry")
             elif isinstance(msg, m.FaultEvent):
@@ -162,6 +169,8 @@ class Session:
                 cov.add("ack")
                 if msg.command_id == m.Reset.MSG_ID:
                     cov.add("reset")
+                elif msg.command_id == m.Hello.MSG_ID:
+                    self.session_open = True
             elif isinstance(msg, m.Pong):
                 cov.add("pong")
 
@@ -172,6 +181,15 @@ class Session:
             return self.send_named(arg)
         if action == "stream":
             self.stream = bool(arg)
+        elif action == "pause":
+            assert isinstance(arg, int)
+            self.pause_until = self.tick + arg
+        elif action == "repair":  # every injected fault goes away
+            self.adc_mode = ["live"] * 4
+            self.imu_stuck = [False, False]
+            self.enc_frozen = False
+            self.fault_line = False
+            self.tension = [min(t, 3000) for t in self.tension]
         elif action == "heartbeat":
             self.heartbeat = bool(arg)
         elif action == "adc":
@@ -212,6 +230,9 @@ class Session:
             return self.reset(False)
         if name == "malformed":
             return self.malformed()
+        if name == "vel_const":  # a steady wind-out on every motor
+            return self.frame(m.VelocityCommand(telemetry_seq=self.last_telemetry_seq,
+                                                motor_velocity=[-3000] * 4))
         if name == "heartbeat":
             return self.frame(m.Heartbeat(telemetry_seq=self.last_telemetry_seq))
         raise ValueError(name)
@@ -224,6 +245,11 @@ class Session:
         if r.random() < 0.02 * p:
             out += self.malformed()
         mode = self.mode
+        if not self.session_open and r.random() < 0.02:
+            out += self.hello()
+        if (mode in (m.Mode.TORQUE, m.Mode.VELOCITY, m.Mode.INIT) and self.stream
+                and r.random() < 0.004):
+            self.pause_until = t + r.randint(50, 400)
         if mode in (m.Mode.FAULT, m.Mode.ESTOP) and r.random() < 0.03 * p:
             out += self.set_mode(int(m.Mode.IDLE))
         elif mode == m.Mode.IDLE and r.random() < 0.02 * p:
@@ -244,10 +270,12 @@ class Session:
             self.stream = not self.stream  # stopping is a watchdog expiry later
         if r.random() < 0.002 * p:
             self.heartbeat = not self.heartbeat
-        if r.random() < 0.002 * p:
+        if r.random() < 0.001 * p:
             ch = r.randrange(4)
             self.apply("adc", (ch, r.choice(["live", "live", "stuck", "rail0", "rail1"])))
-        if r.random() < 0.001 * p:
+        if r.random() < 0.004:  # a failed sensor comes back (a connector reseated)
+            self.adc_mode[r.randrange(4)] = "live"
+        if r.random() < 0.0005 * p:
             self.tension[r.randrange(4)] = r.choice([4500, 3900, 100])
         if r.random() < 0.001 * p:
             k = r.randrange(2)
@@ -280,14 +308,14 @@ class Session:
             out += self.apply(action, arg)
         if self.chaos:
             out += self.random_actions(t)
-        if self.stream and t % 4 == 0:
+        if self.stream and t % 4 == 0 and t >= self.pause_until:
             if self.mode == m.Mode.TORQUE:
                 out += self.setpoint()
             elif self.mode == m.Mode.VELOCITY:
                 out += self.velocity()
             elif self.mode in (m.Mode.INIT, m.Mode.HOLD):
                 out += self.frame(m.Heartbeat(telemetry_seq=self.last_telemetry_seq))
-        if self.heartbeat and t % 20 == 0:
+        if self.heartbeat and t % 20 == 0 and t >= self.pause_until:
             out += self.frame(m.Heartbeat(telemetry_seq=self.last_telemetry_seq))
         # split some frames across ticks (the decoder buffers them)
         out = self.pending_rx + out

@@ -12,12 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from tests.firmware_c.harness import CBoard, Pair, TickOutput, build_host_library
+from tests.firmware_c.harness import (
+    MOTOR_VELOCITY,
+    CBoard,
+    Pair,
+    TickOutput,
+    build_host_library,
+)
 from tests.firmware_c.sessions import Event, Session
 
 REQUIRE_C = os.environ.get("AECOM_REQUIRE_C") == "1"
 #: ticks of the random sessions (with the scripted ones: above 10^5 in all)
-RANDOM_SESSIONS = 16
+RANDOM_SESSIONS = 20
 RANDOM_TICKS = 5_000
 #: each of these must occur at least this often over the whole run
 COVERAGE_MIN = 20
@@ -40,6 +46,18 @@ def _describe(t: int, py: TickOutput, c: TickOutput) -> str:
             f"reset py={py.reset_requested} c={c.reset_requested}")
 
 
+def last_velocity(log: tuple[int, ...], motor: list[int]) -> list[int]:
+    """The last set_motor_velocity of a tick's motor log (records: 1 v0..v3, or 2 enabled)."""
+    k = 0
+    while k < len(log):
+        if log[k] == MOTOR_VELOCITY:
+            motor = list(log[k + 1:k + 5])
+            k += 5
+        else:
+            k += 2
+    return motor
+
+
 def run_session(cboard: CBoard, session: Session, total: Counter[str]) -> int:
     """Runs both firmwares on the session; asserts identity every tick. Returns the ticks."""
     pair = Pair(cboard, board_uid=session.rng.randrange(2**32))
@@ -52,11 +70,10 @@ def run_session(cboard: CBoard, session: Session, total: Counter[str]) -> int:
         if py != c:
             raise AssertionError(_describe(t, py, c))
         session.observe(py.tx)
-        for k in range(0, len(py.motors), 1):
-            if py.motors[k] == 1 and k + 4 < len(py.motors) + 0:
-                motor = list(py.motors[k + 1:k + 5])
+        motor = last_velocity(py.motors, motor)
         if py.reset_requested:
             session.mode = 0
+            session.session_open = False
         if t % 97 == 0:
             assert pair.py_counters() == cboard.counters(), f"tick {t}: counters differ"
         if session.mode == 8:  # LOCKOUT: a power cycle after a while
@@ -65,6 +82,7 @@ def run_session(cboard: CBoard, session: Session, total: Counter[str]) -> int:
                 pair.pending_reboot = True
                 pair.reset_cause = 0
                 session.mode = 0
+                session.session_open = False
                 lockout_ticks = 0
                 session.cov.add("power_cycle")
         if motor and min(motor) < 0 and session.mode == 6:
@@ -102,8 +120,9 @@ SCRIPTS: dict[str, list[Event]] = {
     "reset": [*_handshake(), (50, "send", "bad_reset"), (60, "send", "reset"),
               (70, "send", "hello"), (90, "send", "mode:VELOCITY"), (91, "stream", True),
               (300, "send", "reset")],
-    "imu_and_stall": [*_handshake(), (20, "send", "mode:VELOCITY"), (21, "stream", True),
-                      (100, "enc_frozen", True), (600, "enc_frozen", False),
+    "imu_and_stall": [*_handshake(), (20, "send", "mode:VELOCITY"), (21, "heartbeat", True),
+                      (25, "send", "vel_const"), (100, "enc_frozen", True),
+                      (600, "enc_frozen", False), (601, "heartbeat", False),
                       (700, "send", "mode:IDLE"), (710, "imu_stuck", (0, True)),
                       *[(800 + 100 * i, "send", "mode:IDLE") for i in range(4)],
                       (1000, "imu_stuck", (0, False)), (1300, "send", "mode:IDLE")],
@@ -131,16 +150,36 @@ def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None
                                              events=SCRIPTS[name], chaos=0.3), total)
     for seed in range(RANDOM_SESSIONS):
         events: list[Event] = [*_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True)]
+        for k in range(1, RANDOM_TICKS // 1000):  # clear, move, go quiet: a watchdog expiry
+            events += [(1000 * k - 20, "repair", None), (1000 * k, "send", "mode:IDLE"), (1000 * k + 10, "send", "mode:TORQUE"),
+                       (1000 * k + 11, "stream", True), (1000 * k + 300, "pause", 250)]
         ticks += run_session(cboard, Session(seed=1000 + seed, ticks=RANDOM_TICKS,
                                              events=events, chaos=1.0), total)
     print(f"differential: {ticks} ticks; coverage {dict(sorted(total.items()))}")
     assert ticks >= 100_000
     needed = {"fault_event_WATCHDOG": "watchdog expiry", "nack_FAULT_PERSISTS": "refused clear",
-              "clamp": "clamp", "reset": "reset", "malformed": "malformed input"}
-    for key, what in needed.items():
-        assert total[key] >= COVERAGE_MIN, f"{what}: {total[key]} < {COVERAGE_MIN}"
+              "clamp": "clamp", "reset": "reset", "malformed": "malformed input",
+              "fault_event_LOCKOUT": "lockout", "relief_tick": "over-tension relief",
+              "fault_event_ESTOP_LINE": "fault line", "fault_event_TORQUE_SENSOR": "torque sensor",
+              "fault_event_IMU_EE": "EE IMU", "fault_event_IMU_BASE": "base IMU",
+              "tx_overflow": "TX overflow", "pong_dropped": "PONG rate limit",
+              "missed_tick": "missed tick", "nack_OUT_OF_RANGE": "out of range",
+              "nack_NO_SESSION": "no session", "nack_WRONG_DIRECTION": "wrong direction",
+              "power_cycle": "power cycle out of LOCKOUT", "fault_event_MOTOR_STALL": "stall"}
+    for i, (key, what) in enumerate(needed.items()):
+        least = COVERAGE_MIN if i < 5 else 1  # the brief's five, then every other path once
+        assert total[key] >= least, f"{what}: {total[key]} < {least}"
 
 
-def test_build_dir_is_clean(cboard: CBoard) -> None:
-    """The library loaded (mailbox layout checked at load)."""
-    assert Path(cboard.lib._name).exists()
+def test_differential_catches_a_difference(cboard: CBoard,
+                                           tmp_path_factory: pytest.TempPathFactory) -> None:
+    """The test can fail: a C build that sets the LOCKSTEP capability (one bit of BOARD_INFO
+    and of every telemetry's status) is caught at the first frame that carries it."""
+    cc = shutil.which("gcc")
+    assert cc is not None
+    lib = build_host_library(tmp_path_factory.mktemp("firmware_c_variant"), cc,
+                             ("-DFW_EXTRA_CAPABILITIES=16u",), name="libfirmware_c_variant.so")
+    variant = CBoard(lib, board_uid=0)
+    with pytest.raises(AssertionError, match="TX py="):
+        run_session(variant, Session(seed=7, ticks=200, events=_handshake()), Counter())
+    assert Path(lib).exists()
