@@ -25,7 +25,7 @@ static void derive_parameters(fw_t *fw)
 {
     uint32_t rate = FW_TICK_RATE_HZ;
     uint32_t div = (rate + (uint32_t)fw->telemetry_rate_hz - 1u) / (uint32_t)fw->telemetry_rate_hz;
-    int32_t slew = (int32_t)(((int64_t)fw->slew_limit * 100) / (int64_t)rate);
+    int32_t slew = (int32_t)(((uint32_t)fw->slew_limit * 100u) / rate);
     int32_t trip = fw->torque_ceiling + AECOM_OVER_TENSION_MARGIN;
     fw->telemetry_divider = div < 1u ? 1u : div;
     fw->slew_per_tick = slew < 1 ? 1 : slew;

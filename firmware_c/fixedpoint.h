@@ -10,10 +10,11 @@ static inline int32_t fw_sat_q15(int64_t x)
     return x > 32767 ? 32767 : (x < -32768 ? -32768 : (int32_t)x);
 }
 
-/* Arithmetic shift right of a signed value (floor), portable (no implementation-defined >>). */
+/* Arithmetic shift right of a signed value (floor, as Python's >>), portable: C99 leaves >> of
+ * a negative value implementation-defined, so the shift is done on the magnitude. */
 static inline int64_t fw_asr64(int64_t x, unsigned n)
 {
-    return x >= 0 ? x / ((int64_t)1 << n) : -((-x - 1) / ((int64_t)1 << n)) - 1;
+    return x >= 0 ? (int64_t)((uint64_t)x >> n) : -(int64_t)((uint64_t)(-(x + 1)) >> n) - 1;
 }
 
 /* mul_shift_round_sat16: __SSAT((a*b + (1 << (shift-1))) >> shift, 16), 1 <= shift <= 31. */
