@@ -35,7 +35,8 @@ def build_host_library(out_dir: Path, cc: str, defines: tuple[str, ...] = (),
     """firmware_c + the mailbox HAL + the generated codec as a shared library, strict flags
     (`defines`: extra -D options, e.g. for a deliberately different build)."""
     lib = out_dir / name
-    run_cc([cc, "-O2", *STRICT_CFLAGS, *defines, "-shared", "-fPIC", "-I", str(C_DIR), "-I", str(FW_DIR),
+    run_cc([cc, "-O2", *STRICT_CFLAGS, *defines, "-shared", "-fPIC",
+            "-I", str(C_DIR), "-I", str(FW_DIR),
             *(str(s) for s in FW_SOURCES), str(HOST_HAL), str(SOURCE), "-o", str(lib)])
     return lib
 

@@ -8,6 +8,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from protocol import messages as m
+from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder, encode_frame
 from tests.firmware_c.harness import TX_CAP, TickInput
 
@@ -64,10 +65,10 @@ class Session:
 
     # host frames -----------------------------------------------------------------------------
 
-    def frame(self, msg: m.Message) -> bytes:
+    def frame(self, msg: Message) -> bytes:
         return self.host.encode(msg, check=False)
 
-    def raw_frame(self, cls: type[m.Message], values: tuple[int, ...]) -> bytes:
+    def raw_frame(self, cls: type[Message], values: tuple[int, ...]) -> bytes:
         """A frame whose values may lie outside the wire range (the encoding must hold them)."""
         msg = cls.from_values(values)
         frame = encode_frame(msg, self.host.seq, check=False)

@@ -151,8 +151,9 @@ def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None
     for seed in range(RANDOM_SESSIONS):
         events: list[Event] = [*_handshake(), (20, "send", "mode:TORQUE"), (21, "stream", True)]
         for k in range(1, RANDOM_TICKS // 1000):  # clear, move, go quiet: a watchdog expiry
-            events += [(1000 * k - 20, "repair", None), (1000 * k, "send", "mode:IDLE"), (1000 * k + 10, "send", "mode:TORQUE"),
-                       (1000 * k + 11, "stream", True), (1000 * k + 300, "pause", 250)]
+            events += [(1000 * k - 20, "repair", None), (1000 * k, "send", "mode:IDLE"),
+                       (1000 * k + 10, "send", "mode:TORQUE"), (1000 * k + 11, "stream", True),
+                       (1000 * k + 300, "pause", 250)]
         ticks += run_session(cboard, Session(seed=1000 + seed, ticks=RANDOM_TICKS,
                                              events=events, chaos=1.0), total)
     print(f"differential: {ticks} ticks; coverage {dict(sorted(total.items()))}")
