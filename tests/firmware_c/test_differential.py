@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import os
 import shutil
+import zlib
 from collections import Counter
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tests.firmware_c.harness import (
     MOTOR_VELOCITY,
@@ -114,8 +117,10 @@ SCRIPTS: dict[str, list[Event]] = {
         *[ev for k in range(4) for ev in (
             (100 + 300 * k, "fault_line", True), (150 + 300 * k, "fault_line", False),
             (160 + 300 * k, "send", "mode:IDLE"))],
-        (1400, "send", "mode:TORQUE"), (1410, "send", "params"), (1420, "send", "reset"),
-        (1430, "send", "mode:ESTOP"), (1440, "send", "ping")],
+        # in LOCKOUT (from the third episode, tick ~700, until the power cycle 300 ticks on)
+        (760, "send", "mode:TORQUE"), (770, "send", "params"), (780, "send", "reset"),
+        (790, "send", "mode:ESTOP"), (800, "send", "ping"), (810, "send", "mode:IDLE"),
+        (1100, "send", "hello")],
     "malformed_input": [*_handshake(), *[(30 + 7 * i, "send", "malformed") for i in range(60)]],
     "reset": [*_handshake(), (50, "send", "bad_reset"), (60, "send", "reset"),
               (70, "send", "hello"), (90, "send", "mode:VELOCITY"), (91, "stream", True),
@@ -126,7 +131,7 @@ SCRIPTS: dict[str, list[Event]] = {
                       (700, "send", "mode:IDLE"), (710, "imu_stuck", (0, True)),
                       *[(800 + 100 * i, "send", "mode:IDLE") for i in range(4)],
                       (1000, "imu_stuck", (0, False)), (1300, "send", "mode:IDLE")],
-    "tx_overflow_and_pings": [*_handshake(), (20, "tx_room", 30),
+    "tx_overflow_and_pings": [*_handshake(), (20, "tx_room", 80),
                               *[(22 + 3 * i, "send", "ping") for i in range(40)],
                               (200, "tx_room", 8192)],
 }
@@ -136,7 +141,7 @@ SCRIPTS: dict[str, list[Event]] = {
 def test_scripted_session_is_bit_identical(cboard: CBoard, name: str) -> None:
     """Each scripted session: identical TX and motor calls every tick."""
     total: Counter[str] = Counter()
-    run_session(cboard, Session(seed=hash(name) & 0xFFFF, ticks=2_000, events=SCRIPTS[name]),
+    run_session(cboard, Session(seed=zlib.crc32(name.encode()), ticks=2_000, events=SCRIPTS[name]),
                 total)
 
 
@@ -170,6 +175,32 @@ def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None
     for i, (key, what) in enumerate(needed.items()):
         least = COVERAGE_MIN if i < 5 else 1  # the brief's five, then every other path once
         assert total[key] >= least, f"{what}: {total[key]} < {least}"
+
+
+#: the actions hypothesis schedules (any order, any tick)
+ACTIONS: list[tuple[str, object]] = [
+    ("send", name) for name in (
+        "hello", "params", "ping", "reset", "bad_reset", "malformed", "heartbeat", "vel_const",
+        "mode:IDLE", "mode:INIT", "mode:TORQUE", "mode:VELOCITY", "mode:HOLD", "mode:ESTOP",
+        "mode:FAULT", "mode:BOOT", "mode:LOCKOUT")] + [
+    ("stream", True), ("stream", False), ("heartbeat", True), ("pause", 150),
+    ("adc", (0, "stuck")), ("adc", (1, "rail0")), ("adc", (2, "rail1")), ("adc", (3, "live")),
+    ("tension", (1, 4500)), ("tension", (2, 100)), ("imu_stuck", (1, True)),
+    ("enc_frozen", True), ("enc_frozen", False), ("fault_line", True), ("fault_line", False),
+    ("tx_room", 0), ("tx_room", 90), ("tx_room", 8192), ("repair", None)]
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1),
+       schedule=st.lists(st.tuples(st.integers(0, 599), st.sampled_from(ACTIONS)),
+                         max_size=40),
+       chaos=st.sampled_from([0.0, 0.5, 2.0]))
+def test_hypothesis_sessions_are_bit_identical(cboard: CBoard, seed: int,
+                                               schedule: list[tuple[int, tuple[str, object]]],
+                                               chaos: float) -> None:
+    """Hypothesis-scheduled sessions of 600 ticks: identical TX and motor calls."""
+    events: list[Event] = [*_handshake(), *((t, a, arg) for t, (a, arg) in schedule)]
+    run_session(cboard, Session(seed=seed, ticks=600, events=events, chaos=chaos), Counter())
 
 
 def test_differential_catches_a_difference(cboard: CBoard,
