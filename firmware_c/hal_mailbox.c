@@ -101,6 +101,14 @@ void fwc_tick(void)
     fw_tick(&fw);
 }
 
+/* The UART's idle-line interrupt between ticks: the frames received so far, stamped with the
+ * mailbox's clock (firmware_py's service_uart() with now=None). */
+void fwc_service_uart(void)
+{
+    begin();
+    fw_service_uart(&fw, hal_now_us());
+}
+
 /* Counters for the test's coverage: mode, fault flags, clears refused, fault episodes,
  * pongs sent, pongs dropped, decoder frames_ok, garbage_bytes, bad_crc, bad_length,
  * unknown_id, oversize. */

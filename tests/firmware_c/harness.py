@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import subprocess
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from firmware_py.firmware import Firmware
@@ -71,6 +71,10 @@ class TickInput:
     fault_line: bool = False
     rx: bytes = b""
     tx_room: int = TX_CAP
+    #: bytes handled before the tick by the UART's idle-line interrupt (service_uart), at
+    #: board time early_us (after the previous tick's start)
+    rx_early: bytes = b""
+    early_us: int = 0
 
 
 @dataclass
@@ -173,7 +177,7 @@ class CBoard:
         self._counters = (ctypes.c_uint32 * 12)()
 
     def load(self, inp: TickInput) -> None:
-        """Writes one tick's input into the mailbox."""
+        """Writes one tick's input (or an idle-line service's) into the mailbox."""
         mb = self.mb
         mb.now_us = inp.now_us
         mb.timer_us[0], mb.timer_us[1] = inp.timer_us
@@ -220,27 +224,44 @@ class Pair:
         a RESET was accepted); returns (python, c) outputs."""
         hal = self.hal
         cb = self.cboard
-        hal.inp = inp
-        cb.load(inp)
         boot_tx = b""
         boot_c = b""
+        early_reset = False
+        if inp.rx_early and self.pending_reboot:  # the board boots first: the tick takes them
+            inp = replace(inp, rx=inp.rx_early + inp.rx, rx_early=b"")
+        if inp.rx_early and not self.pending_reboot:
+            early = TickInput(inp.early_us, inp.timer_us, inp.adc, inp.enc, inp.imu_ee,
+                              inp.imu_base, inp.fault_line, inp.rx_early, inp.tx_room)
+            hal.inp = early
+            cb.load(early)
+            hal.begin()
+            assert self.py is not None
+            self.py.service_uart()
+            cb.lib.fwc_service_uart()
+            boot_tx, boot_c = bytes(hal.tx), cb.output().tx
+            early_reset = hal.reset_requested
+            if early_reset != cb.output().reset_requested:
+                raise AssertionError("service_uart: reset_requested differs")
+        hal.inp = inp
+        cb.load(inp)
         if self.pending_reboot:
             hal.reset_cause_value = self.reset_cause
             cb.mb.reset_cause = self.reset_cause
             hal.begin()
             self.py = Firmware(hal)
-            boot_tx = bytes(hal.tx)
+            boot_tx += bytes(hal.tx)
             cb.lib.fwc_boot()
-            boot_c = cb.output().tx
+            boot_c += cb.output().tx
             cb.mb.tx_room = inp.tx_room
             self.pending_reboot = False
         hal.begin()
         assert self.py is not None
         self.py.tick()
         cb.lib.fwc_tick()
-        out_py = TickOutput(boot_tx + bytes(hal.tx), tuple(hal.motors), hal.reset_requested)
+        out_py = TickOutput(boot_tx + bytes(hal.tx), tuple(hal.motors),
+                            hal.reset_requested or early_reset)
         oc = cb.output()
-        out_c = TickOutput(boot_c + oc.tx, oc.motors, oc.reset_requested)
+        out_c = TickOutput(boot_c + oc.tx, oc.motors, oc.reset_requested or early_reset)
         if out_py.reset_requested:
             self.pending_reboot = True
             self.reset_cause = 1  # COMMAND

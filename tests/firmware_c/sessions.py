@@ -337,6 +337,12 @@ class Session:
             step = PERIOD_US * r.randint(2, 6) + r.randrange(PERIOD_US)
         elif roll < 0.1:
             step = PERIOD_US + r.randint(-30, 30)
+        early = b""
+        early_us = 0
+        if out and step > 1 and r.random() < 0.25:  # arrived between ticks: the idle-line IRQ
+            early, out = out, b""
+            early_us = (self.now + r.randrange(1, step)) & 0xFFFF_FFFF
+            self.cov.add("idle_line_service")
         self.now = (self.now + step) & 0xFFFF_FFFF
         duration = 1500 if r.random() < 0.003 else r.randint(5, 80)
         imu = [tuple(r.randint(-2000, 2000) for _ in range(6)) for _ in range(2)]
@@ -350,5 +356,5 @@ class Session:
             adc=(self.adc_value(0), self.adc_value(1), self.adc_value(2), self.adc_value(3)),
             enc=(self.enc[0], self.enc[1], self.enc[2], self.enc[3]),
             imu_ee=imu[0], imu_base=imu[1], fault_line=self.fault_line, rx=out,
-            tx_room=self.tx_room)
+            tx_room=self.tx_room, rx_early=early, early_us=early_us)
 

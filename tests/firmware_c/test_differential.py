@@ -137,12 +137,28 @@ SCRIPTS: dict[str, list[Event]] = {
 }
 
 
+#: what each scripted session must show (at least once)
+SCRIPT_SHOWS: dict[str, tuple[str, ...]] = {
+    "torque_setpoints": ("clamp",),
+    "watchdog_expiry": ("fault_event_WATCHDOG",),
+    "stuck_sensor_refused_clears": ("fault_event_TORQUE_SENSOR", "nack_FAULT_PERSISTS"),
+    "over_tension_relief": ("fault_event_OVER_TENSION", "relief_tick", "nack_FAULT_PERSISTS"),
+    "lockout": ("fault_event_LOCKOUT", "nack_NOT_ALLOWED_IN_MODE", "nack_INVALID_TRANSITION",
+                "power_cycle"),
+    "malformed_input": ("malformed", "nack_WRONG_DIRECTION", "nack_OUT_OF_RANGE"),
+    "reset": ("reset", "nack_BAD_MAGIC"),
+    "imu_and_stall": ("fault_event_MOTOR_STALL", "fault_event_IMU_EE", "nack_FAULT_PERSISTS"),
+    "tx_overflow_and_pings": ("tx_overflow", "pong_dropped", "pong"),
+}
+
+
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_scripted_session_is_bit_identical(cboard: CBoard, name: str) -> None:
-    """Each scripted session: identical TX and motor calls every tick."""
+    """Each scripted session: identical TX and motor calls every tick, and its paths taken."""
     total: Counter[str] = Counter()
-    run_session(cboard, Session(seed=zlib.crc32(name.encode()), ticks=2_000, events=SCRIPTS[name]),
-                total)
+    run_session(cboard, Session(seed=zlib.crc32(name.encode()), ticks=2_000,
+                                events=SCRIPTS[name]), total)
+    assert [key for key in SCRIPT_SHOWS[name] if not total[key]] == []
 
 
 def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None:
@@ -171,7 +187,7 @@ def test_random_sessions_are_bit_identical_with_coverage(cboard: CBoard) -> None
               "tx_overflow": "TX overflow", "pong_dropped": "PONG rate limit",
               "missed_tick": "missed tick", "nack_OUT_OF_RANGE": "out of range",
               "nack_NO_SESSION": "no session", "nack_WRONG_DIRECTION": "wrong direction",
-              "power_cycle": "power cycle out of LOCKOUT", "fault_event_MOTOR_STALL": "stall"}
+              "power_cycle": "power cycle out of LOCKOUT"}
     for i, (key, what) in enumerate(needed.items()):
         least = COVERAGE_MIN if i < 5 else 1  # the brief's five, then every other path once
         assert total[key] >= least, f"{what}: {total[key]} < {least}"
