@@ -35,6 +35,7 @@ from host_daemon.control import ArmState
 from host_daemon.controllers import Controller
 from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
 from host_daemon.kinematics import ee_pose_world, forward_kinematics
+from host_daemon.lockstep import OrderedInbox, WriteGate
 from host_daemon.modes import (
     DRIVING,
     LATCHED_MODES,
@@ -58,6 +59,7 @@ from host_daemon.session import BoardSession, SessionError
 from host_daemon.stats import STATS_WINDOW, CycleStats, Ring
 from host_daemon.timing import PeriodicTimer
 from host_daemon.trajectory import Hold, Target
+from host_daemon.transport import SerialTransport
 from host_daemon.util import enum_name
 from protocol import messages as m
 from protocol.base import Message
@@ -114,9 +116,16 @@ class Daemon(RunModePolicy):
         if not 1 <= self.rate_hz <= 1000:
             raise ValueError("the loop rate must be within 1..1000 Hz")
         self.clock = clock
+        self._stopping = False
+        #: lockstep: commands go out in front of the next answer; frames are handled one at a
+        #: time once every continuation has run (`host_daemon.lockstep`)
+        self._gate = WriteGate(lambda: self._telemetry_driven and self.session.ready
+                               and not self._stopping)
+        self._inbox = OrderedInbox()
         self.session = BoardSession(url, baud, logger=logger,
                                     parameters=cfg.board.set_parameters(round(self.rate_hz)),
-                                    fatal_board_change=fatal_board_change)
+                                    fatal_board_change=fatal_board_change,
+                                    transport_factory=self._gate.factory(SerialTransport))
         self.board_lost_timeout_s = (math.inf if not board_lost_timeout_s
                                      else float(board_lost_timeout_s))
         #: set (with the exception) when the daemon cannot go on: a foreign board, a board
@@ -233,6 +242,9 @@ class Daemon(RunModePolicy):
                 f"{self.board_lost_timeout_s:g} s (--board-lost-timeout-s)"))
 
     async def stop(self) -> None:
+        self._stopping = True
+        self._gate.flush()
+        self._inbox.clear()
         if self._lost_timer is not None:
             self._lost_timer.cancel()
         if self._timer is not None:
@@ -351,6 +363,14 @@ class Daemon(RunModePolicy):
         self._cycled_this_period = False
 
     def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
+        if self._telemetry_driven:  # lockstep: in order, once the loop is idle
+            self._inbox.put(self._handle_telemetry, seq, t, rx_time)
+        else:
+            self._handle_telemetry(seq, t, rx_time)
+
+    def _handle_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
+        if self._stopping:
+            return
         t0 = time.perf_counter()
         self._rx_time = rx_time
         self._lock_phase(rx_time)
@@ -427,6 +447,12 @@ class Daemon(RunModePolicy):
             self._resolve_waiters()
 
     def _on_message(self, msg: Any) -> None:
+        if self._telemetry_driven:
+            self._inbox.put(self._handle_message, msg)
+        else:
+            self._handle_message(msg)
+
+    def _handle_message(self, msg: Any) -> None:
         if isinstance(msg, m.FaultEvent):
             self.emit("board_fault", {"code": enum_name(m.FaultCode, msg.fault_code),
                                       "mode_before": enum_name(m.Mode, msg.mode_before),
@@ -503,7 +529,12 @@ class Daemon(RunModePolicy):
                                         motor_velocity=[_raw16(x, VELOCITY_SCALE) for x in u])
         else:
             msg = m.Heartbeat(telemetry_seq=seq)
-        self.session.send(msg)
+        gate = self._gate
+        gate.answering = True  # what a step queued goes out in front of it
+        try:
+            self.session.send(msg)
+        finally:
+            gate.answering = False
         self._answer = (st, target, error, msg)
         self.stats.sent += 1
         self.stats.compute_us.append((time.perf_counter() - t0) * 1e6)

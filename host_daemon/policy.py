@@ -15,6 +15,7 @@ from host_daemon import controllers
 from host_daemon.config import DaemonConfig
 from host_daemon.control import ArmState
 from host_daemon.controllers import Controller
+from host_daemon.lockstep import WriteGate
 from host_daemon.modes import (
     DRIVING,
     LATCHED_MODES,
@@ -55,6 +56,7 @@ class RunModePolicy:
     _resuming: asyncio.Task[None] | None
     _resume_sent_s: float
     _check_after_reconnect: bool
+    _gate: WriteGate
 
     def emit(self, name: str, payload: dict[str, Any]) -> None:
         raise NotImplementedError
@@ -89,7 +91,8 @@ class RunModePolicy:
         (from any mode, never through IDLE); returns the future of its ACK. Any mode change
         still waiting (for the mode lock) when this runs is not applied after it."""
         self._estops += 1
-        fut = self.session.send_request(m.SetMode(mode=m.Mode.ESTOP))
+        with self._gate.bypass():  # never held for a lockstep answer
+            fut = self.session.send_request(m.SetMode(mode=m.Mode.ESTOP))
         previous, self.run_mode = self.run_mode, RunMode.ESTOP
         self.emit("run_mode", {"from": previous.value, "to": "estop", "source": source})
         fut.add_done_callback(self._estop_answered)

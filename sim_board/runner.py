@@ -11,7 +11,10 @@
   deterministic for a seed and as fast as both sides allow. If no answer comes within
   `lockstep_timeout_s` of wall time the board advances to its next telemetry anyway, so a
   board without a host (or behind a lossy link that ate the telemetry or its answer) still
-  lives (slowly); it does not wait again until it has sent that next telemetry.
+  lives (slowly); it does not wait again until it has sent that next telemetry. Its clock
+  starts when a host first speaks (t = 0 is the host's first bytes, whenever it connects),
+  and host bytes are read only while the clock waits for an answer (or for that first host):
+  a command is handled at the tick of the next telemetry, whenever it was written.
 
 The `unplug` fault (a pulled USB cable) is carried out here: the port (pty master and slave,
 or the TCP server and its connection) is closed, so the host's end hangs up and its reads
@@ -211,17 +214,32 @@ class BoardRunner:
             self._after_tick()
             deadline += period
 
+    def _wait_for_host(self) -> None:
+        """Lockstep: the clock starts when a host first speaks (its first bytes are handled at
+        t = 0), so how long the host took to start does not move the run on the board's time
+        axis; a board nobody talks to has nothing to step for."""
+        while not self.stopped and not self.unplugged:
+            select.select([self.port.fileno()], [], [], 0.05)
+            if self._take_input():
+                return
+
     def _run_unpaced(self, duration_s: float | None) -> None:
         board, port = self.board, self.port
         lockstep = self.clock == "lockstep"
         waited_since: float | None = None
+        if lockstep:
+            self._wait_for_host()
         while not self._done(duration_s):
-            self._take_input()
             fw = board.firmware
             if not fw.reply_pending:
                 self._abandoned = None
-            if lockstep and fw.reply_pending and not self.unplugged \
+            if not lockstep:
+                self._take_input()
+            elif fw.reply_pending and not self.unplugged \
                     and self._abandoned != (fw, fw.last_telemetry_seq):
+                # lockstep: host bytes are taken only here, while the clock waits for the
+                # answer, so whenever they were written the board handles them at this tick
+                self._take_input()
                 board.service_uart()
                 out = board.take_tx()  # answers to commands go out while the clock waits
                 if out:
