@@ -2,7 +2,8 @@
 separate processes talking over a pty, and writes results, figures and recordings.
 
     aecom run                      # the default scenario (demo) into ./out
-    aecom run init --seeds 20      # Fig. 9, repeated over 20 seeds
+    aecom run init                 # Fig. 9 over its 20 seeds (--seeds N for another count)
+    aecom run paper --jobs 2       # the paper set, two runs at a time
     aecom run paper --out results  # every experiment of ARCHITECTURE.md's table
     aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
     aecom list                     # the scenarios and groups
@@ -20,18 +21,23 @@ scenario table and the validation of --config and --mqtt.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from aecom import boardproc
-from aecom.scenarios import GROUPS, Scenario, all_scenarios
+from aecom.scenarios import GROUPS, Scenario, all_scenarios, meets
 from aecom.series import load_series, load_truth
 from host_daemon.api import config_path, mqtt_url
 from protocol.argtypes import (
@@ -77,7 +83,7 @@ class BoardProcess(boardproc.BoardProcess):
 def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path) -> list[str]:
     return boardproc.board_command("--clock", "realtime" if args.realtime else "lockstep",
                                    "--seed", str(seed), "--truth", str(out / "truth.jsonl"),
-                                   *scenario.board_args)
+                                   *scenario.board_args_for(seed))
 
 
 def _failed(scenario: Scenario, seed: int, out: Path, reason: str) -> dict[str, Any]:
@@ -87,13 +93,24 @@ def _failed(scenario: Scenario, seed: int, out: Path, reason: str) -> dict[str, 
     return result
 
 
-def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
-            ) -> dict[str, Any]:
+Say = Callable[[str], None]
+
+
+def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
+            say: Say | None = None) -> dict[str, Any]:
     """One run: board + scenario process, then the evaluation. Returns the result (also in
-    out/result.json); a board that dies during the run fails it at once with the reason."""
+    out/result.json); a board that dies during the run fails it at once with the reason.
+    The run's progress lines go to `say` (default: stdout) and to out/events.log."""
     out.mkdir(parents=True, exist_ok=True)
     for stale in ("truth.jsonl", "series.json", "result.json", "recording.mcap"):
         (out / stale).unlink(missing_ok=True)
+    events = (out / "events.log").open("w")
+
+    def tell(line: str) -> None:
+        events.write(line + "\n")
+        events.flush()
+        (say or (lambda x: print(x, flush=True)))(line)
+
     board: BoardProcess | None = None
     proc: subprocess.Popen[str] | None = None
 
@@ -101,15 +118,15 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         if proc is not None and proc.poll() is None:
             proc.kill()
 
+    t0 = time.monotonic()
     if args.port:
         url = args.port
     else:
         board = BoardProcess(_board_cmd(args, scenario, seed, out), out / "board.log",
                              on_death=kill_daemon_side)
         url = board.url
-    t0 = time.monotonic()
     cmd = [sys.executable, "-m", "aecom.scenario_process", "--port", url, "--scenario",
-           scenario.name, "--out", str(out)]
+           scenario.name, "--out", str(out), "--seed", str(seed)]
     if args.mqtt:
         cmd += ["--mqtt", args.mqtt]
     if board is not None:
@@ -127,7 +144,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
             try:
                 ev = json.loads(line)
             except json.JSONDecodeError:
-                print(f"    {line.rstrip()}")
+                tell(f"    {line.rstrip()}")
                 continue
             kind = ev.pop("event", "")
             if kind == "done":
@@ -138,7 +155,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
                 kind = ev.pop("name", "daemon")
             detail = ", ".join(f"{k}={v}" for k, v in ev.items()
                                if k not in ("title", "link", "scenario"))
-            print(f"    [{time.monotonic() - t0:6.1f} s] {kind} {detail}", flush=True)
+            tell(f"    [{time.monotonic() - t0:6.1f} s] {kind} {detail}")
         proc.wait()
     finally:
         if proc is not None and proc.poll() is None:
@@ -146,6 +163,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
             proc.wait()
         if board is not None:
             board.stop()
+        events.close()
     if board is not None and board.reason is not None:
         status, reason = "failed", board.reason
     elif proc.returncode != 0:
@@ -159,87 +177,247 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path
         return _failed(scenario, seed, out, reason or "no series written")
     series = load_series(series_path)
     truth = load_truth(out / "truth.jsonl")
-    metrics = scenario.evaluate(series, truth) if len(series.get("t_s", [])) else {}
+    plan = {k: v for k, v in scenario.plan(seed).items() if k != "board_args"}
+    metrics = scenario.evaluate(series, truth, plan) if len(series.get("t_s", [])) else {}
     result = {"scenario": scenario.name, "title": scenario.title, "paper": scenario.paper,
-              "seed": seed, "status": status, "wall_s": round(time.monotonic() - t0, 1),
+              "seed": seed, "status": status,
               "board_s": round(float(series["t_s"][-1] - series["t_s"][0]), 2)
               if len(series["t_s"]) else 0.0,
-              "ground_truth": truth is not None, "metrics": metrics}
+              "ground_truth": truth is not None, "plan": plan, "metrics": metrics}
     if reason is not None:
         result["reason"] = reason
-    (out / "result.json").write_text(json.dumps(result, indent=1))
-    if len(series["t_s"]):
+    # result.json holds nothing of the wall clock (same seed, same command: the same file)
+    (out / "result.json").write_text(json.dumps(_nan_to_none(result), indent=1))
+    if len(series["t_s"]) and not getattr(args, "no_figures", False):
         from aecom.plots import run_figure
 
         run_figure(series, truth, f"{scenario.name}: {scenario.title}", out / "run.png")
-    return result
+    return {**result, "wall_s": round(time.monotonic() - t0, 1)}
+
+
+def _nan_to_none(x: Any) -> Any:
+    """JSON without bare NaN (strict JSON: null)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_nan_to_none(v) for v in x]
+    return x
 
 
 def _fmt(v: Any) -> str:
+    if v is None:
+        return "n/a"
     if isinstance(v, float):
         return "n/a" if math.isnan(v) else f"{v:g}"
     return str(v)
 
 
+def _num(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    return None if math.isnan(v) else float(v)
+
+
+def band(values: list[float]) -> dict[str, float]:
+    """median, 95th percentile, mean, min, max of `values` (numpy's linear percentiles)."""
+    a = np.asarray(values, dtype=float)
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+            "mean": float(a.mean()), "min": float(a.min()), "max": float(a.max())}
+
+
 def summary_table(results: list[dict[str, Any]]) -> str:
+    """The summary (summary.md): one row per metric of every scenario run; a band over the
+    seeds when there are several (median and 95th percentile; mean, range), and the verdict
+    against the paper's bound where the paper gives one: judged on the median, "single run"
+    when there is one, and the seeds that miss it."""
     scenarios = all_scenarios()
-    lines = ["| scenario | paper | metric | ours | paper reports |",
-             "| --- | --- | --- | ---: | --- |"]
+    lines = ["| scenario | paper | metric | ours | paper reports | verdict |",
+             "| --- | --- | --- | ---: | --- | --- |"]
     by_name: dict[str, list[dict[str, Any]]] = {}
     for r in results:
         by_name.setdefault(r["scenario"], []).append(r)
     for name, runs in by_name.items():
-        sc = scenarios[name]
-        if runs[0]["status"] != "ok" and not runs[0].get("metrics"):
-            lines.append(f"| {name} | {sc.paper} | run | failed | |")
+        sc = scenarios.get(name)
+        if sc is None:
             continue
-        for key, label, paper in sc.summary:
-            values = [r["metrics"].get(key) for r in runs if key in r.get("metrics", {})]
-            if not values:
+        if all(r["status"] != "ok" and not r.get("metrics") for r in runs):
+            lines.append(f"| {name} | {sc.paper} | run | failed | | |")
+            continue
+        for key, label, paper, bound in sc.summary:
+            got = [(r["seed"], r["metrics"].get(key)) for r in runs
+                   if key in r.get("metrics", {})]
+            if not got:
                 continue
-            if len(values) == 1:
-                ours = _fmt(values[0])
+            nums = [(seed, x) for seed, v in got if (x := _num(v)) is not None]
+            verdict = ""
+            if len(got) == 1:
+                ours = _fmt(got[0][1])
+                if bound is not None:
+                    verdict = ("n/a" if not nums else
+                               ("pass" if meets(nums[0][1], bound) else "fail")
+                               + " (single run)")
+            elif nums:
+                b = band([x for _, x in nums])
+                missing = len(got) - len(nums)
+                ours = (f"median {b['median']:.3g}, p95 {b['p95']:.3g} (mean {b['mean']:.3g}, "
+                        f"{b['min']:.3g}-{b['max']:.3g}, {len(got)} runs"
+                        + (f", {missing} without a value" if missing else "") + ")")
+                if bound is not None:
+                    bad = sorted([seed for seed, x in nums if not meets(x, bound)]
+                                 + [seed for seed, v in got if _num(v) is None])
+                    verdict = ("pass" if meets(b["median"], bound) else "fail") + \
+                        " (median)" + (f"; seeds missing it: {', '.join(map(str, bad))}"
+                                       if bad else "; every seed meets it")
             else:
-                nums = [v for v in values if isinstance(v, int | float) and not math.isnan(v)]
-                missing = len(values) - len(nums)
-                ours = (f"mean {sum(nums) / len(nums):.3g}, max {max(nums):.3g} over "
-                        f"{len(values)} runs" + (f" ({missing} without a value)" if missing
-                                                 else "")) if nums else "n/a"
-            lines.append(f"| {name} | {sc.paper} | {label} | {ours} | {paper} |")
+                ours = "n/a"
+            bound_text = "" if bound is None else f" [{bound[0]} {bound[1]:g}]"
+            lines.append(f"| {name} | {sc.paper} | {label} | {ours} | {paper}{bound_text} | "
+                         f"{verdict} |")
     return "\n".join(lines)
+
+
+def merge_results(path: Path, new: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The results of `path` (an earlier run into the same --out) with those of the
+    scenarios run now replacing theirs; new scenarios are appended."""
+    old: list[dict[str, Any]] = []
+    if path.exists():
+        with contextlib.suppress(json.JSONDecodeError, OSError):
+            loaded = json.loads(path.read_text())
+            if isinstance(loaded, list):
+                old = [r for r in loaded if isinstance(r, dict) and "scenario" in r]
+    names = {r["scenario"] for r in new}
+    merged: list[dict[str, Any]] = []
+    placed = False
+    for r in old:
+        if r["scenario"] in names:
+            if not placed:
+                merged += new
+                placed = True
+            continue
+        merged.append(r)
+    if not placed:
+        merged += new
+    return merged
+
+
+class Progress:
+    """Runs done out of all, simulated seconds and an ETA: one redrawn line on a terminal,
+    one plain line per finished run otherwise."""
+
+    def __init__(self, total: int, tty: bool) -> None:
+        self.total = total
+        self.tty = tty
+        self.done = 0
+        self.failed = 0
+        self.board_s = 0.0
+        self.t0 = time.monotonic()
+        self._lock = threading.Lock()
+
+    def eta_s(self) -> float:
+        if not self.done:
+            return math.nan
+        return (time.monotonic() - self.t0) / self.done * (self.total - self.done)
+
+    def line(self, last: str = "") -> str:
+        elapsed = time.monotonic() - self.t0
+        eta = self.eta_s()
+        width = 24
+        filled = round(width * self.done / max(1, self.total))
+        bar = "#" * filled + "-" * (width - filled)
+        eta_text = "?" if math.isnan(eta) else f"{eta:.0f} s"
+        return (f"[{bar}] {self.done}/{self.total} runs, {self.board_s:.0f} s simulated in "
+                f"{elapsed:.0f} s, ETA {eta_text}" + (f", {self.failed} failed" if self.failed
+                                                      else "") + (f"  {last}" if last else ""))
+
+    def started(self, name: str) -> None:
+        if self.tty:
+            with self._lock:
+                sys.stdout.write("\r\033[K" + self.line(f"running {name}"))
+                sys.stdout.flush()
+
+    def finished(self, name: str, result: dict[str, Any]) -> None:
+        with self._lock:
+            self.done += 1
+            self.failed += result.get("status") != "ok"
+            self.board_s += float(result.get("board_s", 0.0))
+            what = f"{name}: {result.get('status')}"
+            if self.tty:
+                sys.stdout.write("\r\033[K" + self.line(what))
+                if self.done == self.total:
+                    sys.stdout.write("\n")
+            else:
+                sys.stdout.write(self.line(what) + "\n")
+            sys.stdout.flush()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     scenarios = expand(args.scenario or ["demo"])
     out_root = Path(args.out)
-    results: list[dict[str, Any]] = []
+    out_root.mkdir(exist_ok=True)
+    jobs: list[tuple[Scenario, int, Path]] = []
     for sc in scenarios:
-        seeds = list(range(args.seed, args.seed + args.seeds))
-        for seed in seeds:
-            where = out_root / sc.name / (f"seed{seed}" if len(seeds) > 1 else "")
-            print(f"== {sc.name} (seed {seed}): {sc.title} [{sc.paper}]", flush=True)
-            results.append(run_one(args, sc, seed, where))
-    table = summary_table(results)
+        n = args.seeds or sc.seeds
+        for seed in range(args.seed, args.seed + n):
+            jobs.append((sc, seed, out_root / sc.name / (f"seed{seed}" if n > 1 else "")))
+    workers = max(1, min(args.jobs or os.cpu_count() or 1, len(jobs)))
+    if args.port:
+        workers = 1  # one real board
+    tty = sys.stdout.isatty()
+    progress = Progress(len(jobs), tty)
+    print_lock = threading.Lock()
+
+    def say_for(name: str) -> Say:
+        def say(line: str) -> None:
+            if tty:
+                return  # the bar; the lines are in the run's events.log
+            with print_lock:
+                print(line if workers == 1 else f"  {name}: {line.strip()}", flush=True)
+        return say
+
+    def one(job: tuple[Scenario, int, Path]) -> dict[str, Any]:
+        sc, seed, where = job
+        label = f"{sc.name} (seed {seed})"
+        if not tty and workers == 1:
+            print(f"== {label}: {sc.title} [{sc.paper}]", flush=True)
+        progress.started(label)
+        result = run_one(args, sc, seed, where, say_for(label))
+        progress.finished(label, result)
+        return result
+
+    t0 = time.monotonic()
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        results = list(pool.map(one, jobs))
+    wall_s = time.monotonic() - t0
+    merged = merge_results(out_root / "results.json", results)
+    table = summary_table(merged)
     extra = []
-    loads = [r["metrics"] for r in results if r["scenario"].startswith("load_")]
+    loads = [r["metrics"] for r in merged
+             if r["scenario"].startswith("load_") and not r["scenario"].startswith("load_static")
+             and r.get("metrics")]
     if len(loads) > 1:
         from aecom.plots import load_sweep_figure
 
         extra.append(f"load sweep figure: {load_sweep_figure(loads, out_root / 'load_sweep.png')}")
-    inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in results
-             if r["scenario"] == "init"]
+    inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in merged
+             if r["scenario"] == "init" and r.get("metrics")]
+    inits = [math.nan if v is None else v for v in inits]
     if len(inits) > 1:
         from aecom.plots import init_repeatability_figure
 
         extra.append("initialization figure: "
                      f"{init_repeatability_figure(inits, out_root / 'init_seeds.png')}")
     (out_root / PAPER_ROWS_FILE).write_text(table + "\n")
-    (out_root / "results.json").write_text(json.dumps(results, indent=1))
+    (out_root / "results.json").write_text(json.dumps(_nan_to_none(merged), indent=1))
+    board_s = sum(float(r.get("board_s", 0.0)) for r in results)
     print()
     print(table)
     for line in extra:
         print(line)
-    print(f"\nresults, figures and recordings in {out_root}/ "
+    print(f"\n{len(results)} runs, {board_s:.1f} s simulated in {wall_s:.1f} s of wall time "
+          f"with --jobs {workers}")
+    print(f"results, figures and recordings in {out_root}/ "
           f"(summary: {out_root / PAPER_ROWS_FILE})")
     return 0 if all(r["status"] == "ok" for r in results) else 1
 
@@ -277,8 +455,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default ./out; its parent must exist)")
     r.add_argument("--seed", type=int_range(0, 2**31 - 1), default=1,
                    help="first seed (default 1)")
-    r.add_argument("--seeds", type=int_range(1, 10_000), default=1,
-                   help="runs per scenario (default 1)")
+    r.add_argument("--seeds", type=int_range(1, 10_000), default=None,
+                   help="runs per scenario (default: the scenario's own, 20 for init, else 1)")
+    r.add_argument("--jobs", type=int_range(1, 256), default=None,
+                   help="runs in parallel, each its own board and daemon processes "
+                   "(default: the cores)")
     r.add_argument("--port", type=existing_port,
                    help="a real board's port: no emulated board is started")
     r.add_argument("--mqtt", type=mqtt_url, help="also publish to this broker")

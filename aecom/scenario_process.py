@@ -2,7 +2,7 @@
 driven by the scenario's steps; progress as JSON lines on stdout; the series (and an MCAP
 recording when available) in the output folder.
 
-    python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--mqtt URL]
+    python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--seed N] [--mqtt URL]
 """
 
 from __future__ import annotations
@@ -57,7 +57,8 @@ async def run(args: argparse.Namespace) -> int:
         def set_phase(phase: str) -> None:
             series.phase = phase
 
-        ctx = RunContext(progress=emit, params=scenario.params, set_phase=set_phase)
+        plan = {k: v for k, v in scenario.plan(args.seed).items() if k != "board_args"}
+        ctx = RunContext(progress=emit, params={**scenario.params, **plan}, set_phase=set_phase)
         emit("start", {"scenario": scenario.name, "title": scenario.title})
         steps = asyncio.ensure_future(scenario.steps(daemon, ctx))
         failing = asyncio.ensure_future(daemon.wait_failed())
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", required=True)
     ap.add_argument("--scenario", required=True, choices=sorted(all_scenarios()))
     ap.add_argument("--out", required=True)
+    ap.add_argument("--seed", type=int, default=1, help="the run's seed (the scenario's plan)")
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")

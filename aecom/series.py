@@ -58,6 +58,7 @@ class SeriesRecorder:
             "torque_nm": list(st.torque_nm), "motor_angle_rad": list(st.motor_angle_rad),
             "slack": list(s.slack),
             "board_mode": st.mode, "run_mode": s.run_mode, "phase": self.phase,
+            "initialized": s.initialized,
             "ee_pos_imu_m": list(st.ee_pos_b_m), "ee_pos_tendon_m": list(tm),
             "ee_roll_rad": st.ee_roll_rad, "ee_pitch_rad": st.ee_pitch_rad,
         }
@@ -105,10 +106,49 @@ def wrap_angle(a: FloatArray) -> FloatArray:
 
 
 def tracking_error_deg(series: dict[str, FloatArray], mask: NDArray[np.bool_]) -> FloatArray:
-    """Angle between the actual and desired EE normals (deg): the tracking error that does
-    not depend on phi being ill-defined near theta = 0."""
-    th, ph = series["theta_rad"][mask], series["phi_rad"][mask]
-    thd, phd = series["theta_d_rad"][mask], series["phi_d_rad"][mask]
+    """The controller's own tracking error: the angle between the estimated and the desired EE
+    normals (deg; it does not depend on phi being ill-defined near theta = 0)."""
+    return normal_angle_deg(series["theta_rad"][mask], series["phi_rad"][mask],
+                            series["theta_d_rad"][mask], series["phi_d_rad"][mask])
+
+
+def true_tracking_error_deg(series: dict[str, FloatArray], truth: dict[str, FloatArray],
+                            mask: NDArray[np.bool_]) -> FloatArray:
+    """The tracking error the paper measured with VICON: the angle between the TRUE EE normal
+    (the truth file at the series' instants) and the desired one (deg)."""
+    t = series["t_s"][mask]
+    return normal_angle_deg(truth_at(truth, t, "theta_rad"), truth_at(truth, t, "phi_rad"),
+                            series["theta_d_rad"][mask], series["phi_d_rad"][mask])
+
+
+def init_time_s(series: dict[str, FloatArray]) -> float:
+    """Board time of the first sample after the daemon declared the arm initialized (inf if
+    it never did)."""
+    flags = np.asarray(series.get("initialized", []), dtype=bool)
+    if not flags.any():
+        return math.inf
+    return float(series["t_s"][int(np.argmax(flags))])
+
+
+def true_slack_events(series: dict[str, FloatArray], truth: dict[str, FloatArray],
+                      mask: NDArray[np.bool_]) -> int:
+    """THE slack count (docs/results.md): onsets of true slack (a tendon's tension reaching
+    zero in the ground truth, per tendon, counted on every truth line) after initialization,
+    within the scored phases' time span. A tendon slack when the window opens counts once."""
+    t = series["t_s"][mask]
+    if not t.size:
+        return 0
+    start = max(float(t[0]), init_time_s(series))
+    rows = (truth["t_s"] >= start) & (truth["t_s"] <= float(t[-1]))
+    slack = np.asarray(truth["slack"][rows], dtype=bool)
+    if not len(slack):
+        return 0
+    return int(slack[0].sum() + (slack[1:] & ~slack[:-1]).sum())
+
+
+def normal_angle_deg(th: FloatArray, ph: FloatArray, thd: FloatArray, phd: FloatArray
+                     ) -> FloatArray:
+    """Angle between the EE normals of configurations (th, ph) and (thd, phd), deg."""
     n = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=1)
     nd = np.stack([np.sin(thd) * np.cos(phd), np.sin(thd) * np.sin(phd), np.cos(thd)], axis=1)
     err: FloatArray = np.degrees(np.arccos(np.clip(np.sum(n * nd, axis=1), -1.0, 1.0)))

@@ -109,21 +109,15 @@ class _GatedTransport:
         self.inner = inner
         self._gate = gate
 
-    @property
-    def url(self) -> str:
-        return self.inner.url
-
-    @property
-    def bytes_in(self) -> int:
-        return self.inner.bytes_in
-
-    @property
-    def bytes_out(self) -> int:
-        return self.inner.bytes_out
-
-    @property
-    def tx_dropped_bytes(self) -> int:
-        return self.inner.tx_dropped_bytes
+    # the counters are the inner transport's (settable, as `Transport` declares them)
+    url = property(lambda self: self.inner.url,
+                   lambda self, v: setattr(self.inner, "url", v))
+    bytes_in = property(lambda self: self.inner.bytes_in,
+                        lambda self, v: setattr(self.inner, "bytes_in", v))
+    bytes_out = property(lambda self: self.inner.bytes_out,
+                         lambda self, v: setattr(self.inner, "bytes_out", v))
+    tx_dropped_bytes = property(lambda self: self.inner.tx_dropped_bytes,
+                                lambda self, v: setattr(self.inner, "tx_dropped_bytes", v))
 
     @property
     def is_open(self) -> bool:

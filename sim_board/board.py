@@ -15,6 +15,9 @@ import random
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
 
 from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
@@ -87,6 +90,26 @@ class SensorFaults:
     stuck_imu_ee: list[int] | None = None
     stuck_imu_base: list[int] | None = None
     fault_line: bool = False
+
+
+class DirectedPush:
+    """A push mostly along one horizontal direction (azimuth `dir_rad` in W): `amplitude_n`
+    along it under the push's envelope, plus the random push's wobble at a third of its size;
+    zero exactly where the push is zero."""
+
+    def __init__(self, push: PushDisturbance, amplitude_n: float, dir_rad: float) -> None:
+        self.push = push
+        self.amplitude_n = amplitude_n
+        self.ux, self.uy = math.cos(dir_rad), math.sin(dir_rad)
+
+    def force_at(self, t_s: float) -> tuple[float, float, float]:
+        p = self.push
+        u = t_s - p.start_s
+        if u <= 0.0 or u >= p.duration_s:
+            return (0.0, 0.0, 0.0)
+        env = min(1.0, u, p.duration_s - u) * self.amplitude_n
+        w = p.force_at(t_s)
+        return (env * self.ux + w[0] / 3, env * self.uy + w[1] / 3, w[2] / 3)
 
 
 class SimHal:
@@ -215,7 +238,7 @@ class EmulatedBoard:
         self.link_faults = LinkFaults()
         self.sensor_faults = SensorFaults()
         self.fault_rng = random.Random(seed ^ 0x5EED)
-        self.disturbance: PushDisturbance | None = None
+        self.disturbance: PushDisturbance | DirectedPush | None = None
         self.link_stats = {"rx_dropped": 0, "rx_corrupted": 0, "tx_dropped": 0,
                            "tx_corrupted": 0}
         self._rx_delayed: deque[tuple[float, bytes]] = deque()
@@ -381,6 +404,29 @@ class EmulatedBoard:
         else:
             self.plant.clear_disturbance()
 
+    def set_initial_condition(self, bend_rad: float, bend_phi_rad: float,
+                              slack_m: list[float]) -> None:
+        """The arm bent by `bend_rad` toward `bend_phi_rad` (evenly over the joints) with
+        tendon i `slack_m[i]` slack in that pose, before the first tick (the motor angles take
+        up the difference: the firmware zeroes its encoders at boot). Needs a plant with
+        `set_joint_state`, `set_motor_angles` and an `ArmModel` (`model`); ValueError else."""
+        plant: Any = self.plant
+        model = getattr(plant, "model", None)
+        if model is None or not hasattr(plant, "set_joint_state"):
+            raise ValueError("this plant has no initial-condition support (needs ArmPlant)")
+        n = model.n
+        q = np.zeros(2 * n)
+        q[0::2] = bend_rad / n * math.sin(bend_phi_rad) * -1.0
+        q[1::2] = bend_rad / n * math.cos(bend_phi_rad)
+        plant.set_joint_state(q)
+        lengths = model.tendons(q).length_m
+        straight = model.straight_tendon_length_m()
+        rp = self.params.pulley_radius_m
+        stretch = self.params.tendon_initial_stretch_m
+        # s_i = L_i(q) - l0_i + rp * theta_i = -slack_i, with l0_i = straight - stretch_i
+        plant.set_motor_angles([(straight - stretch[i] - lengths[i] - slack_m[i]) / rp
+                                for i in range(4)])
+
     def truth(self) -> PlantTruth:
         """The simulator's ground truth (the paper's VICON)."""
         return self.plant.truth()
@@ -421,9 +467,12 @@ class EmulatedBoard:
         elif kind == "fault_line":
             self.sensor_faults.fault_line = bool(args.get("on", 1))
         elif kind == "disturbance":
-            self.disturbance = PushDisturbance(
+            push = PushDisturbance(
                 seed=self.seed, start_s=self.time_s, duration_s=float(args.get("s", 30.0)),
                 amplitude_n=float(args.get("n", 1.5)))
+            self.disturbance = (push if "dir" not in args else
+                                DirectedPush(push, float(args.get("n", 1.5)),
+                                             math.radians(float(args["dir"]))))
         elif kind == "payload":
             self.plant.set_payload(float(args.get("kg", 0.26)))
         else:

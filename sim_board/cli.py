@@ -12,7 +12,8 @@ a time: a second client while one is connected is closed at once (counted, one J
 stderr). BOARD_INFO's board_id is --board-id, by default a fixed function of --seed. Faults are
 KIND[:k=v,...][@T]: KIND one of drop, corrupt (p), delay (s), stall_link (s), unplug (s), reset
 (cause), stuck_torque (channel, count), noisy_torque (channel, amplitude), stuck_imu
-(base=0|1), snap (channel), motor_stall (channel, on), fault_line (on), disturbance (s, n),
+(base=0|1), snap (channel), motor_stall (channel, on), fault_line (on), disturbance (s, n, dir:
+a push mostly along the azimuth dir deg),
 payload (kg); T in board seconds (default 0). drop and corrupt are per byte, both directions;
 p=0 ends them.
 
@@ -74,7 +75,7 @@ FAULT_ARGS: dict[str, dict[str, Arg]] = {
     "snap": {"channel": _CH},
     "motor_stall": {"channel": _CH, "on": _ON},
     "fault_line": {"on": _ON},
-    "disturbance": {"s": _S, "n": (0, 50.0, False)},
+    "disturbance": {"s": _S, "n": (0, 50.0, False), "dir": (-360.0, 360.0, False)},
     "payload": {"kg": (0, 0.5, False)},
 }
 
@@ -117,6 +118,35 @@ def parse_fault(spec: str) -> tuple[float, str, dict[str, float]]:
                 f"{kind}: {key}={value} must be {what} within {lo:g}..{hi:g}")
         args[key] = v
     return at, kind, args
+
+
+def _floats(text: str, n: int, lo: float, hi: float, what: str) -> list[float]:
+    parts = text.split(",")
+    if len(parts) != n:
+        raise argparse.ArgumentTypeError(f"{what}: {n} comma-separated numbers, got {text!r}")
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: {text!r} is not {n} numbers") from None
+    for v in values:
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{what}: {v:g} must be within {lo:g}..{hi:g}")
+    return values
+
+
+@validator("four slack lengths T1,T2,T3,T4 in mm, each 0..20")
+def slack_mm_arg(text: str) -> list[float]:
+    """--initial-slack-mm: four numbers in 0..20 mm."""
+    return _floats(text, 4, 0.0, 20.0, "--initial-slack-mm")
+
+
+@validator("THETA,PHI in degrees: bend 0..60, direction -360..360")
+def bend_deg_arg(text: str) -> list[float]:
+    """--initial-bend-deg: the arm's bend theta (0..60) and its direction phi (deg)."""
+    theta, phi = _floats(text, 2, -360.0, 360.0, "--initial-bend-deg")
+    if not 0.0 <= theta <= 60.0:
+        raise argparse.ArgumentTypeError(f"--initial-bend-deg: bend {theta:g} must be within 0..60")
+    return [theta, phi]
 
 
 @validator("32-bit hexadecimal board id, e.g. 0xAEC00001")
@@ -164,6 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="plant parameter TOML (default: the shipped one)")
     ap.add_argument("--payload-kg", type=finite_float(0, 0.5, unit="kg"),
                     help="payload at the EE, kg (0 to 0.5)")
+    ap.add_argument("--initial-slack-mm", type=slack_mm_arg, metavar="T1,T2,T3,T4",
+                    help="slack of each tendon at t = 0, mm (default: just taut)")
+    ap.add_argument("--initial-bend-deg", type=bend_deg_arg, metavar="THETA,PHI",
+                    help="the arm's bend at t = 0 (spread evenly over the joints), deg")
     ap.add_argument("--duration", type=finite_float(0, 1e7, lo_open=True, unit="s"),
                     help="stop after this many board seconds")
     ap.add_argument("--lockstep-timeout", type=finite_float(0, 3600, lo_open=True, unit="s"),
@@ -193,6 +227,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     if args.payload_kg is not None:
         board.plant.set_payload(args.payload_kg)
+    if args.initial_slack_mm is not None or args.initial_bend_deg is not None:
+        bend = args.initial_bend_deg or [0.0, 0.0]
+        try:
+            board.set_initial_condition(math.radians(bend[0]), math.radians(bend[1]),
+                                        [x * 1e-3 for x in (args.initial_slack_mm or [0.0] * 4)])
+        except ValueError as e:
+            ap.error(str(e))
     port: UartPort
     if args.tcp:
         host, _, p = args.tcp.rpartition(":")
