@@ -133,6 +133,8 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
         cmd += ["--truth", str(out / "truth.jsonl")]
     if args.config:
         cmd += ["--config", str(args.config)]
+    if getattr(args, "no_recording", False):
+        cmd.append("--no-recording")
     status = "failed"
     reason: str | None = None
     try:
@@ -464,6 +466,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a real board's port: no emulated board is started")
     r.add_argument("--mqtt", type=mqtt_url, help="also publish to this broker")
     r.add_argument("--config", type=config_path, help="daemon config TOML")
+    r.add_argument("--no-recording", action="store_true",
+                   help="no MCAP recording per run (faster: sweeps, the paper set's timing)")
+    r.add_argument("--no-figures", action="store_true",
+                   help="no run.png per run (the summary figures are still drawn)")
     r.add_argument("--realtime", action="store_true",
                    help="run the emulated board in real time instead of lockstep")
     r.set_defaults(func=cmd_run)

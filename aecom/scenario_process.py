@@ -40,6 +40,8 @@ async def run(args: argparse.Namespace) -> int:
     await daemon.start()
     try:
         with contextlib.suppress(ImportError):
+            if args.no_recording:
+                raise ImportError
             from host_daemon.api import Recorder
 
             recorder = Recorder(out / "recording.mcap")
@@ -116,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mqtt")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--no-recording", action="store_true", help="no recording.mcap")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
                     help="fail the run when the board stays gone this long (0 or inf: never)")
     args = ap.parse_args(argv)

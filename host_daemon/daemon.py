@@ -201,11 +201,11 @@ class Daemon(RunModePolicy):
             self.clock == "auto" and bool(info.capabilities & m.CapabilitiesFlag.LOCKSTEP))
         if self._telemetry_driven and self.state.samples:
             self.cycle()  # answer the telemetry that arrived during the handshake
+        # the loop allocates little but often: keep the cyclic collector from walking the
+        # start-up objects (frozen) and from running every few hundred allocations
+        gc.freeze()
+        gc.set_threshold(50_000, 20, 100)
         if not self._telemetry_driven:
-            # the loop allocates little but often: keep the cyclic collector from walking the
-            # start-up objects (frozen) and from running every few hundred allocations
-            gc.freeze()
-            gc.set_threshold(50_000, 20, 100)
             self._timer = PeriodicTimer(1.0 / self.rate_hz, self._on_deadline)
         session_task = asyncio.create_task(self.session.maintain(), name="session")
         session_task.add_done_callback(self._on_session_ended)

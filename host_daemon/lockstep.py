@@ -148,12 +148,20 @@ class OrderedInbox:
         return len(self._queue)
 
     def put(self, handler: Callable[..., None], *args: Any) -> None:
+        if not self._queue and not self._scheduled:
+            ready = getattr(asyncio.get_running_loop(), "_ready", None)
+            if ready is not None and not ready:  # idle already: no iteration to wait
+                handler(*args)
+                return
         self._queue.append((handler, args))
         if not self._scheduled:
             self._scheduled = True
             asyncio.get_running_loop().call_soon(self._run)
 
     def _run(self) -> None:
+        if not self._queue:  # cleared meanwhile (the daemon stops)
+            self._scheduled = False
+            return
         loop = asyncio.get_running_loop()
         ready = getattr(loop, "_ready", None)  # CPython's queue of callbacks ready to run
         busy = len(ready) > 0 if ready is not None else self._spins < 16

@@ -95,7 +95,7 @@ class BoardRunner:
     def stop(self) -> None:
         self.stopped = True
 
-    def _after_tick(self) -> None:
+    def _after_tick(self, truth: bool = True) -> None:
         board = self.board
         if board.firmware is not self._fw:  # a reset: keep what the old firmware counted
             for k, v in self._fw.decoder.stats.as_dict().items():
@@ -113,6 +113,11 @@ class BoardRunner:
                 self._unplug()
         elif self.unplugged:
             self._replug()
+        if truth:
+            self._write_truth()
+
+    def _write_truth(self) -> None:
+        board = self.board
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
             self._truth_file.write(truth_line(truth_record(board)) + "\n")
 
@@ -257,7 +262,11 @@ class BoardRunner:
                     self._abandoned = (fw, fw.last_telemetry_seq)
             waited_since = None
             board.step(1)
-            self._after_tick()
+            self._after_tick(truth=not lockstep)
             out = board.take_tx()
             if out and not self.unplugged:
                 port.write(out)
+            if lockstep:
+                # the truth line of this tick is written while the host works on the
+                # telemetry just sent (the two processes overlap on two cores)
+                self._write_truth()
