@@ -248,7 +248,7 @@ def summary_table(results: list[dict[str, Any]]) -> str:
             lines.append(f"| {name} | {sc.paper} | run | failed | | |")
             continue
         for key, label, paper, bound in sc.summary:
-            got = [(r["seed"], r["metrics"].get(key)) for r in runs
+            got = [(r.get("seed", "?"), r["metrics"].get(key)) for r in runs
                    if key in r.get("metrics", {})]
             if not got:
                 continue
