@@ -35,7 +35,7 @@ from host_daemon.control import ArmState
 from host_daemon.controllers import Controller
 from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
 from host_daemon.kinematics import ee_pose_world, forward_kinematics
-from host_daemon.lockstep import OrderedInbox, WriteGate
+from host_daemon.lockstep import OrderedInbox, Waiters, WriteGate
 from host_daemon.modes import (
     DRIVING,
     LATCHED_MODES,
@@ -89,13 +89,6 @@ def _raw16(x: float, scale: float) -> int:
 _Frame = tuple[int, m.Telemetry, float, ArmState, ImuSI, Any, Any, RunMode, str, bool, Any, Any]
 #: what the cycle did for a frame: (its state, the target, the error used, the frame sent)
 _Answer = tuple[ArmState, "tuple[float, float] | None", "tuple[float, float] | None", Message]
-
-
-@dataclasses.dataclass
-class _Waiter:
-    predicate: Callable[[], bool]
-    board_deadline_s: float
-    future: asyncio.Future[bool]
 
 
 class Daemon(RunModePolicy):
@@ -172,7 +165,7 @@ class Daemon(RunModePolicy):
         #: wall clock: the frames read since the last cycle, published after it
         self._pending: list[_Frame] = []
         self._answer: _Answer | None = None
-        self._waiters: list[_Waiter] = []
+        self._waiters = Waiters()
         #: called with every new ArmState, before its cycle (tests; new code subscribes)
         self.state_listeners: list[Callable[[ArmState], None]] = []
         #: called with every event `emit` logs
@@ -588,30 +581,8 @@ class Daemon(RunModePolicy):
                 if predicate():
                     return True
             return predicate()
-        waiter = _Waiter(predicate, self.state.time_s + timeout_s,
-                         asyncio.get_running_loop().create_future())
-        self._waiters.append(waiter)
-        try:
-            while not waiter.future.done():
-                frames = self.state.samples
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(asyncio.shield(waiter.future), timeout_s)
-                if not waiter.future.done() and self.state.samples == frames:
-                    return predicate()  # the board went silent
-            return waiter.future.result()
-        finally:
-            with contextlib.suppress(ValueError):
-                self._waiters.remove(waiter)
+        return await self._waiters.wait(predicate, self.state.time_s + timeout_s, timeout_s,
+                                        lambda: self.state.samples)
 
     def _resolve_waiters(self) -> None:
-        now = self.state.time_s
-        for w in list(self._waiters):
-            if w.future.done():
-                continue
-            try:
-                if w.predicate():
-                    w.future.set_result(True)
-                elif now >= w.board_deadline_s:
-                    w.future.set_result(False)
-            except Exception as exc:  # the waiter's own bug: raised in wait_for, not here
-                w.future.set_exception(exc)
+        self._waiters.resolve(self.state.time_s)

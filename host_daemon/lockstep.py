@@ -27,6 +27,7 @@ import asyncio
 import contextlib
 from collections import deque
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 from host_daemon.transport import OnBytes, OnLost, Transport, TransportFactory
@@ -181,3 +182,51 @@ class OrderedInbox:
 
     def clear(self) -> None:
         self._queue.clear()
+
+
+@dataclass
+class _Waiter:
+    predicate: Callable[[], bool]
+    board_deadline_s: float
+    future: asyncio.Future[bool]
+
+
+class Waiters:
+    """`Daemon.wait_for` when telemetry-driven: predicates checked after every frame, deadlines
+    in board time; its continuation runs before the next frame (`OrderedInbox`)."""
+
+    def __init__(self) -> None:
+        self._waiters: list[_Waiter] = []
+
+    def __bool__(self) -> bool:
+        return bool(self._waiters)
+
+    async def wait(self, predicate: Callable[[], bool], board_deadline_s: float,
+                   silence_wall_s: float, frames: Callable[[], int]) -> bool:
+        """True once predicate() after a frame, False at board_deadline_s; also ends (with
+        predicate()) when no frame came for silence_wall_s of wall time."""
+        waiter = _Waiter(predicate, board_deadline_s, asyncio.get_running_loop().create_future())
+        self._waiters.append(waiter)
+        try:
+            while not waiter.future.done():
+                seen = frames()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.shield(waiter.future), silence_wall_s)
+                if not waiter.future.done() and frames() == seen:
+                    return predicate()  # the board went silent
+            return waiter.future.result()
+        finally:
+            with contextlib.suppress(ValueError):
+                self._waiters.remove(waiter)
+
+    def resolve(self, now_s: float) -> None:
+        for w in list(self._waiters):
+            if w.future.done():
+                continue
+            try:
+                if w.predicate():
+                    w.future.set_result(True)
+                elif now_s >= w.board_deadline_s:
+                    w.future.set_result(False)
+            except Exception as exc:  # the waiter's own bug: raised in wait_for, not here
+                w.future.set_exception(exc)

@@ -84,10 +84,10 @@ def test_a_second_run_into_the_same_out_adds_its_scenarios(tmp_path: Path, monke
 def test_verdicts_against_the_papers_bound() -> None:
     single = summary_table([_fake_result("demo", 1, 4.0)])
     assert "pass (single run)" in single  # 40 mm is not <= 30: see the next row
-    row = [ln for ln in single.splitlines() if "IMU model" in ln][0]
+    row = next(ln for ln in single.splitlines() if "IMU model" in ln)
     assert "fail (single run)" in row and "[<= 30]" in row
     band = summary_table([_fake_result("demo", s, v) for s, v in ((1, 1.0), (2, 2.0), (3, 5.0))])
-    row = [ln for ln in band.splitlines() if "IMU model" in ln][0]
+    row = next(ln for ln in band.splitlines() if "IMU model" in ln)
     assert "median 20" in row and "pass (median); seeds missing it: 3" in row
 
 
