@@ -122,8 +122,13 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
     if args.port:
         url = args.port
     else:
-        board = BoardProcess(_board_cmd(args, scenario, seed, out), out / "board.log",
-                             on_death=kill_daemon_side)
+        try:
+            board = BoardProcess(_board_cmd(args, scenario, seed, out), out / "board.log",
+                                 on_death=kill_daemon_side)
+        except SystemExit as e:  # one run fails, the others go on
+            events.close()
+            print(e, file=sys.stderr, flush=True)
+            return {**_failed(scenario, seed, out, str(e)), "board_s": 0.0}
         url = board.url
     cmd = [sys.executable, "-m", "aecom.scenario_process", "--port", url, "--scenario",
            scenario.name, "--out", str(out), "--seed", str(seed)]

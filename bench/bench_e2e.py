@@ -1,13 +1,14 @@
 """End-to-end lockstep benchmark: board + daemon as the two processes `aecom run` starts.
 
-    make bench            (or: .venv/bin/python bench/bench_e2e.py [--paper] [--jobs N])
+    make bench            (or: .venv/bin/python bench/bench_e2e.py [--no-paper] [--jobs N])
 
 Prints, for the demo (250 Hz loop, 1 kHz board tick, lockstep): the real-time factor of the
 running part (the scenario's `start` to `done`, process start-up excluded) and of the whole
 run, and the CPU time both processes spent per simulated second (start-up included; on a
 machine shared with other work the CPU figure is the steadier one). Target: RTF >= 12.
-`--paper` also runs the paper set (`aecom run paper --jobs N`, default 2) and prints its wall
-time and the simulated seconds it contains (target: within 3 minutes with --jobs 2).
+Then it runs the paper set (`aecom run paper --jobs N --no-recording`, default 2; `--no-paper`
+skips it) and prints its wall time and the simulated seconds it contains (target: within 3
+minutes with --jobs 2).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def demo(out: Path, recording: bool = True) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--paper", action="store_true", help="also time the paper set")
+    ap.add_argument("--no-paper", action="store_true", help="do not time the paper set")
     ap.add_argument("--jobs", type=int, default=2, help="--jobs of the paper set (default 2)")
     ap.add_argument("--repeat", type=int, default=3, help="demo runs per variant (default 3)")
     args = ap.parse_args(argv)
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"{best['rtf_whole']:4.1f} whole run; "
                   f"{best['cpu_per_sim_s'] * 1e3:4.0f} ms CPU per simulated s "
                   f"(best of {len(runs)}; target RTF >= 12)")
-        if args.paper:
+        if not args.no_paper:
             t0 = time.monotonic()
             proc = subprocess.run([sys.executable, "-m", "aecom.cli", "run", "paper",
                                    "--jobs", str(args.jobs), "--no-recording",
