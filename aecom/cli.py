@@ -6,6 +6,7 @@ separate processes talking over a pty, and writes results, figures and recording
     aecom run paper --jobs 2       # the paper set, two runs at a time
     aecom run paper --out results  # every experiment of ARCHITECTURE.md's table
     aecom run demo --port /dev/ttyACM0   # a real board: no emulated board, no ground truth
+    aecom summary out              # score out/'s runs again (after a scoring change)
     aecom list                     # the scenarios and groups
     aecom replay out/demo/recording.mcap  # figures from a recording
     aecom campaign --quick         # the fault campaign (docs/campaign.md)
@@ -398,35 +399,72 @@ def cmd_run(args: argparse.Namespace) -> int:
         results = list(pool.map(one, jobs))
     wall_s = time.monotonic() - t0
     merged = merge_results(out_root / "results.json", results)
-    table = summary_table(merged)
-    extra = []
-    loads = [r["metrics"] for r in merged
-             if r["scenario"].startswith("load_") and not r["scenario"].startswith("load_static")
-             and r.get("metrics")]
-    if len(loads) > 1:
-        from aecom.plots import load_sweep_figure
-
-        extra.append(f"load sweep figure: {load_sweep_figure(loads, out_root / 'load_sweep.png')}")
-    inits = [r["metrics"].get("converged_after_release_s", math.nan) for r in merged
-             if r["scenario"] == "init" and r.get("metrics")]
-    inits = [math.nan if v is None else v for v in inits]
-    if len(inits) > 1:
-        from aecom.plots import init_repeatability_figure
-
-        extra.append("initialization figure: "
-                     f"{init_repeatability_figure(inits, out_root / 'init_seeds.png')}")
-    (out_root / PAPER_ROWS_FILE).write_text(table + "\n")
-    (out_root / "results.json").write_text(json.dumps(_nan_to_none(merged), indent=1))
+    table = write_summary(out_root, merged)
     board_s = sum(float(r.get("board_s", 0.0)) for r in results)
     print()
     print(table)
-    for line in extra:
-        print(line)
     print(f"\n{len(results)} runs, {board_s:.1f} s simulated in {wall_s:.1f} s of wall time "
           f"with --jobs {workers}")
     print(f"results, figures and recordings in {out_root}/ "
           f"(summary: {out_root / PAPER_ROWS_FILE})")
     return 0 if all(r["status"] == "ok" for r in results) else 1
+
+
+def rescore(folder: Path) -> dict[str, Any] | None:
+    """One run's result scored again from its series.json and truth.jsonl (no simulation):
+    result.json rewritten; None if the folder holds no run of a known scenario."""
+    try:
+        old = json.loads((folder / "result.json").read_text())
+        sc = all_scenarios()[old["scenario"]]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        return None
+    if not (folder / "series.json").exists():
+        return dict(old)
+    series = load_series(folder / "series.json")
+    truth = load_truth(folder / "truth.jsonl")
+    plan = {k: v for k, v in sc.plan(int(old.get("seed", 1))).items() if k != "board_args"}
+    result = {**old, "plan": plan, "ground_truth": truth is not None,
+              "metrics": sc.evaluate(series, truth, plan) if len(series.get("t_s", [])) else {}}
+    (folder / "result.json").write_text(json.dumps(_nan_to_none(result), indent=1))
+    return result
+
+
+def write_summary(out_root: Path, results: list[dict[str, Any]]) -> str:
+    """summary.md, results.json and the summary figures of `out_root`; returns the table."""
+    table = summary_table(results)
+    loads = [r["metrics"] for r in results
+             if r["scenario"].startswith("load_") and not r["scenario"].startswith("load_static")
+             and r.get("metrics")]
+    if len(loads) > 1:
+        from aecom.plots import load_sweep_figure
+
+        load_sweep_figure(loads, out_root / "load_sweep.png")
+    inits = [r["metrics"].get("converged_after_release_s") for r in results
+             if r["scenario"] == "init" and r.get("metrics")]
+    if len(inits) > 1:
+        from aecom.plots import init_repeatability_figure
+
+        init_repeatability_figure([math.nan if v is None else v for v in inits],
+                                  out_root / "init_seeds.png")
+    (out_root / PAPER_ROWS_FILE).write_text(table + "\n")
+    (out_root / "results.json").write_text(json.dumps(_nan_to_none(results), indent=1))
+    return table
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    """`aecom summary OUT`: every run under OUT scored again from its files (after a change of
+    the scoring; no simulation), then summary.md and results.json rewritten."""
+    out_root = Path(args.out)
+    folders = sorted({p.parent for p in out_root.rglob("result.json")})
+    results = [r for f in folders if (r := rescore(f)) is not None]
+    if not results:
+        print(f"aecom: no runs under {out_root}", file=sys.stderr)
+        return 1
+    order = {n: i for i, n in enumerate(all_scenarios())}
+    results.sort(key=lambda r: (order.get(r["scenario"], len(order)), r.get("seed", 0)))
+    print(write_summary(out_root, results))
+    print(f"\n{len(results)} runs scored again; summary: {out_root / PAPER_ROWS_FILE}")
+    return 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -478,6 +516,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime", action="store_true",
                    help="run the emulated board in real time instead of lockstep")
     r.set_defaults(func=cmd_run)
+    sm = sub.add_parser("summary", help="score the runs of an --out folder again (no "
+                        "simulation) and rewrite its summary.md and results.json")
+    sm.add_argument("out", type=existing_path, help="an `aecom run` output folder")
+    sm.set_defaults(func=cmd_summary)
     sub.add_parser("list", help="list scenarios").set_defaults(func=cmd_list)
     rp = sub.add_parser("replay", help="figures from a recording")
     rp.add_argument("file", type=existing_path)

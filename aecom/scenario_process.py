@@ -76,7 +76,7 @@ async def run(args: argparse.Namespace) -> int:
             raise daemon.failure.result()
         steps.result()
         emit("done", {"board_s": round(daemon.state.time_s, 2), "cycles": daemon.stats.cycles,
-                      "slack_events": daemon.stats.slack_events,
+                      "board_slack_onsets_after_init": daemon.stats.slack_events_after_init,
                       "link": daemon.session.counters()})
     except SessionError as e:  # another board, a foreign one, or the board gone
         emit("failed", {"error": str(e), "reason": type(e).__name__})

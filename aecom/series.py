@@ -117,8 +117,24 @@ def true_tracking_error_deg(series: dict[str, FloatArray], truth: dict[str, Floa
     """The tracking error the paper measured with VICON: the angle between the TRUE EE normal
     (the truth file at the series' instants) and the desired one (deg)."""
     t = series["t_s"][mask]
-    return normal_angle_deg(truth_at(truth, t, "theta_rad"), truth_at(truth, t, "phi_rad"),
-                            series["theta_d_rad"][mask], series["phi_d_rad"][mask])
+    n = true_normal_at(truth, t)
+    thd, phd = series["theta_d_rad"][mask], series["phi_d_rad"][mask]
+    nd = np.stack([np.sin(thd) * np.cos(phd), np.sin(thd) * np.sin(phd), np.cos(thd)], axis=1)
+    err: FloatArray = np.degrees(np.arccos(np.clip(np.sum(n * nd, axis=1), -1.0, 1.0)))
+    return err
+
+
+def true_normal_at(truth: dict[str, FloatArray], t: FloatArray) -> FloatArray:
+    """The true EE normal (unit z of E in B) at times `t`: the truth lines' normals
+    interpolated component-wise and renormalised (interpolating phi itself would be wrong
+    where it jumps: at theta = 0 and across +-pi)."""
+    th, ph = truth["theta_rad"], truth["phi_rad"]
+    normals = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], axis=1)
+    n: FloatArray = np.stack([np.interp(t, truth["t_s"], normals[:, j]) for j in range(3)],
+                             axis=1)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    out: FloatArray = n / np.where(norm > 0, norm, 1.0)
+    return out
 
 
 def init_time_s(series: dict[str, FloatArray]) -> float:

@@ -219,6 +219,14 @@ class BoardRunner:
             self._after_tick()
             deadline += period
 
+    def _link_clean(self) -> bool:
+        """No link fault is active or due at this tick (bytes cross as written, at once)."""
+        lf = self.board.link_faults
+        now = self.board.time_s
+        return not (self.unplugged or lf.drop or lf.corrupt or lf.delay_s > 0
+                    or lf.stall_until_s > now - 1.0 or lf.unplug_until_s > now - 1.0
+                    or self.board._tx_delayed or (self.faults and self.faults[0][0] <= now + 1.0))
+
     def _wait_for_host(self) -> None:
         """Lockstep: the clock starts when a host first speaks (its first bytes are handled at
         t = 0), so how long the host took to start does not move the run on the board's time
@@ -261,7 +269,17 @@ class BoardRunner:
                     # no answer: advance to the next telemetry without waiting again
                     self._abandoned = (fw, fw.last_telemetry_seq)
             waited_since = None
-            board.step(1)
+            if lockstep and self._link_clean():
+                # the telemetry leaves as soon as the firmware's half of the tick has queued it:
+                # the host works on it while the plant's half runs (the board reads the answer
+                # only once it waits, so the order of events is the same)
+                board.tick_firmware()
+                out = board.take_tx()
+                if out:
+                    port.write(out)
+                board.advance_plant()
+            else:
+                board.step(1)
             self._after_tick(truth=not lockstep)
             out = board.take_tx()
             if out and not self.unplugged:

@@ -169,6 +169,7 @@ CASES: list[Case] = [
       files={"c.toml": "[board]\ntorque_ceiling_nm = 3.0\n"}),
     C(A, "frobnicate", "aecom command", "invalid choice"),
     C(A, "replay {tmp}/none.mcap", "aecom replay file", "no such file"),
+    C(A, "summary {tmp}/no-such-out", "aecom summary out", "no such file"),
     C(A, "replay {tmp}/r.mcap --out {tmp}/missing/figs", "aecom replay --out",
       "does not exist", files={"r.mcap": ""}),
     C(A, "campaign --out {tmp}/missing/campaign", "aecom campaign --out", "does not exist"),
