@@ -149,15 +149,20 @@ class OrderedInbox:
         return len(self._queue)
 
     def put(self, handler: Callable[..., None], *args: Any) -> None:
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:  # no loop (a synchronous test): nothing can be pending
+            handler(*args)
+            return
         if not self._queue and not self._scheduled:
-            ready = getattr(asyncio.get_running_loop(), "_ready", None)
+            ready = getattr(loop, "_ready", None)
             if ready is not None and not ready:  # idle already: no iteration to wait
                 handler(*args)
                 return
         self._queue.append((handler, args))
         if not self._scheduled:
             self._scheduled = True
-            asyncio.get_running_loop().call_soon(self._run)
+            loop.call_soon(self._run)
 
     def _run(self) -> None:
         if not self._queue:  # cleared meanwhile (the daemon stops)
