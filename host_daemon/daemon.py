@@ -113,7 +113,9 @@ class Daemon(RunModePolicy):
         #: lockstep: commands go out in front of the next answer; frames are handled one at a
         #: time once every continuation has run (`host_daemon.lockstep`)
         self._gate = WriteGate(lambda: self._telemetry_driven and self.session.ready
-                               and not self._stopping)
+                               and not self._stopping and self._link_healthy())
+        self._damage_seen = 0
+        self._healthy_from = 0
         self._inbox = OrderedInbox()
         self.session = BoardSession(url, baud, logger=logger,
                                     parameters=cfg.board.set_parameters(round(self.rate_hz)),
@@ -179,6 +181,16 @@ class Daemon(RunModePolicy):
     # ------------------------------------------------------------------------------------------
     # set-up and tear-down
     # ------------------------------------------------------------------------------------------
+
+    def _link_healthy(self) -> bool:
+        """Lockstep commands wait for the next answer only on a clean link (no frame damaged
+        or lost in the last 250) and outside a watchdog HOLD (a resume goes out at once)."""
+        st = self.session.decoder.stats
+        damage = st.garbage_bytes + st.sequence_gaps
+        if damage != self._damage_seen:
+            self._damage_seen = damage
+            self._healthy_from = self.state.samples + 250
+        return self.state.samples >= self._healthy_from and self.state.mode != m.Mode.HOLD
 
     @property
     def telemetry_driven(self) -> bool:
