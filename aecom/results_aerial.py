@@ -47,7 +47,7 @@ def render(results: list[dict[str, Any]]) -> str:
                   "| scenario | metric | ours | paper reports |", "| --- | --- | ---: | --- |"]
         for n in fig15:
             r = by[n]
-            for key, label, paper in scenarios[n].summary:
+            for key, label, paper, _bound in scenarios[n].summary:
                 lines.append(f"| {n} | {label} | {_fmt(r['metrics'].get(key))} | {paper} |")
         lines.append("")
     hover = [n for n in by if n.endswith("_hover")]
@@ -58,7 +58,7 @@ def render(results: list[dict[str, Any]]) -> str:
         for n in hover:
             sc, fixed = scenarios[n], by.get(n.removesuffix("_hover"))
             r = by[n]
-            for key, label, paper in sc.summary:
+            for key, label, paper, _bound in sc.summary:
                 f = fixed["metrics"].get(key) if fixed else None
                 lines.append(f"| {n} | {sc.paper} | {label} | {_fmt(f)} | "
                              f"{_fmt(r['metrics'].get(key))} | {paper} |")

@@ -2,8 +2,8 @@
 driven by the scenario's steps; progress as JSON lines on stdout; the series (and an MCAP
 recording when available) in the output folder.
 
-    python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--mqtt URL]
-        [--foxglove HOST:PORT] [--truth FILE] [--seed N]
+    python -m aecom.scenario_process --port URL --scenario NAME --out DIR [--seed N] [--mqtt URL]
+        [--foxglove HOST:PORT] [--truth FILE]
 
 With --foxglove the run is served live (`host_daemon.foxglove.LiveView`); the emulated board's
 ground truth, which never passes through the daemon, is served by this process on the same
@@ -107,6 +107,8 @@ async def run(args: argparse.Namespace) -> int:
         if fc_conn is not None:
             fc_link = attach_fc(daemon, args.fc, conn=fc_conn, log=log)
         with contextlib.suppress(ImportError):
+            if args.no_recording:
+                raise ImportError
             from host_daemon.api import Recorder
 
             recorder = Recorder(out / "recording.mcap", metadata=run_metadata(
@@ -137,7 +139,8 @@ async def run(args: argparse.Namespace) -> int:
         def set_phase(phase: str) -> None:
             series.phase = phase
 
-        ctx = RunContext(progress=emit, params=scenario.params, set_phase=set_phase)
+        plan = {k: v for k, v in scenario.plan(args.seed).items() if k != "board_args"}
+        ctx = RunContext(progress=emit, params={**scenario.params, **plan}, set_phase=set_phase)
         emit("start", {"scenario": scenario.name, "title": scenario.title})
         steps = asyncio.ensure_future(scenario.steps(daemon, ctx))
         failing = asyncio.ensure_future(daemon.wait_failed())
@@ -158,6 +161,7 @@ async def run(args: argparse.Namespace) -> int:
                       "slack_events_after_init": daemon.stats.slack_events_after_init,
                       "slack_events_before_init": daemon.stats.slack_events
                       - daemon.stats.slack_events_after_init,
+                      "board_slack_onsets_after_init": daemon.stats.slack_events_after_init,
                       "link": daemon.session.counters()})
     except SessionError as e:  # another board, a foreign one, or the board gone
         emit("failed", {"error": str(e), "reason": type(e).__name__})
@@ -204,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", required=True)
     ap.add_argument("--scenario", required=True, choices=sorted(all_scenarios()))
     ap.add_argument("--out", required=True)
+    ap.add_argument("--seed", type=int, default=1, help="the run's seed (the scenario's plan)")
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
     ap.add_argument("--foxglove", metavar="HOST:PORT", help="serve the run live to Foxglove")
@@ -212,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fc", help="the flight controller's MAVLink URL (its pose and attitude; "
                     "aecom-daemon --fc; the launcher's scenario hook gives it)")
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--no-recording", action="store_true", help="no recording.mcap")
     ap.add_argument("--board-lost-timeout-s", type=float, default=5.0,
                     help="fail the run when the board stays gone this long (0 or inf: never)")
     args = ap.parse_args(argv)

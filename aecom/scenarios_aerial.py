@@ -25,6 +25,8 @@ import numpy as np
 
 from aecom.scenarios import (
     LIFT,
+    Plan,
+    Row,
     RunContext,
     Scenario,
     Steps,
@@ -355,7 +357,7 @@ def _fig15_steps(plan: FlightPlan) -> Steps:
 
 
 def _fig15_eval(plan: FlightPlan) -> Any:
-    def evaluate(series: dict[str, FloatArray], truth: Truth) -> dict[str, Any]:
+    def evaluate(series: dict[str, FloatArray], truth: Truth, draw: Plan) -> dict[str, Any]:
         out = tracking_world_metrics(series, truth, plan)
         out.update(flight_metrics(series, truth, plan, "track"))
         out.pop("uav_pos_dev_rms_mm", None)
@@ -382,18 +384,19 @@ def fig15_scenario(name: str, plan: FlightPlan, note: str) -> Scenario:
         name, f"EE tracking a world-frame path while the UAV flies {note}, 260 g gripper",
         "Sec. V-D, Fig. 15", ["--payload-kg", "0.26"], _fig15_steps(plan), _fig15_eval(plan),
         [("ee_world_rmse_mm", "EE world-frame RMSE vs the desired path, truth (mm)",
-          "EE tracks the path (no figure)"),
-         ("ee_world_max_mm", "EE world-frame error max, truth (mm)", "-"),
-         ("uav_tracking_rmse_mm", "UAV path tracking RMSE, truth (mm)", "-"),
-         ("uav_tilt_max_deg", "UAV peak tilt (deg)", "-")],
+          "EE tracks the path (no figure)", None),
+         ("ee_world_max_mm", "EE world-frame error max, truth (mm)", "-", None),
+         ("uav_tracking_rmse_mm", "UAV path tracking RMSE, truth (mm)", "-", None),
+         ("uav_tilt_max_deg", "UAV peak tilt (deg)", "-", None)],
         launch=launcher(plan), figures=_fig15_figures(plan))
 
 
 # ------------------------------------------------------------------------------------------
 # the hover variants
 # ------------------------------------------------------------------------------------------
-FLIGHT_ROWS = [("uav_tilt_max_deg", "UAV peak tilt during the run (deg)", "hover"),
-               ("uav_pos_dev_max_mm", "UAV peak distance from its set-point (mm)", "hover")]
+FLIGHT_ROWS: list[Row] = [
+    ("uav_tilt_max_deg", "UAV peak tilt during the run (deg)", "hover", None),
+    ("uav_pos_dev_max_mm", "UAV peak distance from its set-point (mm)", "hover", None)]
 
 
 def _hover_figures(plan: FlightPlan | None) -> Any:
@@ -410,12 +413,12 @@ def _hover_figures(plan: FlightPlan | None) -> Any:
 def hover_variant(base: Scenario, phases: tuple[str, ...], *, plan: FlightPlan | None = None,
                   steps: Steps | None = None, thrust: bool = False,
                   extra_eval: Any = None,
-                  extra_rows: list[tuple[str, str, str]] | None = None) -> Scenario:
+                  extra_rows: list[Row] | None = None) -> Scenario:
     """`base` with the base free in hover (or after `plan`'s flight): the same steps and
     metrics, plus the base's motion (and the rotors' thrusts) from the truth."""
 
-    def evaluate(series: dict[str, FloatArray], truth: Truth) -> dict[str, Any]:
-        out = base.evaluate(series, truth)
+    def evaluate(series: dict[str, FloatArray], truth: Truth, draw: Plan) -> dict[str, Any]:
+        out = base.evaluate(series, truth, draw)
         out.update(flight_metrics(series, truth, plan, *phases))
         if thrust:
             out.update(thrust_metrics(series, truth, *phases))
@@ -423,12 +426,12 @@ def hover_variant(base: Scenario, phases: tuple[str, ...], *, plan: FlightPlan |
             out.update(extra_eval(series, truth))
         return out
 
-    rows = list(base.summary) + list(extra_rows or []) + FLIGHT_ROWS
+    rows: list[Row] = list(base.summary) + list(extra_rows or []) + FLIGHT_ROWS
     if thrust:
-        rows += [("rotor_thrust_min_n", "least-loaded rotor's thrust, min (N)", "marginal"),
-                 ("rotor_thrust_max_n", "most-loaded rotor's thrust, max (N)", "-"),
-                 ("rotor_thrust_min_over_max", "rotor thrust min / max", "-"),
-                 ("rotor_headroom", "max rotor thrust / the rotor's 8 N", "< 1")]
+        rows += [("rotor_thrust_min_n", "least-loaded rotor's thrust, min (N)", "marginal", None),
+                 ("rotor_thrust_max_n", "most-loaded rotor's thrust, max (N)", "-", None),
+                 ("rotor_thrust_min_over_max", "rotor thrust min / max", "-", None),
+                 ("rotor_headroom", "max rotor thrust / the rotor's 8 N", "< 1", None)]
     return dataclasses.replace(
         base, name=f"{base.name}_hover", title=f"{base.title}, during hover (base free)",
         steps=steps or base.steps, evaluate=evaluate, summary=rows,
@@ -507,5 +510,5 @@ def aerial_scenarios() -> dict[str, Scenario]:
                                  extra_eval=_grasp_world(APPROACH, a),
                                  extra_rows=[("final_world_position_error_mm",
                                               "final EE error to the object in W, truth (mm)",
-                                              "-")]))
+                                              "-", None)]))
     return {s.name: s for s in out}

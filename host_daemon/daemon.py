@@ -35,6 +35,7 @@ from host_daemon.control import ArmState
 from host_daemon.controllers import Controller
 from host_daemon.estimation import ConfigEstimator, euler_roll_pitch
 from host_daemon.kinematics import ee_pose_world, forward_kinematics
+from host_daemon.lockstep import OrderedInbox, Waiters, WriteGate
 from host_daemon.modes import (
     DRIVING,
     LATCHED_MODES,
@@ -58,6 +59,7 @@ from host_daemon.session import BoardSession, SessionError
 from host_daemon.stats import STATS_WINDOW, CycleStats, Ring
 from host_daemon.timing import PeriodicTimer
 from host_daemon.trajectory import Hold, Target
+from host_daemon.transport import SerialTransport
 from host_daemon.util import enum_name
 from protocol import messages as m
 from protocol.base import Message
@@ -89,13 +91,6 @@ _Frame = tuple[int, m.Telemetry, float, ArmState, ImuSI, Any, Any, RunMode, str,
 _Answer = tuple[ArmState, "tuple[float, float] | None", "tuple[float, float] | None", Message]
 
 
-@dataclasses.dataclass
-class _Waiter:
-    predicate: Callable[[], bool]
-    board_deadline_s: float
-    future: asyncio.Future[bool]
-
-
 class Daemon(RunModePolicy):
     """One arm behind one port."""
 
@@ -114,9 +109,18 @@ class Daemon(RunModePolicy):
         if not 1 <= self.rate_hz <= 1000:
             raise ValueError("the loop rate must be within 1..1000 Hz")
         self.clock = clock
+        self._stopping = False
+        #: lockstep: commands go out in front of the next answer; frames are handled one at a
+        #: time once every continuation has run (`host_daemon.lockstep`)
+        self._gate = WriteGate(lambda: self._telemetry_driven and self.session.ready
+                               and not self._stopping and self._link_healthy())
+        self._damage_seen = 0
+        self._healthy_from = 0
+        self._inbox = OrderedInbox()
         self.session = BoardSession(url, baud, logger=logger,
                                     parameters=cfg.board.set_parameters(round(self.rate_hz)),
-                                    fatal_board_change=fatal_board_change)
+                                    fatal_board_change=fatal_board_change,
+                                    transport_factory=self._gate.factory(SerialTransport))
         self.board_lost_timeout_s = (math.inf if not board_lost_timeout_s
                                      else float(board_lost_timeout_s))
         #: set (with the exception) when the daemon cannot go on: a foreign board, a board
@@ -163,7 +167,7 @@ class Daemon(RunModePolicy):
         #: wall clock: the frames read since the last cycle, published after it
         self._pending: list[_Frame] = []
         self._answer: _Answer | None = None
-        self._waiters: list[_Waiter] = []
+        self._waiters = Waiters()
         #: called with every new ArmState, before its cycle (tests; new code subscribes)
         self.state_listeners: list[Callable[[ArmState], None]] = []
         #: called with every event `emit` logs
@@ -177,6 +181,16 @@ class Daemon(RunModePolicy):
     # ------------------------------------------------------------------------------------------
     # set-up and tear-down
     # ------------------------------------------------------------------------------------------
+
+    def _link_healthy(self) -> bool:
+        """Lockstep commands wait for the next answer only on a clean link (no frame damaged
+        or lost in the last 250) and outside a watchdog HOLD (a resume goes out at once)."""
+        st = self.session.decoder.stats
+        damage = st.garbage_bytes + st.sequence_gaps
+        if damage != self._damage_seen:
+            self._damage_seen = damage
+            self._healthy_from = self.state.samples + 250
+        return self.state.samples >= self._healthy_from and self.state.mode != m.Mode.HOLD
 
     @property
     def telemetry_driven(self) -> bool:
@@ -192,11 +206,11 @@ class Daemon(RunModePolicy):
             self.clock == "auto" and bool(info.capabilities & m.CapabilitiesFlag.LOCKSTEP))
         if self._telemetry_driven and self.state.samples:
             self.cycle()  # answer the telemetry that arrived during the handshake
+        # the loop allocates little but often: keep the cyclic collector from walking the
+        # start-up objects (frozen) and from running every few hundred allocations
+        gc.freeze()
+        gc.set_threshold(50_000, 20, 100)
         if not self._telemetry_driven:
-            # the loop allocates little but often: keep the cyclic collector from walking the
-            # start-up objects (frozen) and from running every few hundred allocations
-            gc.freeze()
-            gc.set_threshold(50_000, 20, 100)
             self._timer = PeriodicTimer(1.0 / self.rate_hz, self._on_deadline)
         session_task = asyncio.create_task(self.session.maintain(), name="session")
         session_task.add_done_callback(self._on_session_ended)
@@ -233,6 +247,9 @@ class Daemon(RunModePolicy):
                 f"{self.board_lost_timeout_s:g} s (--board-lost-timeout-s)"))
 
     async def stop(self) -> None:
+        self._stopping = True
+        self._gate.flush()
+        self._inbox.clear()
         if self._lost_timer is not None:
             self._lost_timer.cancel()
         if self._timer is not None:
@@ -353,6 +370,14 @@ class Daemon(RunModePolicy):
         self._cycled_this_period = False
 
     def _on_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
+        if self._telemetry_driven:  # lockstep: in order, once the loop is idle
+            self._inbox.put(self._handle_telemetry, seq, t, rx_time)
+        else:
+            self._handle_telemetry(seq, t, rx_time)
+
+    def _handle_telemetry(self, seq: int, t: m.Telemetry, rx_time: float) -> None:
+        if self._stopping:
+            return
         t0 = time.perf_counter()
         self._rx_time = rx_time
         self._lock_phase(rx_time)
@@ -429,6 +454,12 @@ class Daemon(RunModePolicy):
             self._resolve_waiters()
 
     def _on_message(self, msg: Any) -> None:
+        if self._telemetry_driven:
+            self._inbox.put(self._handle_message, msg)
+        else:
+            self._handle_message(msg)
+
+    def _handle_message(self, msg: Any) -> None:
         if isinstance(msg, m.FaultEvent):
             self.emit("board_fault", {"code": enum_name(m.FaultCode, msg.fault_code),
                                       "mode_before": enum_name(m.Mode, msg.mode_before),
@@ -508,7 +539,12 @@ class Daemon(RunModePolicy):
                                         motor_velocity=[_raw16(x, VELOCITY_SCALE) for x in u])
         else:
             msg = m.Heartbeat(telemetry_seq=seq)
-        self.session.send(msg)
+        gate = self._gate
+        gate.answering = True  # what a step queued goes out in front of it
+        try:
+            self.session.send(msg)
+        finally:
+            gate.answering = False
         self._answer = (st, target, error, msg)
         self.stats.sent += 1
         self.stats.compute_us.append((time.perf_counter() - t0) * 1e6)
@@ -562,30 +598,8 @@ class Daemon(RunModePolicy):
                 if predicate():
                     return True
             return predicate()
-        waiter = _Waiter(predicate, self.state.time_s + timeout_s,
-                         asyncio.get_running_loop().create_future())
-        self._waiters.append(waiter)
-        try:
-            while not waiter.future.done():
-                frames = self.state.samples
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(asyncio.shield(waiter.future), timeout_s)
-                if not waiter.future.done() and self.state.samples == frames:
-                    return predicate()  # the board went silent
-            return waiter.future.result()
-        finally:
-            with contextlib.suppress(ValueError):
-                self._waiters.remove(waiter)
+        return await self._waiters.wait(predicate, self.state.time_s + timeout_s, timeout_s,
+                                        lambda: self.state.samples)
 
     def _resolve_waiters(self) -> None:
-        now = self.state.time_s
-        for w in list(self._waiters):
-            if w.future.done():
-                continue
-            try:
-                if w.predicate():
-                    w.future.set_result(True)
-                elif now >= w.board_deadline_s:
-                    w.future.set_result(False)
-            except Exception as exc:  # the waiter's own bug: raised in wait_for, not here
-                w.future.set_exception(exc)
+        self._waiters.resolve(self.state.time_s)

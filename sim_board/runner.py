@@ -11,7 +11,10 @@
   deterministic for a seed and as fast as both sides allow. If no answer comes within
   `lockstep_timeout_s` of wall time the board advances to its next telemetry anyway, so a
   board without a host (or behind a lossy link that ate the telemetry or its answer) still
-  lives (slowly); it does not wait again until it has sent that next telemetry.
+  lives (slowly); it does not wait again until it has sent that next telemetry. Its clock
+  starts when a host first speaks (t = 0 is the host's first bytes, whenever it connects),
+  and host bytes are read only while the clock waits for an answer (or for that first host):
+  a command is handled at the tick of the next telemetry, whenever it was written.
 
 The `unplug` fault (a pulled USB cable) is carried out here: the port (pty master and slave,
 or the TCP server and its connection) is closed, so the host's end hangs up and its reads
@@ -100,7 +103,7 @@ class BoardRunner:
     def stop(self) -> None:
         self.stopped = True
 
-    def _after_tick(self) -> None:
+    def _after_tick(self, truth: bool = True) -> None:
         board = self.board
         if board.firmware is not self._fw:  # a reset: keep what the old firmware counted
             for k, v in self._fw.decoder.stats.as_dict().items():
@@ -120,6 +123,11 @@ class BoardRunner:
             self._replug()
         if self.mavlink is not None:
             self.mavlink.step(board.time_s)
+        if truth:
+            self._write_truth()
+
+    def _write_truth(self) -> None:
+        board = self.board
         if self._truth_file is not None and board.ticks % self.truth_every == 0:
             self._truth_file.write(truth_line(truth_record(board)) + "\n")
 
@@ -221,17 +229,40 @@ class BoardRunner:
             self._after_tick()
             deadline += period
 
+    def _link_clean(self) -> bool:
+        """No link fault is active or due at this tick (bytes cross as written, at once)."""
+        lf = self.board.link_faults
+        now = self.board.time_s
+        return not (self.unplugged or lf.drop or lf.corrupt or lf.delay_s > 0
+                    or lf.stall_until_s > now - 1.0 or lf.unplug_until_s > now - 1.0
+                    or self.board._tx_delayed or (self.faults and self.faults[0][0] <= now + 1.0))
+
+    def _wait_for_host(self) -> None:
+        """Lockstep: the clock starts when a host first speaks (its first bytes are handled at
+        t = 0), so how long the host took to start does not move the run on the board's time
+        axis; a board nobody talks to has nothing to step for."""
+        while not self.stopped and not self.unplugged:
+            select.select([self.port.fileno()], [], [], 0.05)
+            if self._take_input():
+                return
+
     def _run_unpaced(self, duration_s: float | None) -> None:
         board, port = self.board, self.port
         lockstep = self.clock == "lockstep"
         waited_since: float | None = None
+        if lockstep:
+            self._wait_for_host()
         while not self._done(duration_s):
-            self._take_input()
             fw = board.firmware
             if not fw.reply_pending:
                 self._abandoned = None
-            if lockstep and fw.reply_pending and not self.unplugged \
+            if not lockstep:
+                self._take_input()
+            elif fw.reply_pending and not self.unplugged \
                     and self._abandoned != (fw, fw.last_telemetry_seq):
+                # lockstep: host bytes are taken only here, while the clock waits for the
+                # answer, so whenever they were written the board handles them at this tick
+                self._take_input()
                 board.service_uart()
                 out = board.take_tx()  # answers to commands go out while the clock waits
                 if out:
@@ -248,8 +279,22 @@ class BoardRunner:
                     # no answer: advance to the next telemetry without waiting again
                     self._abandoned = (fw, fw.last_telemetry_seq)
             waited_since = None
-            board.step(1)
-            self._after_tick()
+            if lockstep and self._link_clean():
+                # the telemetry leaves as soon as the firmware's half of the tick has queued it:
+                # the host works on it while the plant's half runs (the board reads the answer
+                # only once it waits, so the order of events is the same)
+                board.tick_firmware()
+                out = board.take_tx()
+                if out:
+                    port.write(out)
+                board.advance_plant()
+            else:
+                board.step(1)
+            self._after_tick(truth=not lockstep)
             out = board.take_tx()
             if out and not self.unplugged:
                 port.write(out)
+            if lockstep:
+                # the truth line of this tick is written while the host works on the
+                # telemetry just sent (the two processes overlap on two cores)
+                self._write_truth()
