@@ -41,7 +41,7 @@ import numpy as np
 
 from aecom import boardproc, export
 from aecom.scenarios import GROUPS, Scenario, all_scenarios, meets
-from aecom.series import load_series, load_truth
+from aecom.series import load_series, load_truth, strict_json
 from host_daemon.api import LiveView, config_path, liveview_address, mqtt_url
 from protocol.argtypes import (
     ArgumentParser,
@@ -204,7 +204,7 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
     if reason is not None:
         result["reason"] = reason
     # result.json holds nothing of the wall clock (same seed, same command: the same file)
-    (out / "result.json").write_text(json.dumps(_nan_to_none(result), indent=1))
+    (out / "result.json").write_text(json.dumps(strict_json(result), indent=1))
     if len(series["t_s"]) and not getattr(args, "no_figures", False):
         from aecom.figures import run_figure
 
@@ -213,16 +213,6 @@ def run_one(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
             scenario.figures(series, truth, out)
     return {**result, "wall_s": round(time.monotonic() - t0, 1)}
 
-
-def _nan_to_none(x: Any) -> Any:
-    """JSON without bare NaN (strict JSON: null)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _nan_to_none(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_nan_to_none(v) for v in x]
-    return x
 
 
 def _fmt(v: Any) -> str:
@@ -436,7 +426,7 @@ def rescore(folder: Path) -> dict[str, Any] | None:
     plan = {k: v for k, v in sc.plan(int(old.get("seed", 1))).items() if k != "board_args"}
     result = {**old, "plan": plan, "ground_truth": truth is not None,
               "metrics": sc.evaluate(series, truth, plan) if len(series.get("t_s", [])) else {}}
-    (folder / "result.json").write_text(json.dumps(_nan_to_none(result), indent=1))
+    (folder / "result.json").write_text(json.dumps(strict_json(result), indent=1))
     return result
 
 
@@ -458,7 +448,7 @@ def write_summary(out_root: Path, results: list[dict[str, Any]]) -> str:
         init_repeatability_figure([math.nan if v is None else v for v in inits],
                                   out_root / "init_seeds.png")
     (out_root / PAPER_ROWS_FILE).write_text(table + "\n")
-    (out_root / "results.json").write_text(json.dumps(_nan_to_none(results), indent=1))
+    (out_root / "results.json").write_text(json.dumps(strict_json(results), indent=1))
     return table
 
 

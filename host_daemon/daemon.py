@@ -73,15 +73,12 @@ U32 = 0xFFFF_FFFF
 TORQUE_SCALE = m.Telemetry.SCALE["tendon_torque"]
 POSITION_SCALE = m.Telemetry.SCALE["motor_position"]
 VELOCITY_SCALE = m.Telemetry.SCALE["motor_velocity"]
+TORQUE_TO_RAW, VELOCITY_TO_RAW = (m.to_raw_torque_setpoint_tendon_torque,  # generated:
+                                  m.to_raw_velocity_command_motor_velocity)  # round, saturate
 
 
 class BoardLostError(SessionError):
     """The board stayed gone past the daemon's board_lost_timeout_s."""
-
-
-def _raw16(x: float, scale: float) -> int:
-    v = round(x / scale)
-    return -32768 if v < -32768 else (32767 if v > 32767 else v)
 
 
 #: what a frame's sample needs from the moment its telemetry was handled: (seq, telemetry,
@@ -533,10 +530,10 @@ class Daemon(RunModePolicy):
             error = c.error
             if c.board_mode == m.Mode.TORQUE:
                 msg: Message = m.TorqueSetpoint(
-                    telemetry_seq=seq, tendon_torque=[_raw16(x, TORQUE_SCALE) for x in u])
+                    telemetry_seq=seq, tendon_torque=[TORQUE_TO_RAW(x) for x in u])
             else:
                 msg = m.VelocityCommand(telemetry_seq=seq,
-                                        motor_velocity=[_raw16(x, VELOCITY_SCALE) for x in u])
+                                        motor_velocity=[VELOCITY_TO_RAW(x) for x in u])
         else:
             msg = m.Heartbeat(telemetry_seq=seq)
         gate = self._gate
@@ -573,9 +570,8 @@ class Daemon(RunModePolicy):
                              else round(target.duration_s, 3)})
 
     def set_gains(self, gains: Mapping[str, float]) -> dict[str, float]:
-        """Sets the running controller's settable gains (`controllers.ControllerSpec.gains`;
-        the others are ignored) in its config section, the one place they live: `cfg` and
-        the controller's own `cfg` are that section. Returns the fields set."""
+        """Sets the running controller's settable gains (`ControllerSpec.gains`; others are
+        ignored) in its config section, shared by `cfg` and the controller. Returns them."""
         spec = controllers.get(self.controller_kind)
         values = {spec.gains[g]: float(v) for g, v in gains.items() if g in spec.gains}
         if values:
@@ -585,10 +581,9 @@ class Daemon(RunModePolicy):
         return values
 
     async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Waits until predicate(); False after timeout_s. Telemetry-driven (a lockstep
-        board), predicate is checked after every telemetry frame and timeout_s counts board
-        time (the wait also ends when no telemetry came for timeout_s of wall time);
-        otherwise it is polled every 5 ms of wall time."""
+        """Waits until predicate(); False after timeout_s. Telemetry-driven (lockstep): checked
+        after every frame, timeout_s in board time (or timeout_s of wall time without
+        telemetry); otherwise polled every 5 ms of wall time."""
         if predicate():
             return True
         if not self._telemetry_driven:
