@@ -208,11 +208,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", required=True)
     ap.add_argument("--scenario", required=True, choices=sorted(all_scenarios()))
     ap.add_argument("--out", required=True)
-    ap.add_argument("--seed", type=int, default=1, help="the run's seed (the scenario's plan)")
+    ap.add_argument("--seed", type=int, default=1,
+                    help="the run's seed (the scenario's plan; the recording says it)")
     ap.add_argument("--config", type=Path)
     ap.add_argument("--mqtt")
     ap.add_argument("--foxglove", metavar="HOST:PORT", help="serve the run live to Foxglove")
-    ap.add_argument("--seed", type=int, help="the emulated board's seed (the recording says it)")
     ap.add_argument("--truth", help="the emulated board's truth file, merged into the recording")
     ap.add_argument("--fc", help="the flight controller's MAVLink URL (its pose and attitude; "
                     "aecom-daemon --fc; the launcher's scenario hook gives it)")
