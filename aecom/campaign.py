@@ -33,14 +33,12 @@ import contextlib
 import json
 import math
 import os
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from aecom.boardproc import BoardProcess, launch_board
 from aecom.campaign_judge import evaluate, hold_intervals
 from aecom.campaign_model import (
     DEFAULT_CEILING_NM,
@@ -63,7 +61,7 @@ from aecom.campaign_model import (
     lost_summary,
     normal_error_deg,
     parse_board_stderr,
-    read_truth,
+    truth_rows,
 )
 from aecom.campaign_safety import SAFETY_FAULTS, safety_rows
 from host_daemon.api import Daemon, Hold, load_config
@@ -74,7 +72,7 @@ __all__ = ["DEFAULT_CEILING_NM", "FAULT_AT_S", "OUTCOMES", "RECONNECT_BOUND_S",
            "SENSOR_DETECT_BOUND_S", "TARGET_PHI_DEG", "TARGET_THETA_DEG", "WATCHDOG_S",
            "WATCHDOG_TOLERANCE_S", "Case", "Event", "RunResult", "all_cases", "evaluate",
            "hold_intervals", "lost_summary", "main", "normal_error_deg", "parse_board_stderr",
-           "read_truth", "run_case"]
+           "run_case", "truth_rows"]
 
 
 def _bursts(every_s: float, width_s: float, start_s: float, end_s: float) -> tuple[str, ...]:
@@ -165,12 +163,11 @@ async def run_case(case: Case, out: Path, *, seed: int = 1, wall_timeout_s: floa
     stderr_path = out / "board.stderr"
     link = out / "port"
     truth_path.unlink(missing_ok=True)
-    cmd = [sys.executable, "-m", "sim_board.cli", "--clock", case.clock, "--seed", str(seed),
-           "--link", str(link), "--truth", str(truth_path),
-           "--truth-rate", f"{case.truth_rate_hz:g}",
-           "--lockstep-timeout", f"{LOCKSTEP_TIMEOUT_S:g}"]
+    args = ["--clock", case.clock, "--seed", str(seed), "--link", str(link),
+            "--truth", str(truth_path), "--truth-rate", f"{case.truth_rate_hz:g}",
+            "--lockstep-timeout", f"{LOCKSTEP_TIMEOUT_S:g}"]
     for spec in case.board_faults:
-        cmd += ["--fault", spec]
+        args += ["--fault", spec]
     t_wall = time.monotonic()
     loop = asyncio.get_running_loop()
     previous_handler = loop.get_exception_handler()
@@ -181,15 +178,12 @@ async def run_case(case: Case, out: Path, *, seed: int = 1, wall_timeout_s: floa
                                else str(ctx.get("message")))
 
     loop.set_exception_handler(on_loop_error)
-    with stderr_path.open("w") as err:
-        board = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+    board: BoardProcess | None = None
     daemon: Daemon | None = None
     log = _Log()
     try:
-        assert board.stdout is not None
-        url = await asyncio.wait_for(loop.run_in_executor(None, board.stdout.readline), 30)
-        if not url.strip():
-            raise RuntimeError("the emulated board did not start")
+        board = await asyncio.to_thread(launch_board, *args, log_path=stderr_path,
+                                        start_timeout_s=30.0)
         daemon = Daemon(str(link), load_config(), logger=log)
         d = daemon
         d.event_listeners.append(lambda name, payload: res.events.append(
@@ -227,17 +221,12 @@ async def run_case(case: Case, out: Path, *, seed: int = 1, wall_timeout_s: floa
         if daemon is not None:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(daemon.stop(), 5)
-        if board.poll() is None:
-            board.send_signal(signal.SIGTERM)
-        try:
-            await loop.run_in_executor(None, board.wait, 20)
-        except subprocess.TimeoutExpired:
-            board.kill()
-            board.wait()
+        if board is not None:
+            await asyncio.to_thread(board.stop)
         loop.set_exception_handler(previous_handler)
     res.wall_s = time.monotonic() - t_wall
     res.board, res.board_events = parse_board_stderr(stderr_path.read_text())
-    res.truth = read_truth(truth_path)
+    res.truth = truth_rows(truth_path)
     res.warnings = [w for w, _ in log.warnings]
     evaluate(res)
     (out / "result.json").write_text(json.dumps(res.summary(), indent=1, default=str))

@@ -8,9 +8,6 @@ import asyncio
 import contextlib
 import json
 import math
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
@@ -18,7 +15,8 @@ from typing import Any
 
 import aiomqtt
 
-from aecom.campaign_model import NullLog, outcome_of, parse_board_stderr, read_truth
+from aecom.boardproc import launch_board
+from aecom.campaign_model import NullLog, outcome_of, parse_board_stderr, truth_rows
 from aecom.campaign_mqtt import Mosquitto
 from host_daemon.api import Daemon, Hold, attach_mqtt, load_config
 from protocol import messages as m
@@ -65,30 +63,19 @@ class Board:
         tmp.mkdir(parents=True, exist_ok=True)
         self.link = tmp / "port"
         self.truth_path, self.stderr_path = tmp / "truth.jsonl", tmp / "board.stderr"
-        with self.stderr_path.open("w") as err:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "sim_board.cli", "--clock", "realtime", "--link",
-                 str(self.link), "--truth", str(self.truth_path), "--truth-rate",
-                 str(truth_rate_hz), *args], stdout=subprocess.PIPE, stderr=err, text=True)
-        assert self.proc.stdout is not None
-        if not self.proc.stdout.readline().strip():
-            self.proc.kill()
-            raise RuntimeError("the emulated board did not start")
+        self.process = launch_board(
+            "--clock", "realtime", "--link", str(self.link), "--truth-rate", str(truth_rate_hz),
+            *args, truth=self.truth_path, log_path=self.stderr_path)
+        self.proc = self.process.proc
         self.stats: dict[str, Any] = {}
 
     def stop(self) -> dict[str, Any]:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        self.process.stop()
         self.stats, _ = parse_board_stderr(self.stderr_path.read_text())
         return self.stats
 
     def truth(self) -> list[dict[str, Any]]:
-        return read_truth(self.truth_path)
+        return truth_rows(self.truth_path)
 
 
 async def wait_until(pred: Callable[[], bool], timeout_s: float) -> bool:

@@ -19,7 +19,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
+
+from protocol.truth import read_truth
 
 PASS = "pass"
 DEGRADED = "degraded"
@@ -206,14 +208,9 @@ def parse_board_stderr(text: str) -> tuple[dict[str, Any], list[dict[str, Any]]]
     return stats, events
 
 
-def read_truth(path: Path) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
-    if not path.exists():
-        return rows
-    for line in path.read_text().splitlines():
-        with contextlib.suppress(json.JSONDecodeError):
-            rows.append(json.loads(line))
-    return rows
+def truth_rows(path: Path) -> list[dict[str, Any]]:
+    """The board's truth file as plain dicts (`protocol.truth.read_truth`, the one reader)."""
+    return cast(list[dict[str, Any]], read_truth(path))
 
 
 def normal_error_deg(theta: float, phi: float, theta_d: float, phi_d: float) -> float:

@@ -10,19 +10,15 @@ import asyncio
 import contextlib
 import json
 import math
-import os
-import shutil
-import signal
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Protocol
 
 import aiomqtt
 
+from aecom.boardproc import launch_board
 from aecom.campaign_model import NullLog as _NullLog
+from aecom.mosquitto import MOSQUITTO, Broker
 from host_daemon.api import Daemon, Hold, attach_mqtt, load_config
 
 
@@ -35,97 +31,19 @@ class BrokerLike(Protocol):
     def kill(self) -> None: ...
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 def find_mosquitto() -> str | None:
-    return shutil.which("mosquitto") or next(
-        (p for p in ("/usr/sbin/mosquitto", "/usr/bin/mosquitto") if os.access(p, os.X_OK)),
-        None)
+    """The mosquitto binary, or None when it is not installed (`aecom.mosquitto.MOSQUITTO`)."""
+    return MOSQUITTO
 
 
-class Mosquitto:
-    """A mosquitto on a free loopback port, started and killed by its PID."""
+class Mosquitto(Broker):
+    """`aecom.mosquitto.Broker` that refuses at once when mosquitto is not installed (the
+    campaign's rows and the benchmarks construct it before deciding to run)."""
 
-    def __init__(self, tmp: Path, users: dict[str, str] | None = None,
-                 extra: tuple[str, ...] = ()) -> None:
-        self.tmp = tmp
-        self.users = users or {}
-        #: more lines of mosquitto.conf (e.g. "set_tcp_nodelay true")
-        self.extra = extra
-        self.port = _free_port()
-        self.proc: subprocess.Popen[bytes] | None = None
-        exe = find_mosquitto()
-        if exe is None:
+    def __init__(self, tmp: Path, users: dict[str, str] | None = None) -> None:
+        if MOSQUITTO is None:
             raise FileNotFoundError("mosquitto is not installed")
-        self.exe = exe
-
-    @property
-    def url(self) -> str:
-        return f"mqtt://127.0.0.1:{self.port}"
-
-    def start(self) -> None:
-        lines = [f"listener {self.port} 127.0.0.1", "persistence false", *self.extra]
-        if os.geteuid() == 0:
-            lines.append("user root")
-        if self.users:
-            pw = shutil.which("mosquitto_passwd") or "/usr/bin/mosquitto_passwd"
-            pwfile = self.tmp / "passwd"
-            for i, (u, p) in enumerate(self.users.items()):
-                subprocess.run([pw, "-b", *(["-c"] if i == 0 else []), str(pwfile), u, p],
-                               check=True, capture_output=True)
-            lines += ["allow_anonymous false", f"password_file {pwfile}"]
-        else:
-            lines.append("allow_anonymous true")
-        conf = self.tmp / "mosquitto.conf"
-        conf.write_text("\n".join(lines) + "\n")
-        self.proc = subprocess.Popen([self.exe, "-c", str(conf)], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
-                    return
-            except OSError:
-                time.sleep(0.02)
-        raise RuntimeError("mosquitto did not start")
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(timeout=3)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                self.kill()
-
-
-def _start_board(*args: str) -> tuple[subprocess.Popen[str], str]:
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    assert proc.stdout is not None
-    url = proc.stdout.readline().strip()
-    if not url:
-        proc.kill()
-        raise RuntimeError("the emulated board printed no port")
-    return proc, url
-
-
-def _stop_board(proc: subprocess.Popen[str]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        super().__init__(tmp, dict(users or {}))
 
 
 def _p50(xs: list[int]) -> float:
@@ -175,7 +93,8 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
     with MQTT attached; the broker is SIGKILLed for `down_s` and restarted. Compares the loop's
     missed cycles and the board-measured round trip with the broker up and down, and measures
     how long after the restart a state reaches a subscriber again."""
-    proc, url = _start_board("--clock", "realtime", "--seed", "5")
+    board = await asyncio.to_thread(launch_board, "--clock", "realtime", "--seed", "5")
+    url = board.url
     daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
     mqtt_task: asyncio.Task[None] | None = None
     try:
@@ -231,7 +150,7 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
                 "telemetry_resumed": resumed,
                 "recovery_s": None if recovery is None else round(recovery, 3),
                 "watchdog_holds": daemon.stats.watchdog_holds,
-                "daemon_alive": daemon.session.ready and proc.poll() is None,
+                "daemon_alive": daemon.session.ready and not board.died,
                 "tracking_rms_down_deg": round(math.sqrt(sum(e * e for e in err) / len(err)), 3)
                 if err else None,
                 "tracking_max_down_deg": round(max(abs(e) for e in err), 3) if err else None,
@@ -242,7 +161,7 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await mqtt_task
         await daemon.stop()
-        _stop_board(proc)
+        await asyncio.to_thread(board.stop)
 
 
 async def _refused(port: int, **kw: Any) -> bool:
@@ -259,7 +178,8 @@ async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: s
     wrong-password clients are refused; an authenticated client's malformed, oversized,
     out-of-range, non-finite, duplicate-key, unknown-kind and retained commands are all
     refused and change nothing; one valid command is accepted."""
-    proc, url = _start_board("--clock", "realtime", "--seed", "6")
+    board = await asyncio.to_thread(launch_board, "--clock", "realtime", "--seed", "6")
+    url = board.url
     daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
     mqtt_task: asyncio.Task[None] | None = None
     user, pw = operator or ("daemon", daemon_password)
@@ -345,4 +265,4 @@ async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: s
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await mqtt_task
         await daemon.stop()
-        _stop_board(proc)
+        await asyncio.to_thread(board.stop)
