@@ -209,7 +209,7 @@ async def run_case(case: Case, out: Path, *, seed: int = 1, wall_timeout_s: floa
         res.watchdog_holds = d.stats.watchdog_holds
         res.final_mode = d.state.mode
         res.host = d.session.counters()
-        for t in d._tasks:
+        for t in d.spawned_tasks():
             if t.done() and not t.cancelled() and t.exception() is not None:
                 res.loop_errors.append(f"task {t.get_name()}: {t.exception()!r}")
     except Exception as e:  # a case that breaks is a row that says so

@@ -178,7 +178,7 @@ async def make_ready(daemon: Daemon) -> list[bytes]:
     running toward a held bend; returns the frames the daemon writes (as the board reads them,
     the last few thousand). The board ends with the daemon's tasks."""
     board = ScriptedBoard(daemon.session.url).open()
-    daemon._spawn(board.serve())
+    daemon.background(board.serve())
     await daemon.start()
     board.send(telemetry(1_000_000, m.Mode.TORQUE))
     if not await daemon.wait_for(lambda: daemon.state.mode == m.Mode.TORQUE, 2.0):
@@ -263,13 +263,13 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
         if not daemon.session.ready:  # a detected board reset: re-arm, as a handshake would
             resets_rearmed += 1
             daemon.session.ready = True
-        daemon._tasks = [t for t in daemon._tasks if not t.done()]
         if done % (chunk * 50) == 0:
             await asyncio.sleep(0)
     elapsed = time.perf_counter() - t_start
-    for t in daemon._tasks:
+    tasks = daemon.spawned_tasks()
+    for t in tasks:
         t.cancel()
-    for t in daemon._tasks:
+    for t in tasks:
         with contextlib.suppress(asyncio.CancelledError, Exception):
             await t
     trials = dec.stats.bad_crc + not_intact

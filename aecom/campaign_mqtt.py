@@ -106,12 +106,12 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
         topic = f"aecom/{info.board_id:08x}/state"
         with _StateWatcher(broker.port, topic) as watcher:
             await _wait(lambda: bridge.connected and len(watcher.times) > 2, 10.0)
-            timer = daemon._timer
-            assert timer is not None
+            timer_stats = daemon.timer_stats()
+            assert timer_stats is not None
             track: list[float] = []
 
             async def phase(seconds: float) -> dict[str, Any]:
-                missed0, cycles0 = timer.stats.missed, timer.stats.cycles
+                missed0, cycles0 = timer_stats.missed, timer_stats.cycles
                 rtt0 = len(daemon.stats.round_trip_us)
                 end = time.monotonic() + seconds
                 err: list[float] = []
@@ -120,8 +120,8 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
                     err.append(math.degrees(daemon.state.theta_rad) - 20.0)
                 track[:] = err
                 rtts = daemon.stats.round_trip_us[rtt0:]
-                return {"missed": timer.stats.missed - missed0,
-                        "cycles": timer.stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
+                return {"missed": timer_stats.missed - missed0,
+                        "cycles": timer_stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
                         "err": err}
 
             up = await phase(up_s)

@@ -68,14 +68,14 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
     out: dict[str, Any] = {}
     try:
         await init_and_hold(d)
-        timer = d._timer
+        timer = d.timer_stats()
         assert timer is not None
 
         async def body(op: Any) -> None:
-            c0, t0 = timer.stats.cycles, time.monotonic()
+            c0, t0 = timer.cycles, time.monotonic()
             idle = [await estop_trial(d, op, False) for _ in range(trials)]
             flood = [await estop_trial(d, op, True) for _ in range(trials)]
-            out["period_s"] = (time.monotonic() - t0) / max(1, timer.stats.cycles - c0)
+            out["period_s"] = (time.monotonic() - t0) / max(1, timer.cycles - c0)
             out["idle"] = [t["latency_s"] for t in idle]
             out["flood"] = [t["latency_s"] for t in flood]
             out["flooded"] = [t["flooded"] for t in flood]
@@ -83,11 +83,11 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
             d.set_target(Hold(math.radians(30), 0.0))
             await asyncio.sleep(1.0)
             for label, flooded in (("quiet", False), ("flood", True)):
-                m0, c0 = timer.stats.missed, timer.stats.cycles
+                m0, c0 = timer.missed, timer.cycles
                 f = Flooder(op.port, op.base, FLOOD_PER_S, window_s) if flooded else None
                 await asyncio.sleep(window_s)
-                out[f"missed_{label}"] = timer.stats.missed - m0
-                out[f"cycles_{label}"] = timer.stats.cycles - c0
+                out[f"missed_{label}"] = timer.missed - m0
+                out[f"cycles_{label}"] = timer.cycles - c0
                 if f is not None:
                     out["window_flooded"] = await f.wait()
             bridge = d.mqtt_bridge.stats
@@ -131,8 +131,8 @@ async def soak(tmp: Path, seconds: float) -> dict[str, Any]:
             await asyncio.sleep(min(5.0, max(0.0, seconds - t)))
         samples.append((time.monotonic() - t0, rss_mb(os.getpid()), rss_mb(board.proc.pid)))
         cycles = d.stats.cycles
-        timer = d._timer
-        missed = timer.stats.missed if timer is not None else 0
+        timer = d.timer_stats()
+        missed = timer.missed if timer is not None else 0
     finally:
         await d.stop()
         board.stop()

@@ -26,7 +26,7 @@ import dataclasses
 import gc
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from typing import Any
 
 from host_daemon import controllers
@@ -56,7 +56,7 @@ from host_daemon.policy import RUN_MODES, RunModePolicy
 from host_daemon.sample import CycleSample, ImuSI, Subscriber, imu_si
 from host_daemon.session import BoardSession, SessionError
 from host_daemon.stats import STATS_WINDOW, CycleStats, Ring
-from host_daemon.timing import PeriodicTimer
+from host_daemon.timing import PeriodicTimer, TimerStats
 from host_daemon.trajectory import Hold, Target
 from host_daemon.util import enum_name
 from protocol import messages as m
@@ -182,6 +182,18 @@ class Daemon(RunModePolicy):
     def telemetry_driven(self) -> bool:
         """The cycle runs once per telemetry frame (a lockstep board), not on a timer."""
         return self._telemetry_driven
+
+    def timer_stats(self) -> TimerStats | None:
+        """The wall-clock loop's timer counters (cycles, missed; live), None without a timer."""
+        return self._timer.stats if self._timer is not None else None
+
+    def background(self, coro: Awaitable[Any]) -> None:
+        """Runs `coro` as one of the daemon's background tasks (`stop` cancels it)."""
+        self._spawn(coro)
+
+    def spawned_tasks(self) -> list[asyncio.Task[Any]]:
+        """The daemon's background tasks now (the session's and those it spawned)."""
+        return list(self._tasks)
 
     async def start(self) -> m.BoardInfo:
         """Connects (raises on a missing/busy port, a silent board or a version mismatch),

@@ -234,7 +234,7 @@ async def test_daemon_takes_out_of_range_enums_without_crashing(msg: Message) ->
     if isinstance(msg, m.FaultEvent):
         (ev,) = [kw for lv, e, kw in log.records if e == "board_fault"]
         assert isinstance(ev["code"], str) and isinstance(ev["mode_after"], str)
-    for t in d._tasks:
+    for t in d.spawned_tasks():
         t.cancel()
 
 
