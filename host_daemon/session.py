@@ -11,7 +11,6 @@ import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import IntEnum
 from typing import Any
 
 from host_daemon.transport import SerialTransport, Transport, TransportError, TransportFactory
@@ -19,20 +18,11 @@ from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello, version_error
+from protocol.names import enum_name
 
 U32 = 0xFFFF_FFFF
 #: board modes a SET_MODE IDLE would clear (the operator's explicit clear only)
 LATCHED_BOARD_MODES = frozenset({int(m.Mode.FAULT), int(m.Mode.ESTOP), int(m.Mode.LOCKOUT)})
-
-
-def enum_name(enum: type[IntEnum], value: int) -> str:
-    """The member name of `value`, or ``UNKNOWN(value)``: a board may send values this host
-    does not know (a newer minor version adds enum values; a fuzzer or a bad link sends any),
-    and naming one for a log must never raise."""
-    try:
-        return enum(value).name
-    except ValueError:
-        return f"UNKNOWN({value})"
 
 
 class SessionError(RuntimeError):

@@ -3,21 +3,12 @@ raise, and JSON that has no NaN."""
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
-from enum import IntEnum, IntFlag
+from enum import IntFlag
 from typing import Any
 
+from protocol.names import enum_name, finite
 
-def enum_name(enum: type[IntEnum] | type[IntFlag], value: int) -> str:
-    """The member name of `value`, or ``UNKNOWN(value)``: a board may send values this host
-    does not know (a newer minor version adds enum values; a fuzzer or a bad link sends any),
-    and naming one for a log must never raise."""
-    try:
-        name = enum(value).name
-    except ValueError:
-        return f"UNKNOWN({value})"
-    return name if name is not None else f"UNKNOWN({value})"
+__all__ = ["enum_name", "finite", "flag_names", "json_default"]
 
 
 def flag_names(enum: type[IntFlag], flags: int) -> str:
@@ -43,15 +34,3 @@ def json_default(obj: Any) -> Any:
     if isinstance(obj, (set, frozenset, tuple)):
         return list(obj)
     raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def finite(obj: Any) -> Any:
-    """`obj` with every non-finite float (NaN, inf) replaced by None, recursively (JSON has no
-    such numbers)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite(v) for v in obj]
-    return obj

@@ -23,6 +23,7 @@ from aecom.conformance.spec import (
 )
 from protocol import messages as m
 from protocol.base import Message
+from protocol.names import enum_name
 
 
 def check_ping(ctx: Context) -> CheckResult:
@@ -220,7 +221,7 @@ def check_reset(ctx: Context) -> CheckResult:
     r.item("RESET magic 0x52535421", True,
            f"ACK, BOARD_INFO {ms(info_rx.t - reply.rx.t)} later", "ACK, then BOARD_INFO")
     r.item("reset_cause", info.reset_cause == m.ResetCause.COMMAND,
-           _enum_name(m.ResetCause, info.reset_cause), "COMMAND")
+           enum_name(m.ResetCause, info.reset_cause, "{value}"), "COMMAND")
     r.item("sequence restarts", info_rx.seq == 0, f"BOARD_INFO seq {info_rx.seq}", "seq 0")
     link.run_for(0.05)
     i = info_rx.index
@@ -252,10 +253,4 @@ def check_reset(ctx: Context) -> CheckResult:
     return r.result(f"reset in {ms(info_rx.t - reply.rx.t)}, "
                     f"{sum(i.status == 'PASS' for i in r.items)}/{len(r.items)} items as the spec")
 
-
-def _enum_name(enum: type[m.ResetCause], value: int) -> str:
-    try:
-        return enum(value).name
-    except ValueError:
-        return str(value)
 

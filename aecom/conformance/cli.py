@@ -15,13 +15,13 @@ from aecom.conformance.registry import ALL_CHECKS, CHECKS
 from aecom.conformance.report import (
     CheckResult,
     board_summary,
-    finite,
     json_default,
     print_report,
 )
 from aecom.conformance.spec import FIRST_FRAME_TIMEOUT_S, Mode
 from protocol import argtypes
 from protocol import messages as m
+from protocol.names import finite
 from protocol.release import version_line
 
 DESCRIPTION = ("aecom-conformance: checks an AeCoM tendon board against the protocol spec over "

@@ -3,7 +3,6 @@ report helpers."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Literal, TextIO
 
@@ -101,12 +100,3 @@ def json_default(obj: object) -> object:
     return str(obj)
 
 
-def finite(obj: Any) -> Any:
-    """The report with NaN and infinities as null (JSON has neither)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite(v) for v in obj]
-    return obj

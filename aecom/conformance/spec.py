@@ -4,6 +4,7 @@ tolerances (host side: scaled by --timeout-scale; board side: not)."""
 from __future__ import annotations
 
 from protocol import messages as m
+from protocol.names import enum_name
 
 U32 = 0xFFFF_FFFF
 RESET_MAGIC = 0x52535421
@@ -68,15 +69,11 @@ WATCHDOG_WALL_TOLERANCE_S = 0.15   # host wall time (times --timeout-scale): sch
 
 
 def mode_name(value: int) -> str:
-    try:
-        return Mode(value).name
-    except ValueError:
-        return f"mode {value}"
+    """The mode's name, an unknown one as "mode N"."""
+    return enum_name(Mode, value, "mode {value}")
 
 
 def error_name(value: int) -> str:
-    try:
-        return m.Error(value).name
-    except ValueError:
-        return f"error {value}"
+    """The NACK error's name, an unknown one as "error N"."""
+    return enum_name(m.Error, value, "error {value}")
 
