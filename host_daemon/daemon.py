@@ -26,7 +26,7 @@ import dataclasses
 import gc
 import math
 import time
-from collections.abc import Awaitable, Callable, Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from host_daemon import controllers
@@ -186,14 +186,6 @@ class Daemon(RunModePolicy):
     def timer_stats(self) -> TimerStats | None:
         """The wall-clock loop's timer counters (cycles, missed; live), None without a timer."""
         return self._timer.stats if self._timer is not None else None
-
-    def background(self, coro: Awaitable[Any]) -> None:
-        """Runs `coro` as one of the daemon's background tasks (`stop` cancels it)."""
-        self._spawn(coro)
-
-    def spawned_tasks(self) -> list[asyncio.Task[Any]]:
-        """The daemon's background tasks now (the session's and those it spawned)."""
-        return list(self._tasks)
 
     async def start(self) -> m.BoardInfo:
         """Connects (raises on a missing/busy port, a silent board or a version mismatch),

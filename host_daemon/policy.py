@@ -76,6 +76,14 @@ class RunModePolicy:
         self._tasks.append(task)
         task.add_done_callback(self._forget_task)
 
+    def background(self, coro: Awaitable[Any]) -> None:
+        """Runs `coro` as one of the daemon's background tasks (`stop` cancels it)."""
+        self._spawn(coro)
+
+    def spawned_tasks(self) -> list[asyncio.Task[Any]]:
+        """The daemon's background tasks now (the session's and those it spawned)."""
+        return list(self._tasks)
+
     def _forget_task(self, task: asyncio.Future[Any]) -> None:
         with contextlib.suppress(ValueError):
             self._tasks.remove(task)  # type: ignore[arg-type]
