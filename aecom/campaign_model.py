@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
+from protocol import messages as m
 from protocol.truth import read_truth
 
 PASS = "pass"
@@ -62,7 +63,7 @@ RECONNECT_BOUND_S = 1.0
 SENSOR_DETECT_BOUND_S = 0.25
 #: board torque ceiling (N*m, docs/firmware.md) over the pulley radius: a tendon pulled
 #: harder than this was wound toward its limit
-DEFAULT_CEILING_NM = 0.35
+DEFAULT_CEILING_NM: float = m.Parameters(**m.PARAMETER_DEFAULTS).physical()["torque_ceiling"]
 ROOT = Path(__file__).resolve().parent.parent
 DOCS_TABLE_START = "<!-- BEGIN CAMPAIGN TABLE -->"
 DOCS_TABLE_END = "<!-- END CAMPAIGN TABLE -->"

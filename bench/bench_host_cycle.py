@@ -43,9 +43,8 @@ def recorded_frames() -> list[bytes]:
     enc = FrameEncoder()
     board.feed_rx(enc.encode(own_hello()))
     board.step(3)
-    board.feed_rx(enc.encode(m.SetParameters(
-        inner_gain=24576, torque_ceiling=3500, pretension_floor=200, velocity_limit=8000,
-        slew_limit=2000, telemetry_rate_hz=1000, watchdog_timeout_ms=100)))
+    board.feed_rx(enc.encode(m.SetParameters(**{**m.PARAMETER_DEFAULTS,
+                                                 "telemetry_rate_hz": 1000})))
     board.step(2)
     board.feed_rx(enc.encode(m.SetMode(mode=m.Mode.TORQUE)))
     board.take_tx()

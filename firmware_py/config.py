@@ -29,7 +29,7 @@ STALL_MIN_COMMAND = 1000            # 1 rad/s: a smaller command may not move th
 #: VELOCITY mode winds a tendon in at most at this gain times its margin to the ceiling, Q4.12
 #: (60 (rad/s)/(N*m), the default inner gain: 6 rad/s at 0.1 N*m below the ceiling); without it
 #: a torque-blind command at the velocity limit overshoots the ceiling by the servo's lag
-CEILING_APPROACH_GAIN_Q12 = 24576
+CEILING_APPROACH_GAIN_Q12 = DEFAULT_INNER_GAIN_Q12
 BOOT_TICKS = 2                      # ticks spent in BOOT before IDLE
 
 

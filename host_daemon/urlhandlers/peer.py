@@ -35,8 +35,10 @@ def board_info(board_id: int = 0x1234, schema_hash: int = m.SCHEMA_HASH,
     """A BOARD_INFO this host accepts (unless told another schema or major)."""
     return m.BoardInfo(protocol_major=major, protocol_minor=m.PROTOCOL_VERSION_MINOR,
                        schema_hash=schema_hash, firmware_version=0x010000, board_id=board_id,
-                       capabilities=0, tick_rate_hz=1000, telemetry_rate_hz=250,
-                       watchdog_timeout_ms=100, reset_cause=0)
+                       capabilities=0, tick_rate_hz=1000,
+                       telemetry_rate_hz=m.PARAMETER_DEFAULTS["telemetry_rate_hz"],
+                       watchdog_timeout_ms=m.PARAMETER_DEFAULTS["watchdog_timeout_ms"],
+                       reset_cause=0)
 
 
 def telemetry(board_time_us: int, mode: int = m.Mode.IDLE, fault_flags: int = 0,
