@@ -10,7 +10,7 @@ reads ``+|g|`` along the sensor's "up". Angles in radians, rates in rad/s.
 
 The update order, integral handling and normalisation follow
 ``ahrs.filters.Mahony.updateIMU`` (ahrs 0.4), which is an independent
-implementation of the same equations; ``tests/host/test_estimation.py`` checks the
+implementation of the same equations; ``tests/host_daemon/test_estimation.py`` checks the
 two agree to 1e-9. Two deliberate differences in the default mode (``ahrs_compat=False``),
 both on degenerate samples (see ``docs/estimation.md``):
 
