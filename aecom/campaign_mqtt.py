@@ -10,6 +10,11 @@ import asyncio
 import contextlib
 import json
 import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -18,7 +23,6 @@ import aiomqtt
 
 from aecom.boardproc import launch_board
 from aecom.campaign_model import NullLog as _NullLog
-from aecom.mosquitto import MOSQUITTO, Broker
 from host_daemon.api import Daemon, Hold, attach_mqtt, load_config
 
 
@@ -31,19 +35,77 @@ class BrokerLike(Protocol):
     def kill(self) -> None: ...
 
 
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
 def find_mosquitto() -> str | None:
-    """The mosquitto binary, or None when it is not installed (`aecom.mosquitto.MOSQUITTO`)."""
-    return MOSQUITTO
+    return shutil.which("mosquitto") or next(
+        (p for p in ("/usr/sbin/mosquitto", "/usr/bin/mosquitto") if os.access(p, os.X_OK)),
+        None)
 
 
-class Mosquitto(Broker):
-    """`aecom.mosquitto.Broker` that refuses at once when mosquitto is not installed (the
-    campaign's rows and the benchmarks construct it before deciding to run)."""
+class Mosquitto:
+    """A mosquitto on a free loopback port, started and killed by its PID."""
 
-    def __init__(self, tmp: Path, users: dict[str, str] | None = None) -> None:
-        if MOSQUITTO is None:
+    def __init__(self, tmp: Path, users: dict[str, str] | None = None,
+                 extra: tuple[str, ...] = ()) -> None:
+        self.tmp = tmp
+        self.users = users or {}
+        #: more lines of mosquitto.conf (e.g. "set_tcp_nodelay true")
+        self.extra = extra
+        self.port = _free_port()
+        self.proc: subprocess.Popen[bytes] | None = None
+        exe = find_mosquitto()
+        if exe is None:
             raise FileNotFoundError("mosquitto is not installed")
-        super().__init__(tmp, dict(users or {}))
+        self.exe = exe
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://127.0.0.1:{self.port}"
+
+    def start(self) -> None:
+        lines = [f"listener {self.port} 127.0.0.1", "persistence false", *self.extra]
+        if os.geteuid() == 0:
+            lines.append("user root")
+        if self.users:
+            pw = shutil.which("mosquitto_passwd") or "/usr/bin/mosquitto_passwd"
+            pwfile = self.tmp / "passwd"
+            for i, (u, p) in enumerate(self.users.items()):
+                subprocess.run([pw, "-b", *(["-c"] if i == 0 else []), str(pwfile), u, p],
+                               check=True, capture_output=True)
+            lines += ["allow_anonymous false", f"password_file {pwfile}"]
+        else:
+            lines.append("allow_anonymous true")
+        conf = self.tmp / "mosquitto.conf"
+        conf.write_text("\n".join(lines) + "\n")
+        self.proc = subprocess.Popen([self.exe, "-c", str(conf)], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.2):
+                    return
+            except OSError:
+                time.sleep(0.02)
+        raise RuntimeError("mosquitto did not start")
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=3)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                self.kill()
 
 
 def _p50(xs: list[int]) -> float:
