@@ -19,7 +19,10 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
+
+from protocol import messages as m
+from protocol.truth import read_truth
 
 PASS = "pass"
 DEGRADED = "degraded"
@@ -60,7 +63,7 @@ RECONNECT_BOUND_S = 1.0
 SENSOR_DETECT_BOUND_S = 0.25
 #: board torque ceiling (N*m, docs/firmware.md) over the pulley radius: a tendon pulled
 #: harder than this was wound toward its limit
-DEFAULT_CEILING_NM = 0.35
+DEFAULT_CEILING_NM: float = m.Parameters(**m.PARAMETER_DEFAULTS).physical()["torque_ceiling"]
 ROOT = Path(__file__).resolve().parent.parent
 DOCS_TABLE_START = "<!-- BEGIN CAMPAIGN TABLE -->"
 DOCS_TABLE_END = "<!-- END CAMPAIGN TABLE -->"
@@ -206,14 +209,9 @@ def parse_board_stderr(text: str) -> tuple[dict[str, Any], list[dict[str, Any]]]
     return stats, events
 
 
-def read_truth(path: Path) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
-    if not path.exists():
-        return rows
-    for line in path.read_text().splitlines():
-        with contextlib.suppress(json.JSONDecodeError):
-            rows.append(json.loads(line))
-    return rows
+def truth_rows(path: Path) -> list[dict[str, Any]]:
+    """The board's truth file as plain dicts (`protocol.truth.read_truth`, the one reader)."""
+    return cast(list[dict[str, Any]], read_truth(path))
 
 
 def normal_error_deg(theta: float, phi: float, theta_d: float, phi_d: float) -> float:

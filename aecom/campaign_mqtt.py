@@ -15,13 +15,13 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Protocol
 
 import aiomqtt
 
+from aecom.boardproc import launch_board
 from aecom.campaign_model import NullLog as _NullLog
 from host_daemon.api import Daemon, Hold, attach_mqtt, load_config
 
@@ -108,26 +108,6 @@ class Mosquitto:
                 self.kill()
 
 
-def _start_board(*args: str) -> tuple[subprocess.Popen[str], str]:
-    proc = subprocess.Popen([sys.executable, "-m", "sim_board.cli", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    assert proc.stdout is not None
-    url = proc.stdout.readline().strip()
-    if not url:
-        proc.kill()
-        raise RuntimeError("the emulated board printed no port")
-    return proc, url
-
-
-def _stop_board(proc: subprocess.Popen[str]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
 def _p50(xs: list[int]) -> float:
     return float(sorted(xs)[len(xs) // 2]) if xs else math.nan
 
@@ -175,7 +155,8 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
     with MQTT attached; the broker is SIGKILLed for `down_s` and restarted. Compares the loop's
     missed cycles and the board-measured round trip with the broker up and down, and measures
     how long after the restart a state reaches a subscriber again."""
-    proc, url = _start_board("--clock", "realtime", "--seed", "5")
+    board = await asyncio.to_thread(launch_board, "--clock", "realtime", "--seed", "5")
+    url = board.url
     daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
     mqtt_task: asyncio.Task[None] | None = None
     try:
@@ -187,12 +168,12 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
         topic = f"aecom/{info.board_id:08x}/state"
         with _StateWatcher(broker.port, topic) as watcher:
             await _wait(lambda: bridge.connected and len(watcher.times) > 2, 10.0)
-            timer = daemon._timer
-            assert timer is not None
+            timer_stats = daemon.timer_stats()
+            assert timer_stats is not None
             track: list[float] = []
 
             async def phase(seconds: float) -> dict[str, Any]:
-                missed0, cycles0 = timer.stats.missed, timer.stats.cycles
+                missed0, cycles0 = timer_stats.missed, timer_stats.cycles
                 rtt0 = len(daemon.stats.round_trip_us)
                 end = time.monotonic() + seconds
                 err: list[float] = []
@@ -201,8 +182,8 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
                     err.append(math.degrees(daemon.state.theta_rad) - 20.0)
                 track[:] = err
                 rtts = daemon.stats.round_trip_us[rtt0:]
-                return {"missed": timer.stats.missed - missed0,
-                        "cycles": timer.stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
+                return {"missed": timer_stats.missed - missed0,
+                        "cycles": timer_stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
                         "err": err}
 
             up = await phase(up_s)
@@ -231,7 +212,7 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
                 "telemetry_resumed": resumed,
                 "recovery_s": None if recovery is None else round(recovery, 3),
                 "watchdog_holds": daemon.stats.watchdog_holds,
-                "daemon_alive": daemon.session.ready and proc.poll() is None,
+                "daemon_alive": daemon.session.ready and not board.died,
                 "tracking_rms_down_deg": round(math.sqrt(sum(e * e for e in err) / len(err)), 3)
                 if err else None,
                 "tracking_max_down_deg": round(max(abs(e) for e in err), 3) if err else None,
@@ -242,7 +223,7 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await mqtt_task
         await daemon.stop()
-        _stop_board(proc)
+        await asyncio.to_thread(board.stop)
 
 
 async def _refused(port: int, **kw: Any) -> bool:
@@ -259,7 +240,8 @@ async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: s
     wrong-password clients are refused; an authenticated client's malformed, oversized,
     out-of-range, non-finite, duplicate-key, unknown-kind and retained commands are all
     refused and change nothing; one valid command is accepted."""
-    proc, url = _start_board("--clock", "realtime", "--seed", "6")
+    board = await asyncio.to_thread(launch_board, "--clock", "realtime", "--seed", "6")
+    url = board.url
     daemon = Daemon(url, load_config(), logger=_NullLog(), clock="wall")
     mqtt_task: asyncio.Task[None] | None = None
     user, pw = operator or ("daemon", daemon_password)
@@ -345,4 +327,4 @@ async def hostile_commands_run(tmp: Path, broker: BrokerLike, daemon_password: s
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await mqtt_task
         await daemon.stop()
-        _stop_board(proc)
+        await asyncio.to_thread(board.stop)

@@ -57,7 +57,7 @@ from host_daemon.policy import RUN_MODES, RunModePolicy
 from host_daemon.sample import CycleSample, ImuSI, Subscriber, imu_si
 from host_daemon.session import BoardSession, SessionError
 from host_daemon.stats import STATS_WINDOW, CycleStats, Ring
-from host_daemon.timing import PeriodicTimer
+from host_daemon.timing import PeriodicTimer, TimerStats
 from host_daemon.trajectory import Hold, Target
 from host_daemon.transport import SerialTransport
 from host_daemon.util import enum_name
@@ -193,6 +193,10 @@ class Daemon(RunModePolicy):
     def telemetry_driven(self) -> bool:
         """The cycle runs once per telemetry frame (a lockstep board), not on a timer."""
         return self._telemetry_driven
+
+    def timer_stats(self) -> TimerStats | None:
+        """The wall-clock loop's timer counters (cycles, missed; live), None without a timer."""
+        return self._timer.stats if self._timer is not None else None
 
     async def start(self) -> m.BoardInfo:
         """Connects (raises on a missing/busy port, a silent board or a version mismatch),
