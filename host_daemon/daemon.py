@@ -175,9 +175,7 @@ class Daemon(RunModePolicy):
         #: the MQTT bridge when one is attached (host_daemon.integration.attach_mqtt)
         self.mqtt_bridge: Any = None
 
-    # ------------------------------------------------------------------------------------------
-    # set-up and tear-down
-    # ------------------------------------------------------------------------------------------
+    # --- set-up and tear-down -------------------------------------------------------------------
 
     def _link_healthy(self) -> bool:
         """Lockstep commands wait for the next answer only on a clean link (no frame damaged
@@ -270,9 +268,7 @@ class Daemon(RunModePolicy):
         for listener in self.event_listeners:
             listener(name, payload)
 
-    # ------------------------------------------------------------------------------------------
-    # subscribers: one CycleSample per telemetry frame
-    # ------------------------------------------------------------------------------------------
+    # --- subscribers: one CycleSample per telemetry frame ---------------------------------------
 
     def subscribe(self, callback: Subscriber) -> Callable[[], None]:
         """`callback(sample)` for every telemetry frame from now on, once its cycle has run;
@@ -319,9 +315,7 @@ class Daemon(RunModePolicy):
             return (theta_d, phi_d)
         return None
 
-    # ------------------------------------------------------------------------------------------
-    # estimation (per telemetry frame)
-    # ------------------------------------------------------------------------------------------
+    # --- estimation (per telemetry frame) -------------------------------------------------------
 
     def _lock_phase(self, rx_time: float) -> None:
         """Phase-locks the wall-clock deadlines to the board's telemetry: each deadline falls
@@ -510,9 +504,7 @@ class Daemon(RunModePolicy):
         if what == "ready":
             self._resets_seen = self.session.stats.resets_detected
 
-    # ------------------------------------------------------------------------------------------
-    # the cycle
-    # ------------------------------------------------------------------------------------------
+    # --- the cycle ------------------------------------------------------------------------------
 
     def cycle(self) -> None:
         """One outer-loop cycle: target -> controller -> one frame to the board."""
@@ -550,9 +542,7 @@ class Daemon(RunModePolicy):
         self.stats.sent += 1
         self.stats.compute_us.append((time.perf_counter() - t0) * 1e6)
 
-    # ------------------------------------------------------------------------------------------
-    # commands (CLI, MQTT, scenarios)
-    # ------------------------------------------------------------------------------------------
+    # --- commands (CLI, MQTT, scenarios) --------------------------------------------------------
 
     def set_uav_pose(self, position_m: tuple[float, float, float],
                      quat_wxyz: tuple[float, float, float, float]) -> None:
