@@ -370,7 +370,7 @@ def _fig15_figures(plan: FlightPlan) -> Any:
     def figures(series: dict[str, FloatArray], truth: Truth, out: Path) -> list[Path]:
         if not _flies(truth) or truth is None:
             return []
-        from aecom.plots_aerial import fig15_figures
+        from aecom.figures import fig15_figures
 
         cfg = load_config(None).arm
         return fig15_figures(series, truth, plan, float(cfg.base_offset_m),
@@ -403,7 +403,7 @@ def _hover_figures(plan: FlightPlan | None) -> Any:
     def figures(series: dict[str, FloatArray], truth: Truth, out: Path) -> list[Path]:
         if not _flies(truth) or truth is None:
             return []
-        from aecom.plots_aerial import flight_figure
+        from aecom.figures import flight_figure
 
         return [flight_figure(truth, plan, Path(out) / "flight.png")]
 

@@ -192,7 +192,8 @@ def _run_job(job: dict[str, Any]) -> dict[str, Any]:
     params.write_text(job["params_toml"])
     sc = all_scenarios()[job["scenario"]]
     sc = dataclasses.replace(sc, board_args=[*sc.board_args, "--params", str(params)])
-    args = argparse.Namespace(port=None, mqtt=None, config=None, realtime=False)
+    args = argparse.Namespace(port=None, mqtt=None, config=None, realtime=False, foxglove=None,
+                              no_recording=True, no_figures=True)
     with (out / "run.log").open("w") as log, contextlib.redirect_stdout(log), \
             contextlib.redirect_stderr(log):
         try:
@@ -230,6 +231,8 @@ def run_sweep(scenario: str, samples: int, seeds: int, first_seed: int, jobs: in
     summary = summarise(scenario, rows, dims, ranges)
     (out / "bands.json").write_text(json.dumps(summary, indent=1))
     (out / "bands.md").write_text(bands_markdown(summary))
+    from aecom.figures import sensitivity_figure
+
     sensitivity_figure(summary, out / "sensitivity.png")
     return summary
 
@@ -284,33 +287,6 @@ def bands_markdown(s: dict[str, Any]) -> str:
         lines += ["", "Failed runs:", ""]
         lines += [f"* sample {f['sample']} seed {f['seed']}: {f['reason']}" for f in s["failed"]]
     return "\n".join(lines) + "\n"
-
-
-def sensitivity_figure(s: dict[str, Any], path: Path) -> Path:
-    """Heat map of the Spearman correlation, parameters x metrics."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    params = list(s["spearman"])
-    metrics = list(s["bands"])
-    grid = np.array([[s["spearman"][p].get(m, math.nan) for m in metrics] for p in params])
-    fig, ax = plt.subplots(figsize=(2.0 + 1.1 * max(len(metrics), 1),
-                                    1.5 + 0.28 * max(len(params), 1)))
-    im = ax.imshow(grid if grid.size else np.zeros((1, 1)), cmap="coolwarm", vmin=-1, vmax=1,
-                   aspect="auto")
-    ax.set_xticks(range(len(metrics)), metrics, rotation=40, ha="right", fontsize=7)
-    ax.set_yticks(range(len(params)), params, fontsize=7)
-    for (i, j), v in np.ndenumerate(grid):
-        if math.isfinite(v):
-            ax.text(j, i, f"{v:+.2f}", ha="center", va="center", fontsize=6)
-    ax.set_title(f"{s['scenario']}: Spearman rank correlation ({s['ok']} runs)")
-    fig.colorbar(im, ax=ax, shrink=0.6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 # ------------------------------------------------------------------------------------------------
