@@ -1,6 +1,7 @@
 """Issue 10's measured figures, each beside its peer measured in the same run (never asserted).
 
-    make bench            (or: .venv/bin/python bench/bench_safety.py [--trials 20] [--soak])
+    make bench            (or: .venv/bin/python bench/bench_safety.py [--trials 20] [--soak]
+                           [--only ab|c|d ...] [--estop-connection])
 
 The emulated board in real time (a process, 1 kHz tick, 921600 baud, pty), the real daemon
 in this process (wall-clock loop at 250 Hz, holding a 30 deg bend after its initialization),
@@ -27,10 +28,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import math
 import os
 import tempfile
 import time
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,15 +41,18 @@ from aecom.campaign_board import (
     ESTOP_MARGIN_S,
     FLOOD_PER_S,
     Board,
+    Commander,
     init_and_hold,
     started,
-    with_mqtt,
+    wait_until,
 )
+from aecom.campaign_model import NullLog
 from aecom.campaign_mqtt import Mosquitto, find_mosquitto
 from aecom.campaign_safety import ping_flood_run
 from aecom.campaign_safety_mqtt import Flooder, estop_trial
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
+from host_daemon.integration import attach_mqtt
 from host_daemon.trajectory import Hold
 from protocol import argtypes
 
@@ -60,8 +66,26 @@ def ms(x: float) -> str:
     return f"{x * 1e3:7.1f} ms"
 
 
-async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: float
-                          ) -> dict[str, Any]:
+async def with_mqtt(d: Daemon, broker: Mosquitto, body: Callable[[Commander], Awaitable[None]],
+                    timeout_s: float, **settings: Any) -> None:
+    """The daemon's bridge and an operator's client around `body` (as the campaign's, with a
+    timeout that grows with the trials: the campaign's 150 s is too short for 2 x 20 trials on
+    a loaded machine)."""
+    task = attach_mqtt(d, broker.url, commands=True, log=NullLog(), **settings)
+    try:
+        await wait_until(lambda: bool(d.mqtt_bridge.connected), 10)
+        info = d.session.board_info
+        base = f"aecom/{info.board_id:08x}" if info is not None else "aecom/board0"
+        async with Commander(broker.port, base) as op:
+            await asyncio.wait_for(body(op), timeout_s)
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await task
+
+
+async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: float,
+                          **settings: Any) -> dict[str, Any]:
     """(a) and (b) on one board and one daemon."""
     board = Board(tmp / "board", "--seed", "21")
     d = await started(str(board.link))
@@ -94,7 +118,7 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
             out["rate_limited"] = bridge.commands_rate_limited
             out["dropped"] = bridge.commands_dropped
 
-        await with_mqtt(d, broker, body)
+        await with_mqtt(d, broker, body, 120.0 + 15.0 * trials + 4 * window_s, **settings)
     finally:
         await d.stop()
         board.stop()
@@ -155,14 +179,16 @@ def report_rss(name: str, ts: list[float], ys: list[float]) -> None:
 async def main_async(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-safety-") as dname:
         tmp = Path(dname)
-        if find_mosquitto() is None:
+        parts = set(args.only or ("ab", "c", "d"))
+        settings = {"estop_connection": True} if args.estop_connection else {}
+        if "ab" in parts and find_mosquitto() is None:
             print("(a), (b): skipped, mosquitto not installed")
-        else:
+        elif "ab" in parts:
             (tmp / "mqtt").mkdir()
             broker = Mosquitto(tmp / "mqtt")
             broker.start()
             try:
-                r = await estop_and_flood(tmp, broker, args.trials, args.window)
+                r = await estop_and_flood(tmp, broker, args.trials, args.window, **settings)
             finally:
                 broker.stop()
             period = r["period_s"]
@@ -185,19 +211,29 @@ async def main_async(args: argparse.Namespace) -> int:
                   f"{r['missed_flood']} of {r['cycles_flood']}; ratio (n+1) {ratio:.2f} "
                   f"(target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'}); the bridge "
                   f"rate-limited {r['rate_limited']}, dropped {r['dropped']}")
-        p = await ping_flood_run(tmp / "ping", args.ping_s)
-        print(f"(c) telemetry under a PING flood at line rate ({p['per_s']:.0f}/s, "
-              f"{p['injected']} PINGs over {p['span_s']:g} s): {p['telemetry']} of "
-              f"{p['expected']} delivered, {p['delivered']:.1%} (target >= 95 %: "
-              f"{'met' if p['delivered'] >= 0.95 else 'NOT met'}); PONGs sent "
-              f"{p['pongs_sent']}, dropped {p['pongs_dropped']}; watchdog HOLDs {p['holds']}")
-        seconds = 600.0 if args.soak else args.soak_s
-        s = await soak(tmp, seconds)
-        print(f"(d) soak at a 1 kHz loop for {seconds:g} s ({s['cycles']} cycles, "
-              f"{s['missed']} missed), RSS sampled every 5 s:")
-        report_rss("daemon", s["t"], s["daemon"])
-        report_rss("board", s["t"], s["board"])
+        if "c" in parts:
+            await ping_part(tmp, args)
+        if "d" in parts:
+            await soak_part(tmp, args)
     return 0
+
+
+async def ping_part(tmp: Path, args: argparse.Namespace) -> None:
+    p = await ping_flood_run(tmp / "ping", args.ping_s)
+    print(f"(c) telemetry under a PING flood at line rate ({p['per_s']:.0f}/s, "
+          f"{p['injected']} PINGs over {p['span_s']:g} s): {p['telemetry']} of "
+          f"{p['expected']} delivered, {p['delivered']:.1%} (target >= 95 %: "
+          f"{'met' if p['delivered'] >= 0.95 else 'NOT met'}); PONGs sent "
+          f"{p['pongs_sent']}, dropped {p['pongs_dropped']}; watchdog HOLDs {p['holds']}")
+
+
+async def soak_part(tmp: Path, args: argparse.Namespace) -> None:
+    seconds = 600.0 if args.soak else args.soak_s
+    s = await soak(tmp, seconds)
+    print(f"(d) soak at a 1 kHz loop for {seconds:g} s ({s['cycles']} cycles, "
+          f"{s['missed']} missed), RSS sampled every 5 s:")
+    report_rss("daemon", s["t"], s["daemon"])
+    report_rss("board", s["t"], s["board"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--soak-s", type=argtypes.finite_float(1, 86400, unit="s"), default=60.0,
                     help="the soak's length (default 60 s)")
     ap.add_argument("--soak", action="store_true", help="the 10-minute soak (600 s)")
+    ap.add_argument("--only", action="append", choices=("ab", "c", "d"),
+                    help="run only these parts (repeatable; default all)")
+    ap.add_argument("--estop-connection", action="store_true",
+                    help="the bridge reads command/mode on a second connection of its own")
     return asyncio.run(main_async(ap.parse_args(argv)))
 
 

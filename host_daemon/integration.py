@@ -1,7 +1,10 @@
 """Wires the MQTT bridge to the daemon: state and events out, validated commands in.
 
-The daemon's loop only ever calls `MqttBridge.offer_state` / `offer_event`, which never block;
-commands arrive as typed objects (`host_daemon.commands`) and are applied here.
+The bridge runs in a thread of its own with its own event loop (`BridgeThread`): the daemon's
+control loop never reads, parses nor rate-limits an MQTT message. The loop only calls
+`MqttBridge.offer_state` / `offer_event`, which never block; accepted commands arrive on the
+loop as typed objects (`host_daemon.commands`), one at a time, and are applied here; an estop
+arrives as the loop's next callback (`Daemon.estop_now`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from host_daemon.commands import (
 from host_daemon.config import MqttConfig
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.kinematics import inverse_kinematics
-from host_daemon.mqtt import MqttBridge, MqttSettings
+from host_daemon.mqtt import BridgeThread, MqttBridge, MqttSettings
 from host_daemon.sample import CycleSample
 from host_daemon.session import NackError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
@@ -121,8 +124,11 @@ def apply_gains(daemon: Daemon, cmd: GainsCommand) -> None:
 
 def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log: Any,
                 **settings: Any) -> asyncio.Task[None]:
-    """Starts the bridge for `daemon` (a URL, or settings already checked); returns its task
-    (cancel it to stop). An estop command reaches `Daemon.estop_now` as it is read."""
+    """Starts the bridge for `daemon` (a URL, or settings already checked) in its own thread;
+    returns a task on the daemon's loop that waits for it (cancel it to stop: the bridge
+    publishes "offline" and the thread ends). An estop command reaches `Daemon.estop_now` as
+    the loop's next callback once the bridge thread has read it; the thread is
+    `daemon.mqtt_bridge.thread`."""
     info = daemon.session.board_info
     board_id = f"{info.board_id:08x}" if info is not None else "board0"
     # the topics and the rate of the config's [mqtt] (the CLI's flags are in it already);
@@ -141,7 +147,8 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
         s = MqttSettings.from_url(url, board_id=board_id, commands_enabled=commands,
                                   **{**kw, **settings})
     log.info("mqtt_topics", base_topic=s.base, state_rate_hz=s.state_rate_hz)
-    bridge = MqttBridge(s, log, on_estop=lambda: daemon.estop_now("mqtt"))
+    loop = asyncio.get_running_loop()
+    bridge = MqttBridge(s, log, on_estop=lambda: daemon.estop_now("mqtt"), control_loop=loop)
     period = 1.0 / s.state_rate_hz
     last = [-math.inf]
 
@@ -154,11 +161,11 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
     daemon.event_listeners.append(lambda name, payload: bridge.offer_event(name, payload))
     daemon.mqtt_bridge = bridge
 
-    async def handler(cmd: Command) -> None:
+    async def handler(cmd: Command) -> None:  # runs on the daemon's loop
         await apply_command(daemon, cmd)
 
-    return asyncio.create_task(bridge.run(on_command=handler if commands else None),
-                               name="mqtt")
+    thread = BridgeThread(bridge, on_command=handler if commands else None)
+    return loop.create_task(thread.serve(), name="mqtt")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -20,7 +20,15 @@ event that finds the queue full, or the broker disconnected, is dropped and coun
 ``stats.dropped``; what is still queued when the connection breaks is dropped too, so a
 reconnect never replays stale telemetry.
 
-All methods must be called from the thread running the bridge's event loop.
+Threading: the bridge can serve from the caller's event loop (``await bridge.run()``) or,
+as the daemon runs it, from a thread of its own with its own event loop
+(:class:`BridgeThread`): then no MQTT packet is read, parsed or rate-limited on the control
+loop. Only three things cross threads: ``offer_state`` (a latest-value slot, one atomic
+assignment) and ``offer_event`` (``call_soon_threadsafe`` into the bridge's loop), both called
+by the control loop and never blocking; accepted commands, run one at a time on the control
+loop (``control_loop``) with ``run_coroutine_threadsafe``; and an estop, handed to the control
+loop with ``call_soon_threadsafe`` the moment the bridge thread reads it, ahead of any queued
+command. Every other method runs on the bridge's own loop.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import json
 import math
 import socket
 import ssl
+import threading
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable, Mapping
@@ -50,6 +59,7 @@ from host_daemon.util import finite, json_default
 __all__ = [
     "BACKOFF_INITIAL_S",
     "BACKOFF_MAX_S",
+    "BridgeThread",
     "CommandHandler",
     "LoggerLike",
     "MqttBridge",
@@ -72,8 +82,13 @@ refuses the command: a :class:`CommandError` sends its message back, any other e
 is logged and reported as an internal error."""
 
 EstopHandler = Callable[[], object]
-"""Called synchronously in the receive loop the moment an estop command is read, ahead of
-every queued command (it must send SET_MODE ESTOP to the board right away)."""
+"""Called the moment an estop command is read, ahead of every queued command (it must send
+SET_MODE ESTOP to the board right away): synchronously in the receive loop, or, with a
+``control_loop`` on another thread, as that loop's next callback (``call_soon_threadsafe``)."""
+
+#: TCP_NODELAY on the broker connection: without it a lone small packet (an estop's reply, a
+#: PUBACK) can wait for the ACK of the previous one (Nagle + delayed ACK, ~40 ms on Linux)
+_SOCKET_OPTIONS: Final = ((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),)
 
 #: user properties (MQTT v5) a publisher may set to name itself for the rate limit
 _CLIENT_ID_PROPERTIES: Final = ("client_id", "client-id", "clientid")
@@ -136,6 +151,12 @@ class MqttSettings:
     deep). The client is the MQTT v5 user property ``client_id`` when the publisher sets
     one, else the command topic (a global limit per topic). Estops are never limited."""
     command_burst: int = 40
+    estop_connection: bool = False
+    """With commands enabled, read ``<base>/command/mode`` on a second connection of its own
+    (client id ``<client_id>-estop``), so an estop is never read behind a flood of other
+    commands on the same TCP stream. Off by default: measured, it did not shorten the estop's
+    latency once the bridge ran in its own thread (docs/safety.md), and it gives up the order
+    between a mode command and a command of another kind published right after it."""
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -331,7 +352,10 @@ class MqttBridge:
         *,
         on_command: CommandHandler | None = None,
         on_estop: EstopHandler | None = None,
+        control_loop: asyncio.AbstractEventLoop | None = None,
     ) -> None:
+        """``control_loop``: the loop ``on_command`` and ``on_estop`` run on (the daemon's);
+        ``None``: the loop running :meth:`run`."""
         self.settings = settings
         self.stats = MqttStats()
         self._log: LoggerLike = (
@@ -339,8 +363,14 @@ class MqttBridge:
         )
         self._on_command = on_command
         self._queue: asyncio.Queue[_Outgoing] = asyncio.Queue(maxsize=settings.queue_size)
-        self._latest_state: dict[str, Any] | None = None
-        self._state_seq = 0
+        #: (sequence number, state): one slot, replaced by one assignment (thread-safe)
+        self._latest: tuple[int, dict[str, Any] | None] = (0, None)
+        self._control_loop = control_loop
+        #: the BridgeThread serving this bridge, if one does
+        self.thread: BridgeThread | None = None
+        #: the loop running run() and its thread (None until run() starts)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
         self._connected = False
         self._running = False
         self._queue_full_logged = False
@@ -358,22 +388,35 @@ class MqttBridge:
     def connected(self) -> bool:
         return self._connected
 
+    @property
+    def _latest_state(self) -> dict[str, Any] | None:
+        return self._latest[1]
+
     def offer_state(self, state: Mapping[str, Any]) -> None:
         """Hand over the latest state; never blocks, never raises on broker trouble.
 
         Only the newest state is kept (a shallow copy); the bridge samples it at
-        ``state_rate_hz``. Do not mutate nested containers after offering them.
+        ``state_rate_hz``. Do not mutate nested containers after offering them. Safe from
+        any one thread (the control loop's): the slot is replaced by one assignment.
         """
-        self._latest_state = dict(state)
-        self._state_seq += 1
+        self._latest = (self._latest[0] + 1, dict(state))
         self.stats.states_offered += 1
 
     def offer_event(self, name: str, payload: Mapping[str, Any]) -> None:
         """Queue an event for ``<base>/event/<name>``; dropped (and counted) when the
-        queue is full or the broker is not connected. Never blocks."""
+        queue is full or the broker is not connected. Never blocks; from another thread
+        than the bridge's it is handed over with ``call_soon_threadsafe``."""
         if not name or any(c in name for c in "/+#\x00"):
             raise ValueError(f"event name {name!r} must be one topic level without / + #")
-        self._enqueue(_Outgoing(self.settings.event_topic(name), dict(payload), _EVENT_QOS))
+        item = _Outgoing(self.settings.event_topic(name), dict(payload), _EVENT_QOS)
+        loop = self._loop
+        if loop is None or threading.get_ident() == self._loop_thread:
+            self._enqueue(item)
+            return
+        try:
+            loop.call_soon_threadsafe(self._enqueue, item)
+        except RuntimeError:  # the bridge's loop has closed
+            self.stats.dropped += 1
 
     def _enqueue(self, item: _Outgoing) -> None:
         if not self._connected:
@@ -401,12 +444,14 @@ class MqttBridge:
         if self.settings.commands_enabled and self._on_command is None:
             raise ValueError("commands_enabled needs an on_command handler")
         self._running = True
+        self._loop, self._loop_thread = asyncio.get_running_loop(), threading.get_ident()
         sampler = asyncio.create_task(self._sample_states(), name="mqtt-state-sampler")
         worker = asyncio.create_task(self._command_worker(), name="mqtt-commands")
         try:
             await self._connection_loop()
         finally:
             self._running = False
+            self._loop = self._loop_thread = None
             for task in (sampler, worker):
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -436,6 +481,7 @@ class MqttBridge:
                 timeout=max(5.0, float(s.keepalive)),
                 tls_params=s.tls_parameters(),
                 tls_insecure=True if s.tls_insecure else None,
+                socket_options=_SOCKET_OPTIONS,
             )
             was_up = False
             try:
@@ -541,16 +587,17 @@ class MqttBridge:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.settings.state_rate_hz
         next_tick = loop.time()
-        seen = self._state_seq
+        seen = self._latest[0]
         while True:
             next_tick += period
             now = loop.time()
             if next_tick < now:  # fell behind (loop stalled): skip, do not burst
                 next_tick = now + period
             await asyncio.sleep(next_tick - now)
-            if self._state_seq != seen and self._latest_state is not None:
-                seen = self._state_seq
-                self._enqueue(_Outgoing(self.settings.state_topic, self._latest_state, _STATE_QOS))
+            seq, state = self._latest  # one read of the slot: a consistent pair
+            if seq != seen and state is not None:
+                seen = seq
+                self._enqueue(_Outgoing(self.settings.state_topic, state, _STATE_QOS))
 
     async def _send_loop(self, client: aiomqtt.Client) -> None:
         while True:
@@ -656,20 +703,55 @@ class MqttBridge:
         if self._on_estop is None:
             self._commands.append(command)  # no fast path: first in the queue
             self._commands_ready.set()
+        elif self._foreign_control_loop() is not None:
+            self._estop_cross(self._on_estop, len(superseded))
         else:
             try:
                 self._on_estop()
             except Exception as exc:
-                self.stats.commands_rejected += 1
-                self._log.error("mqtt.estop_failed", error=repr(exc), exc_info=True)
-                self._reply("mode", False, "mode: internal error while executing the estop")
+                self._estop_done(exc, len(superseded))
             else:
-                self.stats.commands_accepted += 1
-                self._log.info("mqtt.estop", superseded=len(superseded))
-                self._reply("mode", True)
+                self._estop_done(None, len(superseded))
         for cmd in superseded:
             self.stats.commands_dropped += 1
             self._reply(cmd.kind, False, f"{cmd.kind}: dropped: superseded by an estop")
+
+    def _estop_cross(self, on_estop: EstopHandler, superseded: int) -> None:
+        """The estop handed to the control loop as its next callback; the outcome comes back
+        to the bridge's loop (reply and counts)."""
+        control, home = self._control_loop, self._loop
+        assert control is not None and home is not None
+
+        def in_control_loop() -> None:
+            error: BaseException | None = None
+            try:
+                on_estop()
+            except Exception as exc:
+                error = exc
+            with contextlib.suppress(RuntimeError):  # the bridge stopped meanwhile
+                home.call_soon_threadsafe(self._estop_done, error, superseded)
+
+        try:
+            control.call_soon_threadsafe(in_control_loop)
+        except RuntimeError as exc:  # the control loop has closed
+            self._estop_done(exc, superseded)
+
+    def _estop_done(self, error: BaseException | None, superseded: int) -> None:
+        if error is not None:
+            self.stats.commands_rejected += 1
+            self._log.error("mqtt.estop_failed", error=repr(error), exc_info=error)
+            self._reply("mode", False, "mode: internal error while executing the estop")
+        else:
+            self.stats.commands_accepted += 1
+            self._log.info("mqtt.estop", superseded=superseded)
+            self._reply("mode", True)
+
+    def _foreign_control_loop(self) -> asyncio.AbstractEventLoop | None:
+        """The control loop when it is not the loop running the bridge, else None."""
+        control = self._control_loop
+        if control is None or self._loop is None or control is self._loop:
+            return None
+        return control
 
     async def _command_worker(self) -> None:
         """Executes the queued commands one at a time, in arrival order."""
@@ -705,13 +787,22 @@ class MqttBridge:
         try:
             if handler is None:
                 raise CommandError(kind, "no command handler")
-            result = handler(command)
-            if inspect.isawaitable(result):
-                await result
+            control = self._foreign_control_loop()
+            if control is None:
+                await _call(handler, command)
+            else:  # on the control loop; this (the bridge's) loop waits, that one never does
+                await asyncio.wrap_future(
+                    asyncio.run_coroutine_threadsafe(_call(handler, command), control))
         except CommandError as exc:
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_refused", kind=kind, error=str(exc))
             return False, str(exc)
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None and task.cancelling():
+                raise  # the bridge is stopping
+            self.stats.commands_rejected += 1  # the control loop cancelled it (stopping)
+            return False, f"{kind}: cancelled: the daemon is stopping"
         except Exception as exc:
             self.stats.commands_rejected += 1
             self._log.error(
@@ -721,6 +812,117 @@ class MqttBridge:
         self.stats.commands_accepted += 1
         self._log.debug("mqtt.command_accepted", kind=kind)
         return True, ""
+
+
+class BridgeThread:
+    """Serves an :class:`MqttBridge` from a thread of its own, with its own event loop, so
+    the broker's traffic (a flood included) is read, parsed and rate-limited off the
+    control loop. Commands and estops still run on ``bridge``'s ``control_loop``.
+
+    ``start()`` once; ``stop()`` from any thread asks the bridge to publish "offline" and
+    disconnect; ``await wait()`` (on the control loop) returns when the thread has ended and
+    re-raises what ended the bridge, if anything but a stop did.
+    """
+
+    def __init__(self, bridge: MqttBridge, *, name: str = "mqtt-bridge",
+                 on_command: CommandHandler | None = None) -> None:
+        self.bridge = bridge
+        bridge.thread = self
+        self._on_command = on_command
+        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._started = threading.Event()
+        self._stop_requested = False
+        self._done = threading.Event()
+        self._error: BaseException | None = None
+        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future[None]]] = []
+        self._lock = threading.Lock()
+
+    @property
+    def ident(self) -> int | None:
+        """The bridge thread's id (``threading.get_ident()`` inside it), once started."""
+        return self._thread.ident
+
+    def start(self) -> None:
+        self._thread.start()
+        self._started.wait()
+
+    def _main(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            self._task = loop.create_task(self.bridge.run(on_command=self._on_command),
+                                          name="mqtt")
+            self._started.set()
+            if self._stop_requested:
+                self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                loop.run_until_complete(self._task)
+        except BaseException as exc:  # handed to wait(): the thread itself never raises
+            self._error = exc
+        finally:
+            self._started.set()
+            with contextlib.suppress(Exception):
+                loop.run_until_complete(loop.shutdown_asyncgens())
+                loop.run_until_complete(loop.shutdown_default_executor())
+            loop.close()
+            with self._lock:
+                self._done.set()
+                waiters, self._waiters = self._waiters, []
+            for waiter_loop, fut in waiters:
+                with contextlib.suppress(RuntimeError):
+                    waiter_loop.call_soon_threadsafe(_resolve, fut)
+
+    def stop(self) -> None:
+        """Ask the bridge to stop (non-blocking, any thread, idempotent)."""
+        self._stop_requested = True
+        loop, task = self._loop, self._task
+        if loop is not None and task is not None:
+            with contextlib.suppress(RuntimeError):  # its loop has closed: it has ended
+                loop.call_soon_threadsafe(task.cancel)
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        """Wait (blocking) for the thread; True if it has ended."""
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    async def wait(self) -> None:
+        """Until the thread has ended; re-raises the bridge's error, if any."""
+        loop = asyncio.get_running_loop()
+        with self._lock:
+            fut: asyncio.Future[None] | None = None
+            if not self._done.is_set():
+                fut = loop.create_future()
+                self._waiters.append((loop, fut))
+        if fut is not None:
+            await fut
+        if self._error is not None:
+            raise self._error
+
+    async def serve(self) -> None:
+        """``start()``, then ``wait()``; cancelling it stops the bridge (it publishes
+        "offline") and waits for the thread to end."""
+        if self._thread.ident is None:
+            self.start()
+        try:
+            await asyncio.shield(self.wait())
+        except asyncio.CancelledError:
+            self.stop()
+            with contextlib.suppress(Exception):
+                await self.wait()
+            raise
+
+
+def _resolve(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
+async def _call(handler: CommandHandler, command: Command) -> None:
+    result = handler(command)
+    if inspect.isawaitable(result):
+        await result
 
 
 def _client_of(message: aiomqtt.Message, kind: str) -> str:
