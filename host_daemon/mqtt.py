@@ -151,12 +151,12 @@ class MqttSettings:
     deep). The client is the MQTT v5 user property ``client_id`` when the publisher sets
     one, else the command topic (a global limit per topic). Estops are never limited."""
     command_burst: int = 40
-    estop_connection: bool = False
-    """With commands enabled, read ``<base>/command/mode`` on a second connection of its own
-    (client id ``<client_id>-estop``), so an estop is never read behind a flood of other
-    commands on the same TCP stream. Off by default: measured, it did not shorten the estop's
-    latency once the bridge ran in its own thread (docs/safety.md), and it gives up the order
-    between a mode command and a command of another kind published right after it."""
+    estop_connection: bool = True
+    """With commands enabled, also subscribe to ``<base>/command/mode`` on a second connection
+    (client id ``<client_id>-estop``, same credentials, no will) that acts on estops only, so
+    an estop is not read behind a flood of other commands on the main connection's TCP stream
+    (measured: docs/safety.md). Every other command, mode commands included, is still read
+    on the main connection, in order; the main connection skips the estops."""
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -368,6 +368,8 @@ class MqttBridge:
         self._control_loop = control_loop
         #: the BridgeThread serving this bridge, if one does
         self.thread: BridgeThread | None = None
+        #: the connected clients (main, then the estop connection's), for diagnostics
+        self.clients: tuple[aiomqtt.Client, ...] = ()
         #: the loop running run() and its thread (None until run() starts)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
@@ -466,23 +468,7 @@ class MqttBridge:
         if s.tls_insecure:
             self._log.warning("mqtt.tls_insecure", url=s.display_url)
         while True:
-            client = aiomqtt.Client(
-                s.host,
-                s.port,
-                username=s.username,
-                password=s.password,
-                identifier=s.identifier,
-                will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True),
-                # MQTT v5: its subscription option "retain as published" keeps the retain
-                # flag on live delivery, so a retained command is refused then too
-                protocol=aiomqtt.ProtocolVersion.V5,
-                clean_start=True,
-                keepalive=s.keepalive,
-                timeout=max(5.0, float(s.keepalive)),
-                tls_params=s.tls_parameters(),
-                tls_insecure=True if s.tls_insecure else None,
-                socket_options=_SOCKET_OPTIONS,
-            )
+            client = self._make_client(s.identifier, will=True)
             was_up = False
             try:
                 async with client:
@@ -533,14 +519,49 @@ class MqttBridge:
             await asyncio.sleep(delay)
             delay = min(delay * 2, BACKOFF_MAX_S)
 
+    def _make_client(self, identifier: str, *, will: bool) -> aiomqtt.Client:
+        s = self.settings
+        return aiomqtt.Client(
+            s.host,
+            s.port,
+            username=s.username,
+            password=s.password,
+            identifier=identifier,
+            will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True)
+            if will else None,
+            # MQTT v5: its subscription option "retain as published" keeps the retain
+            # flag on live delivery, so a retained command is refused then too
+            protocol=aiomqtt.ProtocolVersion.V5,
+            clean_start=True,
+            keepalive=s.keepalive,
+            timeout=max(5.0, float(s.keepalive)),
+            tls_params=s.tls_parameters(),
+            tls_insecure=True if s.tls_insecure else None,
+            socket_options=_SOCKET_OPTIONS,
+        )
+
     async def _serve(self, client: aiomqtt.Client) -> None:
         s = self.settings
+        async with contextlib.AsyncExitStack() as stack:
+            side: aiomqtt.Client | None = None
+            if s.commands_enabled and s.estop_connection:
+                side = await stack.enter_async_context(
+                    self._make_client(f"{s.identifier}-estop", will=False))
+            self.clients = (client,) if side is None else (client, side)
+            try:
+                await self._serve_with(client, side)
+            finally:
+                self.clients = ()
+
+    async def _serve_with(self, client: aiomqtt.Client, side: aiomqtt.Client | None) -> None:
+        s = self.settings
+        options = SubscribeOptions(qos=1, retainAsPublished=True)
         try:
             await client.publish(s.availability_topic, b"online", qos=1, retain=True)
             if s.commands_enabled:
-                await client.subscribe(
-                    s.command_topic("+"), options=SubscribeOptions(qos=1, retainAsPublished=True)
-                )
+                await client.subscribe(s.command_topic("+"), options=options)
+            if side is not None:
+                await side.subscribe(s.command_topic("mode"), options=options)
             self._connected = True
             self._queue_full_logged = False
             self._log.info(
@@ -552,8 +573,13 @@ class MqttBridge:
                 reconnects=self.stats.reconnects,
             )
             sender = asyncio.create_task(self._send_loop(client), name="mqtt-sender")
-            receiver = asyncio.create_task(self._receive_loop(client), name="mqtt-receiver")
+            receiver = asyncio.create_task(
+                self._receive_loop(client, estops=False if side is not None else None),
+                name="mqtt-receiver")
             tasks = {sender, receiver}
+            if side is not None:
+                tasks.add(asyncio.create_task(self._receive_loop(side, estops=True),
+                                              name="mqtt-estop"))
             try:
                 done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             finally:
@@ -616,7 +642,9 @@ class MqttBridge:
             self.stats.published += 1
             self._queue_full_logged = False
 
-    async def _receive_loop(self, client: aiomqtt.Client) -> None:
+    async def _receive_loop(self, client: aiomqtt.Client, estops: bool | None = None) -> None:
+        """``estops``: None, every command; True, only estops (the estop connection);
+        False, all but estops (the main connection beside an estop connection)."""
         # Iterated even with commands disabled: it is how a lost connection shows up.
         # Never awaits a publish or a command's execution: replies go to the send queue,
         # commands to the bounded command queue, estops straight to on_estop.
@@ -629,6 +657,8 @@ class MqttBridge:
                 continue
             payload = message.payload
             raw = payload if isinstance(payload, bytes) else str(payload or "").encode()
+            if estops is not None and (_estop_of(kind, raw) is not None) is not estops:
+                continue  # the other connection's
             self._on_command_message(kind, raw, bool(message.retain),
                                      _client_of(message, kind))
 
@@ -646,15 +676,10 @@ class MqttBridge:
             self._reply(kind, False,
                         f"{kind}: retained commands are ignored (publish with retain=false)")
             return
-        if kind == "mode" and b"estop" in raw:
-            try:
-                command: Command = parse_command(kind, raw)
-            except CommandError:
-                pass
-            else:
-                if isinstance(command, ModeCommand) and command.mode is Mode.ESTOP:
-                    self._estop(command)
-                    return
+        estop = _estop_of(kind, raw)
+        if estop is not None:
+            self._estop(estop)
+            return
         if not self._take_token(client):
             self.stats.commands_rate_limited += 1
             now = time.monotonic()
@@ -665,7 +690,7 @@ class MqttBridge:
                             f"({self.stats.commands_rate_limited} refused so far)")
             return
         try:
-            command = parse_command(kind, raw)
+            command: Command = parse_command(kind, raw)
         except CommandError as exc:
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_rejected", kind=kind, error=str(exc))
@@ -917,6 +942,19 @@ class BridgeThread:
 def _resolve(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)
+
+
+def _estop_of(kind: str, raw: bytes) -> ModeCommand | None:
+    """The estop command this message is, if it is one (a cheap test first)."""
+    if kind != "mode" or b"estop" not in raw:
+        return None
+    try:
+        command = parse_command(kind, raw)
+    except CommandError:
+        return None
+    if isinstance(command, ModeCommand) and command.mode is Mode.ESTOP:
+        return command
+    return None
 
 
 async def _call(handler: CommandHandler, command: Command) -> None:
