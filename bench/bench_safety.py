@@ -8,7 +8,8 @@ in this process (wall-clock loop at 250 Hz, holding a 30 deg bend after its init
 a real mosquitto on a free loopback port (started and stopped by its PID), the flooding
 client in its own process:
 
-(a) estop latency: from the MQTT publish of {"mode": "estop"} (QoS 0, an operator's client)
+(a) estop latency: from the MQTT publish of {"mode": "estop"} (QoS 0, an operator's client
+    with TCP_NODELAY)
     to the daemon's first telemetry showing the board in ESTOP (the daemon's view; the
     telemetry comes every 4 ms, so this includes up to one telemetry period after the board's
     mode change), `--trials` times idle and `--trials` times under a flood of 1000 commands/s
@@ -31,11 +32,14 @@ import asyncio
 import contextlib
 import math
 import os
+import socket
 import tempfile
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
+
+import aiomqtt
 
 from aecom.campaign_board import (
     ESTOP_MARGIN_S,
@@ -76,7 +80,13 @@ async def with_mqtt(d: Daemon, broker: Mosquitto, body: Callable[[Commander], Aw
         await wait_until(lambda: bool(d.mqtt_bridge.connected), 10)
         info = d.session.board_info
         base = f"aecom/{info.board_id:08x}" if info is not None else "aecom/board0"
-        async with Commander(broker.port, base) as op:
+        op = Commander(broker.port, base)
+        # the operator's client sets TCP_NODELAY, as an estop publisher should (docs/mqtt.md):
+        # without it its lone estop can wait for the ACK of its previous packet (~40 ms)
+        op.client = aiomqtt.Client("127.0.0.1", broker.port, timeout=5,
+                                   protocol=aiomqtt.ProtocolVersion.V5,
+                                   socket_options=((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),))
+        async with op:
             await asyncio.wait_for(body(op), timeout_s)
     finally:
         task.cancel()

@@ -516,6 +516,11 @@ class MqttBridge:
                         self._log.debug("mqtt.retry", error=self.stats.last_error, delay_s=delay)
             finally:
                 self._set_disconnected()
+            current = asyncio.current_task()
+            if current is not None and current.cancelling():
+                # a stop whose CancelledError a client's exit replaced by an MqttError (e.g.
+                # a disconnect that failed): still a stop, never a reconnect
+                raise asyncio.CancelledError
             await asyncio.sleep(delay)
             delay = min(delay * 2, BACKOFF_MAX_S)
 
@@ -545,8 +550,9 @@ class MqttBridge:
         async with contextlib.AsyncExitStack() as stack:
             side: aiomqtt.Client | None = None
             if s.commands_enabled and s.estop_connection:
-                side = await stack.enter_async_context(
-                    self._make_client(f"{s.identifier}-estop", will=False))
+                side = self._make_client(f"{s.identifier}-estop", will=False)
+                await side.__aenter__()
+                stack.push_async_callback(_quiet_exit, side)
             self.clients = (client,) if side is None else (client, side)
             try:
                 await self._serve_with(client, side)
@@ -942,6 +948,13 @@ class BridgeThread:
 def _resolve(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)
+
+
+async def _quiet_exit(client: aiomqtt.Client) -> None:
+    """Disconnects the estop connection; its failure never replaces what ended the main one
+    (a stop's CancelledError above all)."""
+    with contextlib.suppress(aiomqtt.MqttError, asyncio.TimeoutError):
+        await client.__aexit__(None, None, None)
 
 
 def _estop_of(kind: str, raw: bytes) -> ModeCommand | None:

@@ -176,3 +176,30 @@ async def test_without_the_estop_connection_one_connection_reads_everything(
         await obs.wait_for(lambda ms: len(ms) >= 2)
     assert got == [ModeCommand(Mode.RUN)] and estops == [1]
     assert "-estop" not in broker.log()
+
+
+@pytest.mark.parametrize("estop_connection", [True, False], ids=["two", "one"])
+async def test_a_stop_is_a_stop_even_when_the_disconnect_fails(
+        broker: Broker, monkeypatch: pytest.MonkeyPatch, estop_connection: bool) -> None:
+    """A client whose graceful disconnect raises MqttError during the stop (so the stop's
+    CancelledError is replaced) used to make the bridge reconnect and never end: the bridge
+    ends, and the broker sees no reconnect."""
+    import aiomqtt
+
+    async def failing_exit(self: aiomqtt.Client, *exc: object) -> None:
+        if self._lock.locked():
+            self._lock.release()
+        raise aiomqtt.MqttError("disconnect failed")
+
+    bridge = MqttBridge(settings(broker, commands_enabled=True, estop_connection=estop_connection),
+                        RecordingLogger(), on_command=lambda c: None,
+                        control_loop=asyncio.get_running_loop())
+    thread = BridgeThread(bridge)
+    monkeypatch.setattr(aiomqtt.Client, "__aexit__", failing_exit)  # looked up at entry
+    task = asyncio.create_task(thread.serve())
+    await wait_until(lambda: bridge.connected, 10, "bridge connected")
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await asyncio.wait_for(task, 10)
+    assert thread.join(5.0)
+    assert bridge.stats.reconnects == 0
