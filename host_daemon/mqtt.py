@@ -20,7 +20,15 @@ event that finds the queue full, or the broker disconnected, is dropped and coun
 ``stats.dropped``; what is still queued when the connection breaks is dropped too, so a
 reconnect never replays stale telemetry.
 
-All methods must be called from the thread running the bridge's event loop.
+Threading: the bridge can serve from the caller's event loop (``await bridge.run()``) or,
+as the daemon runs it, from a thread of its own with its own event loop
+(:class:`BridgeThread`): then no MQTT packet is read, parsed or rate-limited on the control
+loop. Only three things cross threads: ``offer_state`` (a latest-value slot, one atomic
+assignment) and ``offer_event`` (``call_soon_threadsafe`` into the bridge's loop), both called
+by the control loop and never blocking; accepted commands, run one at a time on the control
+loop (``control_loop``) with ``run_coroutine_threadsafe``; and an estop, handed to the control
+loop with ``call_soon_threadsafe`` the moment the bridge thread reads it, ahead of any queued
+command. Every other method runs on the bridge's own loop.
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ import json
 import math
 import socket
 import ssl
+import threading
 import time
 from collections import deque
 from collections.abc import Awaitable, Callable, Mapping
@@ -50,6 +59,7 @@ from host_daemon.util import finite, json_default
 __all__ = [
     "BACKOFF_INITIAL_S",
     "BACKOFF_MAX_S",
+    "BridgeThread",
     "CommandHandler",
     "LoggerLike",
     "MqttBridge",
@@ -72,8 +82,13 @@ refuses the command: a :class:`CommandError` sends its message back, any other e
 is logged and reported as an internal error."""
 
 EstopHandler = Callable[[], object]
-"""Called synchronously in the receive loop the moment an estop command is read, ahead of
-every queued command (it must send SET_MODE ESTOP to the board right away)."""
+"""Called the moment an estop command is read, ahead of every queued command (it must send
+SET_MODE ESTOP to the board right away): synchronously in the receive loop, or, with a
+``control_loop`` on another thread, as that loop's next callback (``call_soon_threadsafe``)."""
+
+#: TCP_NODELAY on the broker connection: without it a lone small packet (an estop's reply, a
+#: PUBACK) can wait for the ACK of the previous one (Nagle + delayed ACK, ~40 ms on Linux)
+_SOCKET_OPTIONS: Final = ((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),)
 
 #: user properties (MQTT v5) a publisher may set to name itself for the rate limit
 _CLIENT_ID_PROPERTIES: Final = ("client_id", "client-id", "clientid")
@@ -136,6 +151,12 @@ class MqttSettings:
     deep). The client is the MQTT v5 user property ``client_id`` when the publisher sets
     one, else the command topic (a global limit per topic). Estops are never limited."""
     command_burst: int = 40
+    estop_connection: bool = True
+    """With commands enabled, also subscribe to ``<base>/command/mode`` on a second connection
+    (client id ``<client_id>-estop``, same credentials, no will) that acts on estops only, so
+    an estop is not read behind a flood of other commands on the main connection's TCP stream
+    (measured: docs/safety.md). Every other command, mode commands included, is still read
+    on the main connection, in order; the main connection skips the estops."""
 
     def __post_init__(self) -> None:
         if not self.host:
@@ -331,7 +352,10 @@ class MqttBridge:
         *,
         on_command: CommandHandler | None = None,
         on_estop: EstopHandler | None = None,
+        control_loop: asyncio.AbstractEventLoop | None = None,
     ) -> None:
+        """``control_loop``: the loop ``on_command`` and ``on_estop`` run on (the daemon's);
+        ``None``: the loop running :meth:`run`."""
         self.settings = settings
         self.stats = MqttStats()
         self._log: LoggerLike = (
@@ -339,8 +363,16 @@ class MqttBridge:
         )
         self._on_command = on_command
         self._queue: asyncio.Queue[_Outgoing] = asyncio.Queue(maxsize=settings.queue_size)
-        self._latest_state: dict[str, Any] | None = None
-        self._state_seq = 0
+        #: (sequence number, state): one slot, replaced by one assignment (thread-safe)
+        self._latest: tuple[int, dict[str, Any] | None] = (0, None)
+        self._control_loop = control_loop
+        #: the BridgeThread serving this bridge, if one does
+        self.thread: BridgeThread | None = None
+        #: the connected clients (main, then the estop connection's), for diagnostics
+        self.clients: tuple[aiomqtt.Client, ...] = ()
+        #: the loop running run() and its thread (None until run() starts)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._loop_thread: int | None = None
         self._connected = False
         self._running = False
         self._queue_full_logged = False
@@ -358,22 +390,35 @@ class MqttBridge:
     def connected(self) -> bool:
         return self._connected
 
+    @property
+    def _latest_state(self) -> dict[str, Any] | None:
+        return self._latest[1]
+
     def offer_state(self, state: Mapping[str, Any]) -> None:
         """Hand over the latest state; never blocks, never raises on broker trouble.
 
         Only the newest state is kept (a shallow copy); the bridge samples it at
-        ``state_rate_hz``. Do not mutate nested containers after offering them.
+        ``state_rate_hz``. Do not mutate nested containers after offering them. Safe from
+        any one thread (the control loop's): the slot is replaced by one assignment.
         """
-        self._latest_state = dict(state)
-        self._state_seq += 1
+        self._latest = (self._latest[0] + 1, dict(state))
         self.stats.states_offered += 1
 
     def offer_event(self, name: str, payload: Mapping[str, Any]) -> None:
         """Queue an event for ``<base>/event/<name>``; dropped (and counted) when the
-        queue is full or the broker is not connected. Never blocks."""
+        queue is full or the broker is not connected. Never blocks; from another thread
+        than the bridge's it is handed over with ``call_soon_threadsafe``."""
         if not name or any(c in name for c in "/+#\x00"):
             raise ValueError(f"event name {name!r} must be one topic level without / + #")
-        self._enqueue(_Outgoing(self.settings.event_topic(name), dict(payload), _EVENT_QOS))
+        item = _Outgoing(self.settings.event_topic(name), dict(payload), _EVENT_QOS)
+        loop = self._loop
+        if loop is None or threading.get_ident() == self._loop_thread:
+            self._enqueue(item)
+            return
+        try:
+            loop.call_soon_threadsafe(self._enqueue, item)
+        except RuntimeError:  # the bridge's loop has closed
+            self.stats.dropped += 1
 
     def _enqueue(self, item: _Outgoing) -> None:
         if not self._connected:
@@ -401,12 +446,14 @@ class MqttBridge:
         if self.settings.commands_enabled and self._on_command is None:
             raise ValueError("commands_enabled needs an on_command handler")
         self._running = True
+        self._loop, self._loop_thread = asyncio.get_running_loop(), threading.get_ident()
         sampler = asyncio.create_task(self._sample_states(), name="mqtt-state-sampler")
         worker = asyncio.create_task(self._command_worker(), name="mqtt-commands")
         try:
             await self._connection_loop()
         finally:
             self._running = False
+            self._loop = self._loop_thread = None
             for task in (sampler, worker):
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
@@ -421,22 +468,7 @@ class MqttBridge:
         if s.tls_insecure:
             self._log.warning("mqtt.tls_insecure", url=s.display_url)
         while True:
-            client = aiomqtt.Client(
-                s.host,
-                s.port,
-                username=s.username,
-                password=s.password,
-                identifier=s.identifier,
-                will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True),
-                # MQTT v5: its subscription option "retain as published" keeps the retain
-                # flag on live delivery, so a retained command is refused then too
-                protocol=aiomqtt.ProtocolVersion.V5,
-                clean_start=True,
-                keepalive=s.keepalive,
-                timeout=max(5.0, float(s.keepalive)),
-                tls_params=s.tls_parameters(),
-                tls_insecure=True if s.tls_insecure else None,
-            )
+            client = self._make_client(s.identifier, will=True)
             was_up = False
             try:
                 async with client:
@@ -484,17 +516,58 @@ class MqttBridge:
                         self._log.debug("mqtt.retry", error=self.stats.last_error, delay_s=delay)
             finally:
                 self._set_disconnected()
+            current = asyncio.current_task()
+            if current is not None and current.cancelling():
+                # a stop whose CancelledError a client's exit replaced by an MqttError (e.g.
+                # a disconnect that failed): still a stop, never a reconnect
+                raise asyncio.CancelledError
             await asyncio.sleep(delay)
             delay = min(delay * 2, BACKOFF_MAX_S)
 
+    def _make_client(self, identifier: str, *, will: bool) -> aiomqtt.Client:
+        s = self.settings
+        return aiomqtt.Client(
+            s.host,
+            s.port,
+            username=s.username,
+            password=s.password,
+            identifier=identifier,
+            will=aiomqtt.Will(s.availability_topic, b"offline", qos=1, retain=True)
+            if will else None,
+            # MQTT v5: its subscription option "retain as published" keeps the retain
+            # flag on live delivery, so a retained command is refused then too
+            protocol=aiomqtt.ProtocolVersion.V5,
+            clean_start=True,
+            keepalive=s.keepalive,
+            timeout=max(5.0, float(s.keepalive)),
+            tls_params=s.tls_parameters(),
+            tls_insecure=True if s.tls_insecure else None,
+            socket_options=_SOCKET_OPTIONS,
+        )
+
     async def _serve(self, client: aiomqtt.Client) -> None:
         s = self.settings
+        async with contextlib.AsyncExitStack() as stack:
+            side: aiomqtt.Client | None = None
+            if s.commands_enabled and s.estop_connection:
+                side = self._make_client(f"{s.identifier}-estop", will=False)
+                await side.__aenter__()
+                stack.push_async_callback(_quiet_exit, side)
+            self.clients = (client,) if side is None else (client, side)
+            try:
+                await self._serve_with(client, side)
+            finally:
+                self.clients = ()
+
+    async def _serve_with(self, client: aiomqtt.Client, side: aiomqtt.Client | None) -> None:
+        s = self.settings
+        options = SubscribeOptions(qos=1, retainAsPublished=True)
         try:
             await client.publish(s.availability_topic, b"online", qos=1, retain=True)
             if s.commands_enabled:
-                await client.subscribe(
-                    s.command_topic("+"), options=SubscribeOptions(qos=1, retainAsPublished=True)
-                )
+                await client.subscribe(s.command_topic("+"), options=options)
+            if side is not None:
+                await side.subscribe(s.command_topic("mode"), options=options)
             self._connected = True
             self._queue_full_logged = False
             self._log.info(
@@ -506,8 +579,13 @@ class MqttBridge:
                 reconnects=self.stats.reconnects,
             )
             sender = asyncio.create_task(self._send_loop(client), name="mqtt-sender")
-            receiver = asyncio.create_task(self._receive_loop(client), name="mqtt-receiver")
+            receiver = asyncio.create_task(
+                self._receive_loop(client, estops=False if side is not None else None),
+                name="mqtt-receiver")
             tasks = {sender, receiver}
+            if side is not None:
+                tasks.add(asyncio.create_task(self._receive_loop(side, estops=True),
+                                              name="mqtt-estop"))
             try:
                 done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             finally:
@@ -541,16 +619,17 @@ class MqttBridge:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.settings.state_rate_hz
         next_tick = loop.time()
-        seen = self._state_seq
+        seen = self._latest[0]
         while True:
             next_tick += period
             now = loop.time()
             if next_tick < now:  # fell behind (loop stalled): skip, do not burst
                 next_tick = now + period
             await asyncio.sleep(next_tick - now)
-            if self._state_seq != seen and self._latest_state is not None:
-                seen = self._state_seq
-                self._enqueue(_Outgoing(self.settings.state_topic, self._latest_state, _STATE_QOS))
+            seq, state = self._latest  # one read of the slot: a consistent pair
+            if seq != seen and state is not None:
+                seen = seq
+                self._enqueue(_Outgoing(self.settings.state_topic, state, _STATE_QOS))
 
     async def _send_loop(self, client: aiomqtt.Client) -> None:
         while True:
@@ -569,7 +648,9 @@ class MqttBridge:
             self.stats.published += 1
             self._queue_full_logged = False
 
-    async def _receive_loop(self, client: aiomqtt.Client) -> None:
+    async def _receive_loop(self, client: aiomqtt.Client, estops: bool | None = None) -> None:
+        """``estops``: None, every command; True, only estops (the estop connection);
+        False, all but estops (the main connection beside an estop connection)."""
         # Iterated even with commands disabled: it is how a lost connection shows up.
         # Never awaits a publish or a command's execution: replies go to the send queue,
         # commands to the bounded command queue, estops straight to on_estop.
@@ -582,6 +663,8 @@ class MqttBridge:
                 continue
             payload = message.payload
             raw = payload if isinstance(payload, bytes) else str(payload or "").encode()
+            if estops is not None and (_estop_of(kind, raw) is not None) is not estops:
+                continue  # the other connection's
             self._on_command_message(kind, raw, bool(message.retain),
                                      _client_of(message, kind))
 
@@ -599,15 +682,10 @@ class MqttBridge:
             self._reply(kind, False,
                         f"{kind}: retained commands are ignored (publish with retain=false)")
             return
-        if kind == "mode" and b"estop" in raw:
-            try:
-                command: Command = parse_command(kind, raw)
-            except CommandError:
-                pass
-            else:
-                if isinstance(command, ModeCommand) and command.mode is Mode.ESTOP:
-                    self._estop(command)
-                    return
+        estop = _estop_of(kind, raw)
+        if estop is not None:
+            self._estop(estop)
+            return
         if not self._take_token(client):
             self.stats.commands_rate_limited += 1
             now = time.monotonic()
@@ -618,7 +696,7 @@ class MqttBridge:
                             f"({self.stats.commands_rate_limited} refused so far)")
             return
         try:
-            command = parse_command(kind, raw)
+            command: Command = parse_command(kind, raw)
         except CommandError as exc:
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_rejected", kind=kind, error=str(exc))
@@ -656,20 +734,55 @@ class MqttBridge:
         if self._on_estop is None:
             self._commands.append(command)  # no fast path: first in the queue
             self._commands_ready.set()
+        elif self._foreign_control_loop() is not None:
+            self._estop_cross(self._on_estop, len(superseded))
         else:
             try:
                 self._on_estop()
             except Exception as exc:
-                self.stats.commands_rejected += 1
-                self._log.error("mqtt.estop_failed", error=repr(exc), exc_info=True)
-                self._reply("mode", False, "mode: internal error while executing the estop")
+                self._estop_done(exc, len(superseded))
             else:
-                self.stats.commands_accepted += 1
-                self._log.info("mqtt.estop", superseded=len(superseded))
-                self._reply("mode", True)
+                self._estop_done(None, len(superseded))
         for cmd in superseded:
             self.stats.commands_dropped += 1
             self._reply(cmd.kind, False, f"{cmd.kind}: dropped: superseded by an estop")
+
+    def _estop_cross(self, on_estop: EstopHandler, superseded: int) -> None:
+        """The estop handed to the control loop as its next callback; the outcome comes back
+        to the bridge's loop (reply and counts)."""
+        control, home = self._control_loop, self._loop
+        assert control is not None and home is not None
+
+        def in_control_loop() -> None:
+            error: BaseException | None = None
+            try:
+                on_estop()
+            except Exception as exc:
+                error = exc
+            with contextlib.suppress(RuntimeError):  # the bridge stopped meanwhile
+                home.call_soon_threadsafe(self._estop_done, error, superseded)
+
+        try:
+            control.call_soon_threadsafe(in_control_loop)
+        except RuntimeError as exc:  # the control loop has closed
+            self._estop_done(exc, superseded)
+
+    def _estop_done(self, error: BaseException | None, superseded: int) -> None:
+        if error is not None:
+            self.stats.commands_rejected += 1
+            self._log.error("mqtt.estop_failed", error=repr(error), exc_info=error)
+            self._reply("mode", False, "mode: internal error while executing the estop")
+        else:
+            self.stats.commands_accepted += 1
+            self._log.info("mqtt.estop", superseded=superseded)
+            self._reply("mode", True)
+
+    def _foreign_control_loop(self) -> asyncio.AbstractEventLoop | None:
+        """The control loop when it is not the loop running the bridge, else None."""
+        control = self._control_loop
+        if control is None or self._loop is None or control is self._loop:
+            return None
+        return control
 
     async def _command_worker(self) -> None:
         """Executes the queued commands one at a time, in arrival order."""
@@ -705,13 +818,22 @@ class MqttBridge:
         try:
             if handler is None:
                 raise CommandError(kind, "no command handler")
-            result = handler(command)
-            if inspect.isawaitable(result):
-                await result
+            control = self._foreign_control_loop()
+            if control is None:
+                await _call(handler, command)
+            else:  # on the control loop; this (the bridge's) loop waits, that one never does
+                await asyncio.wrap_future(
+                    asyncio.run_coroutine_threadsafe(_call(handler, command), control))
         except CommandError as exc:
             self.stats.commands_rejected += 1
             self._log.debug("mqtt.command_refused", kind=kind, error=str(exc))
             return False, str(exc)
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if task is not None and task.cancelling():
+                raise  # the bridge is stopping
+            self.stats.commands_rejected += 1  # the control loop cancelled it (stopping)
+            return False, f"{kind}: cancelled: the daemon is stopping"
         except Exception as exc:
             self.stats.commands_rejected += 1
             self._log.error(
@@ -721,6 +843,137 @@ class MqttBridge:
         self.stats.commands_accepted += 1
         self._log.debug("mqtt.command_accepted", kind=kind)
         return True, ""
+
+
+class BridgeThread:
+    """Serves an :class:`MqttBridge` from a thread of its own, with its own event loop, so
+    the broker's traffic (a flood included) is read, parsed and rate-limited off the
+    control loop. Commands and estops still run on ``bridge``'s ``control_loop``.
+
+    ``start()`` once; ``stop()`` from any thread asks the bridge to publish "offline" and
+    disconnect; ``await wait()`` (on the control loop) returns when the thread has ended and
+    re-raises what ended the bridge, if anything but a stop did.
+    """
+
+    def __init__(self, bridge: MqttBridge, *, name: str = "mqtt-bridge",
+                 on_command: CommandHandler | None = None) -> None:
+        self.bridge = bridge
+        bridge.thread = self
+        self._on_command = on_command
+        self._thread = threading.Thread(target=self._main, name=name, daemon=True)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._started = threading.Event()
+        self._stop_requested = False
+        self._done = threading.Event()
+        self._error: BaseException | None = None
+        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future[None]]] = []
+        self._lock = threading.Lock()
+
+    @property
+    def ident(self) -> int | None:
+        """The bridge thread's id (``threading.get_ident()`` inside it), once started."""
+        return self._thread.ident
+
+    def start(self) -> None:
+        self._thread.start()
+        self._started.wait()
+
+    def _main(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            self._task = loop.create_task(self.bridge.run(on_command=self._on_command),
+                                          name="mqtt")
+            self._started.set()
+            if self._stop_requested:
+                self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                loop.run_until_complete(self._task)
+        except BaseException as exc:  # handed to wait(): the thread itself never raises
+            self._error = exc
+        finally:
+            self._started.set()
+            with contextlib.suppress(Exception):
+                loop.run_until_complete(loop.shutdown_asyncgens())
+                loop.run_until_complete(loop.shutdown_default_executor())
+            loop.close()
+            with self._lock:
+                self._done.set()
+                waiters, self._waiters = self._waiters, []
+            for waiter_loop, fut in waiters:
+                with contextlib.suppress(RuntimeError):
+                    waiter_loop.call_soon_threadsafe(_resolve, fut)
+
+    def stop(self) -> None:
+        """Ask the bridge to stop (non-blocking, any thread, idempotent)."""
+        self._stop_requested = True
+        loop, task = self._loop, self._task
+        if loop is not None and task is not None:
+            with contextlib.suppress(RuntimeError):  # its loop has closed: it has ended
+                loop.call_soon_threadsafe(task.cancel)
+
+    def join(self, timeout_s: float | None = None) -> bool:
+        """Wait (blocking) for the thread; True if it has ended."""
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    async def wait(self) -> None:
+        """Until the thread has ended; re-raises the bridge's error, if any."""
+        loop = asyncio.get_running_loop()
+        with self._lock:
+            fut: asyncio.Future[None] | None = None
+            if not self._done.is_set():
+                fut = loop.create_future()
+                self._waiters.append((loop, fut))
+        if fut is not None:
+            await fut
+        if self._error is not None:
+            raise self._error
+
+    async def serve(self) -> None:
+        """``start()``, then ``wait()``; cancelling it stops the bridge (it publishes
+        "offline") and waits for the thread to end."""
+        if self._thread.ident is None:
+            self.start()
+        try:
+            await asyncio.shield(self.wait())
+        except asyncio.CancelledError:
+            self.stop()
+            with contextlib.suppress(Exception):
+                await self.wait()
+            raise
+
+
+def _resolve(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)
+
+
+async def _quiet_exit(client: aiomqtt.Client) -> None:
+    """Disconnects the estop connection; its failure never replaces what ended the main one
+    (a stop's CancelledError above all)."""
+    with contextlib.suppress(aiomqtt.MqttError, asyncio.TimeoutError):
+        await client.__aexit__(None, None, None)
+
+
+def _estop_of(kind: str, raw: bytes) -> ModeCommand | None:
+    """The estop command this message is, if it is one (a cheap test first)."""
+    if kind != "mode" or b"estop" not in raw:
+        return None
+    try:
+        command = parse_command(kind, raw)
+    except CommandError:
+        return None
+    if isinstance(command, ModeCommand) and command.mode is Mode.ESTOP:
+        return command
+    return None
+
+
+async def _call(handler: CommandHandler, command: Command) -> None:
+    result = handler(command)
+    if inspect.isawaitable(result):
+        await result
 
 
 def _client_of(message: aiomqtt.Message, kind: str) -> str:
