@@ -454,10 +454,7 @@ class MqttBridge:
         finally:
             self._running = False
             self._loop = self._loop_thread = None
-            for task in (sampler, worker):
-                task.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await task
+            await _cancel_all({sampler, worker})
             self._set_disconnected()
 
     async def _connection_loop(self) -> None:
@@ -589,9 +586,7 @@ class MqttBridge:
             try:
                 done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             finally:
-                for task in tasks:
-                    task.cancel()
-                await asyncio.gather(*tasks, return_exceptions=True)
+                await _cancel_all(tasks)
             for task in done:
                 task.result()  # re-raises the MqttError that ended the connection
             raise aiomqtt.MqttError("connection tasks ended")  # pragma: no cover
@@ -646,6 +641,9 @@ class MqttBridge:
                 self.stats.dropped += 1
                 raise
             self.stats.published += 1
+            current = asyncio.current_task()
+            if current is not None and current.cancelling():
+                raise asyncio.CancelledError  # a cancel the publish's wait_for swallowed
             self._queue_full_logged = False
 
     async def _receive_loop(self, client: aiomqtt.Client, estops: bool | None = None) -> None:
@@ -939,7 +937,10 @@ class BridgeThread:
         try:
             await asyncio.shield(self.wait())
         except asyncio.CancelledError:
-            self.stop()
+            while not self._done.is_set():  # repeated: a stop can be swallowed (see _cancel_all),
+                self.stop()                 # not before "offline" had its time
+                await asyncio.wait({asyncio.ensure_future(self.wait())},
+                                   timeout=_OFFLINE_TIMEOUT_S + 1.0)
             with contextlib.suppress(Exception):
                 await self.wait()
             raise
@@ -948,6 +949,25 @@ class BridgeThread:
 def _resolve(fut: asyncio.Future[None]) -> None:
     if not fut.done():
         fut.set_result(None)
+
+
+#: how often a cancellation not yet obeyed is repeated
+_RECANCEL_S: Final = 0.5
+
+
+async def _cancel_all(tasks: set[asyncio.Task[Any]]) -> None:
+    """Cancels `tasks` and waits until each has ended, cancelling again every _RECANCEL_S:
+    Python 3.11's asyncio.wait_for (inside aiomqtt's publish) swallows a cancellation that
+    arrives as its future completes, and a task that swallowed one would keep a one-shot
+    cancel-and-gather waiting for ever (the bridge's stop hung in bench_safety.py)."""
+    pending = {t for t in tasks if not t.done()}
+    while pending:
+        for task in pending:
+            task.cancel()
+        _, pending = await asyncio.wait(pending, timeout=_RECANCEL_S)
+    for task in tasks:  # retrieve their outcomes (nothing is re-raised here)
+        if not task.cancelled():
+            task.exception()
 
 
 async def _quiet_exit(client: aiomqtt.Client) -> None:
