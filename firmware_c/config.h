@@ -12,10 +12,18 @@
 #define FW_CEILING_APPROACH_GAIN_Q12 24576
 #define FW_BOOT_TICKS 2u
 
-#define FW_TICK_RATE_HZ 1000u
+#ifndef FW_TICK_RATE_HZ
+#define FW_TICK_RATE_HZ 1000u /* the board's calibration page may override these with -D */
+#endif
+#ifndef FW_TORQUE_OFFSET_COUNTS
 #define FW_TORQUE_OFFSET_COUNTS 200
+#endif
+#ifndef FW_TORQUE_GAIN_Q16
 #define FW_TORQUE_GAIN_Q16 81920
+#endif
+#ifndef FW_ENCODER_MRAD_PER_COUNT_Q16
 #define FW_ENCODER_MRAD_PER_COUNT_Q16 100531
+#endif
 #define FW_CAPABILITIES 0x0Fu
 #ifndef FW_EXTRA_CAPABILITIES
 #define FW_EXTRA_CAPABILITIES 0u

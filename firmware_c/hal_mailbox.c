@@ -5,8 +5,23 @@
 #include "hal.h"
 #include "hal_mailbox.h"
 
-static fwc_mailbox_t mb;
+FWC_MAILBOX_SECTION static fwc_mailbox_t mb;
 static fw_t fw;
+
+static void (*request_cb)(uint32_t what);
+
+void fwc_set_request_callback(void (*cb)(uint32_t what)) { request_cb = cb; }
+
+/* Kept out of line (and not folded into a caller) so that a driver can hook its address. */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+void fwc_request(uint32_t what)
+{
+    if (request_cb) {
+        request_cb(what);
+    }
+}
 
 static void out_push(int32_t v)
 {
@@ -19,15 +34,28 @@ uint32_t hal_now_us(void) { return mb.now_us; }
 
 uint32_t hal_tick_timer_us(void)
 {
-    uint32_t v = mb.timer_us[mb.timer_calls ? 1 : 0];
+    uint32_t v;
+    if (mb.timer_calls) {
+        fwc_request(FWC_REQUEST_TIMER);
+    }
+    v = mb.timer_us[mb.timer_calls ? 1 : 0];
     mb.timer_calls++;
     return v;
 }
 
 void hal_read_torque_adc(int32_t adc[4]) { memcpy(adc, mb.adc, sizeof mb.adc); }
 void hal_read_encoders(int32_t enc[4]) { memcpy(enc, mb.enc, sizeof mb.enc); }
-void hal_read_imu_ee(int16_t imu[6]) { memcpy(imu, mb.imu_ee, sizeof mb.imu_ee); }
-void hal_read_imu_base(int16_t imu[6]) { memcpy(imu, mb.imu_base, sizeof mb.imu_base); }
+void hal_read_imu_ee(int16_t imu[6])
+{
+    fwc_request(FWC_REQUEST_IMU_EE);
+    memcpy(imu, mb.imu_ee, sizeof mb.imu_ee);
+}
+
+void hal_read_imu_base(int16_t imu[6])
+{
+    fwc_request(FWC_REQUEST_IMU_BASE);
+    memcpy(imu, mb.imu_base, sizeof mb.imu_base);
+}
 
 void hal_set_motor_velocity(const int32_t velocity_mrad_s[4])
 {
@@ -87,11 +115,36 @@ static void begin(void)
     mb.reset_requested = 0;
 }
 
+static void status(void)
+{
+    const aecom_decoder_stats_t *d = &fw.decoder.stats;
+    uint32_t *s = mb.status;
+    s[0] = fw.mode;
+    s[1] = fw.fault_flags;
+    s[2] = fw.clears_refused;
+    s[3] = fw.fault_episodes;
+    s[4] = fw.pongs_sent;
+    s[5] = fw.pongs_dropped;
+    s[6] = fw.session_open;
+    s[7] = fw.reply_pending;
+    s[8] = (uint32_t)(int32_t)fw.last_telemetry_seq;
+    s[9] = d->bytes_in;
+    s[10] = d->frames_ok;
+    s[11] = d->garbage_bytes;
+    s[12] = d->bad_crc;
+    s[13] = d->bad_length;
+    s[14] = d->unknown_id;
+    s[15] = d->oversize;
+    s[16] = d->sequence_gaps;
+    s[17] = d->frames_lost;
+}
+
 /* A boot (power-on or the reboot after a RESET): a new firmware instance. */
 void fwc_boot(void)
 {
     begin();
     fw_init(&fw);
+    status();
 }
 
 /* One tick on the mailbox's inputs. */
@@ -99,6 +152,7 @@ void fwc_tick(void)
 {
     begin();
     fw_tick(&fw);
+    status();
 }
 
 /* The UART's idle-line interrupt between ticks: the frames received so far, stamped with the
@@ -107,6 +161,7 @@ void fwc_service_uart(void)
 {
     begin();
     fw_service_uart(&fw, hal_now_us());
+    status();
 }
 
 /* Counters for the test's coverage: mode, fault flags, clears refused, fault episodes,

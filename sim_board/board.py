@@ -1,4 +1,6 @@
-"""The emulated board: `firmware_py` running on simulated hardware (the HAL over a `Plant`).
+"""The emulated board: `firmware_py` running on simulated hardware (the HAL over a `Plant`), or
+`firmware_c` on the same HAL (`firmware="c"`: the Cortex-M4 ELF under unicorn; `"c-host"`: the
+host build; `sim_board.firmware_c`).
 
 `EmulatedBoard.step()` is one firmware tick followed by one plant step of the tick period. The
 board's UART is two byte queues (`feed_rx`, `take_tx`) that `sim_board.uart` bridges to a pty
@@ -24,7 +26,9 @@ from firmware_py.firmware import Firmware
 from protocol import messages as m
 from sim_board.base_motion import BaseMotion, PushDisturbance
 from sim_board.flight_controller import FlightPath
+from sim_board.firmware_c import FIRMWARES, CFirmware, Target, make_target
 from sim_board.flying_base import FlyingBase
+from sim_board.fwc_build import calibration_defines
 from sim_board.plant_api import Plant, PlantFactory, PlantTruth, load_plant_factory
 from sim_board.plant_params import PlantParams, load_plant_params
 from sim_board.uav_params import UavConfig
@@ -180,6 +184,10 @@ class SimHal:
         self.rx.clear()
         return data
 
+    def tx_room(self) -> int:
+        """Bytes the TX queue takes now (firmware_c's mailbox is told before each call)."""
+        return TX_QUEUE_BYTES - self.tx_bytes
+
     def uart_write(self, data: bytes) -> bool:
         if self.tx_bytes + len(data) > TX_QUEUE_BYTES:
             return False
@@ -214,7 +222,13 @@ class EmulatedBoard:
         base_motion: BaseMotion | None = None,
         board_uid: int | None = None,
         plant_factory: PlantFactory | None = None,
+        firmware: str = "py",
     ) -> None:
+        if firmware not in FIRMWARES:
+            raise ValueError(f"firmware must be one of {', '.join(FIRMWARES)}, got {firmware!r}")
+        #: which firmware runs: py (firmware_py), c (the ELF under unicorn), c-host
+        self.firmware_kind = firmware
+        self._c_target: Target | None = None
         if tick_rate_hz < 1 or 1_000_000 % tick_rate_hz:
             raise ValueError("tick_rate_hz must divide 1 000 000 (e.g. 500, 1000, 2000)")
         self.params = plant_params or load_plant_params()
@@ -249,7 +263,7 @@ class EmulatedBoard:
         self._rx_delayed: deque[tuple[float, bytes]] = deque()
         self._tx_delayed: deque[tuple[float, bytes]] = deque()
         self.hal = SimHal(self)
-        self.firmware = self._boot()
+        self.firmware: Firmware | CFirmware = self._boot()
 
     # firmware ------------------------------------------------------------------------------
     def firmware_config(self) -> FirmwareConfig:
@@ -267,11 +281,16 @@ class EmulatedBoard:
             extra_capabilities=extra,
         )
 
-    def _boot(self) -> Firmware:
+    def _boot(self) -> Firmware | CFirmware:
         self.hal.reset_requested = False
         self.hal.rx.clear()
         self.hal.motors_enabled = True
-        return Firmware(self.hal, self.firmware_config())
+        if self.firmware_kind == "py":
+            return Firmware(self.hal, self.firmware_config())
+        if self._c_target is None:  # built (cached) and loaded once; every boot reuses it
+            self._c_target = make_target(self.firmware_kind,
+                                         calibration_defines(self.firmware_config()))
+        return CFirmware(self.hal, self._c_target, wall_clock=self.wall_clock_tick_timer)
 
     def reset(self, cause: int = m.ResetCause.POWER_ON) -> None:
         """Reboots the MCU (the plant keeps its state: the arm does not teleport)."""

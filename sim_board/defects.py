@@ -468,6 +468,8 @@ class DefectiveBoard(EmulatedBoard):
         if unknown:
             raise ValueError(f"unknown defect(s) {', '.join(sorted(unknown))}; "
                              f"one of {', '.join(DEFECTS)}")
+        if kwargs.get("firmware", "py") != "py":
+            raise ValueError("--defect patches firmware_py: it needs --firmware py")
         self.defects = frozenset(defects)
         super().__init__(plant_params, **kwargs)
 
