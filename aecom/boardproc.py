@@ -41,6 +41,9 @@ BOARD_MODULE = "sim_board.cli"
 START_TIMEOUT_S = 60.0
 #: how long `stop` waits after SIGTERM before SIGKILL
 STOP_TIMEOUT_S = 20.0
+#: `aecom-board --firmware` (sim_board.firmware_c.FIRMWARES; aecom does not import sim_board,
+#: tests/aecom/test_run.py checks the two agree)
+FIRMWARES = ("py", "c", "c-host")
 STATS_PREFIX = "BOARD_STATS "
 
 

@@ -88,8 +88,10 @@ class BoardProcess(boardproc.BoardProcess):
 
 def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
                extra: tuple[str, ...] = ()) -> list[str]:
+    firmware = getattr(args, "firmware", "py")
     return boardproc.board_command("--clock", "realtime" if args.realtime else "lockstep",
                                    "--seed", str(seed), "--truth", str(out / "truth.jsonl"),
+                                   *(("--firmware", firmware) if firmware != "py" else ()),
                                    *scenario.board_args_for(seed), *extra)
 
 
@@ -372,6 +374,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             jobs.append((sc, seed, out_root / sc.name / (f"seed{seed}" if n > 1 else "")))
     workers = max(1, min(args.jobs or os.cpu_count() or 1, len(jobs)))
     if args.port:
+        if args.firmware != "py":
+            print("aecom run: --firmware chooses the emulated board's firmware: not with "
+                  "--port", file=sys.stderr)
+            return 2
         workers = 1  # one real board
     tty = sys.stdout.isatty()
     progress = Progress(len(jobs), tty)
@@ -543,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no run.png per run (the summary figures are still drawn)")
     r.add_argument("--realtime", action="store_true",
                    help="run the emulated board in real time instead of lockstep")
+    r.add_argument("--firmware", type=one_of(boardproc.FIRMWARES, "firmware"), default="py",
+                   help="the emulated board's firmware (aecom-board --firmware): py (the "
+                   "default), c (firmware_c's Cortex-M4 ELF under unicorn) or c-host")
     r.add_argument("--foxglove", nargs="?", const=LiveView.DEFAULT_ADDRESS, metavar="HOST:PORT",
                    type=liveview_address, help="serve the run live to Foxglove on "
                    f"ws://HOST:PORT (default {LiveView.DEFAULT_ADDRESS}; docs/liveview.md)")

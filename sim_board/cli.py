@@ -56,9 +56,11 @@ from protocol.argtypes import (
 from protocol.release import version_line
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
+from sim_board.firmware_c import FIRMWARES
 from sim_board.flight_controller import FlightPath
 from sim_board.mavlink_fc import MavlinkFc, mavlink_url, open_mavlink
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
+from sim_board.fwc_build import FirmwareCUnavailable
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS
@@ -246,6 +248,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fc-url", type=mavlink_url, metavar="URL",
                     help="--base flying: publish the flight controller over MAVLink 2 here "
                     "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
+    ap.add_argument("--firmware", choices=FIRMWARES, default="py",
+                    help="the firmware behind the HAL: py (firmware_py, the default), c (the "
+                    "Cortex-M4 ELF of firmware_c under unicorn) or c-host (firmware_c's host "
+                    "build through ctypes); c and c-host are built on first use (cached)")
     ap.add_argument("--defect", action="append", choices=list(DEFECTS), default=[],
                     metavar="NAME", help="a deliberately non-conforming board, to test "
                     f"aecom-conformance (repeatable): {', '.join(DEFECTS)}")
@@ -260,9 +266,12 @@ def main(argv: list[str] | None = None) -> int:
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
                            lockstep=args.clock == "lockstep",
                            wall_clock_tick_timer=args.clock == "realtime", board_uid=args.board_id,
-                           plant_factory=args.plant)
+                           plant_factory=args.plant, firmware=args.firmware)
     except (ValueError, OSError) as e:
         ap.error(str(e))
+    except RuntimeError as e:  # FirmwareCUnavailable, or firmware_c does not compile
+        what = "" if isinstance(e, FirmwareCUnavailable) else "firmware_c build failed: "
+        ap.error(f"--firmware {args.firmware}: {what}{str(e).splitlines()[0]}")
     if args.payload_kg is not None:
         board.plant.set_payload(args.payload_kg)
     if args.initial_slack_mm is not None or args.initial_bend_deg is not None:

@@ -165,7 +165,8 @@ class BoardRunner:
                 "firmware": firmware, "board_id": f"0x{board.board_uid:08X}",
                 "port_dropped_tx_bytes": int(getattr(self.port, "dropped_tx_bytes", 0)),
                 "tcp_refused_clients": int(getattr(self.port, "refused_clients", 0)),
-                "mode": board.firmware.mode}
+                "mode": board.firmware.mode, "firmware_kind": board.firmware_kind,
+                "firmware_fault": getattr(board.firmware, "fault_reason", None)}
 
     def _take_input(self) -> bool:
         if self.unplugged:

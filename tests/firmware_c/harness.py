@@ -1,61 +1,62 @@
-"""Drives firmware_c (a host shared library over its mailbox HAL) and firmware_py side by side
-on the same per-tick input (docs/firmware.md, "C port": the mailbox's per-tick semantics)."""
+"""Drives firmware_c (the host library, or the Cortex-M4 ELF under unicorn: a target of
+sim_board.firmware_c) and firmware_py side by side on the same per-tick input (docs/firmware.md,
+"C port": the mailbox's per-tick semantics)."""
 
 from __future__ import annotations
 
-import ctypes
-import subprocess
+import os
 from dataclasses import dataclass, field, replace
-from pathlib import Path
+
+import pytest
 
 from firmware_py.firmware import Firmware
-from protocol.generate_c import C_DIR, SOURCE
+from sim_board.firmware_c import (
+    ENTRY_BOOT,
+    ENTRY_SERVICE_UART,
+    ENTRY_TICK,
+    MOTOR_VELOCITY,
+    MOTORS_ENABLED,
+    OUT_CAP,
+    RX_CAP,
+    TX_CAP,
+    HostTarget,
+    Mailbox,
+    Target,
+    UnicornTarget,
+    warm_up,
+)
+from sim_board.fwc_build import (
+    ARM_CFLAGS,
+    FW_DIR,
+    ROOT,
+    STRICT_CFLAGS,
+    FirmwareCUnavailable,
+    build,
+    run_cc,
+)
 
-ROOT = Path(__file__).resolve().parents[2]
-FW_DIR = ROOT / "firmware_c"
-#: the firmware's own sources (the board's HAL is separate)
-FW_SOURCES = (FW_DIR / "firmware.c",)
-HOST_HAL = FW_DIR / "hal_mailbox.c"
-STRICT_CFLAGS = ("-Wall", "-Wextra", "-Werror", "-std=c99", "-pedantic")
-ARM_CFLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", *STRICT_CFLAGS)
-RX_CAP, TX_CAP, OUT_CAP = 4096, 8192, 64
-#: set_motor_velocity and set_motors_enabled in the motor log
-MOTOR_VELOCITY, MOTORS_ENABLED = 1, 2
+__all__ = ["ARM_CFLAGS", "FW_DIR", "MOTORS_ENABLED", "OUT_CAP", "ROOT", "RX_CAP",
+           "STRICT_CFLAGS", "Mailbox", "run_cc"]
+REQUIRE_C = os.environ.get("AECOM_REQUIRE_C") == "1"
+REQUIRE_FIRMWARE_C = os.environ.get("AECOM_REQUIRE_FIRMWARE_C") == "1"
 
 
-def run_cc(cmd: list[str]) -> None:
-    """Runs a compiler; its output in the error when it fails."""
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}{proc.stderr}")
-
-
-def build_host_library(out_dir: Path, cc: str, defines: tuple[str, ...] = (),
-                       name: str = "libfirmware_c.so") -> Path:
-    """firmware_c + the mailbox HAL + the generated codec as a shared library, strict flags
-    (`defines`: extra -D options, e.g. for a deliberately different build)."""
-    lib = out_dir / name
-    run_cc([cc, "-O2", *STRICT_CFLAGS, *defines, "-shared", "-fPIC",
-            "-I", str(C_DIR), "-I", str(FW_DIR),
-            *(str(s) for s in FW_SOURCES), str(HOST_HAL), str(SOURCE), "-o", str(lib)])
-    return lib
-
-
-class Mailbox(ctypes.Structure):
-    """fwc_mailbox_t (firmware_c/hal_mailbox.h), field for field."""
-
-    _fields_ = [
-        ("now_us", ctypes.c_uint32), ("timer_us", ctypes.c_uint32 * 2),
-        ("adc", ctypes.c_int32 * 4), ("enc", ctypes.c_int32 * 4),
-        ("imu_ee", ctypes.c_int16 * 6), ("imu_base", ctypes.c_int16 * 6),
-        ("fault_line", ctypes.c_int32), ("reset_cause", ctypes.c_uint32),
-        ("board_uid", ctypes.c_uint32), ("tx_room", ctypes.c_uint32),
-        ("rx_len", ctypes.c_uint32), ("rx", ctypes.c_uint8 * RX_CAP),
-        ("rx_pos", ctypes.c_uint32), ("timer_calls", ctypes.c_uint32),
-        ("tx_len", ctypes.c_uint32), ("tx", ctypes.c_uint8 * TX_CAP),
-        ("out_len", ctypes.c_uint32), ("out", ctypes.c_int32 * OUT_CAP),
-        ("reset_requested", ctypes.c_uint32),
-    ]
+def need(kind: str, defines: tuple[str, ...] = ()) -> Target:
+    """A target (kind "host" or "unicorn"), or a one-line skip when its compiler (or unicorn)
+    is missing; AECOM_REQUIRE_FIRMWARE_C=1 (and for the host build AECOM_REQUIRE_C=1) turns the
+    skip into a failure."""
+    try:
+        if kind == "host":
+            return HostTarget(build("host", defines))
+        target = UnicornTarget(build("unicorn", defines))
+        warm_up(target)
+        return target
+    except FirmwareCUnavailable as e:
+        env = "AECOM_REQUIRE_C" if kind == "host" else "AECOM_REQUIRE_FIRMWARE_C"
+        reason = f"{e} ({env}=1 makes this fail)"
+        if REQUIRE_FIRMWARE_C or (kind == "host" and REQUIRE_C):
+            pytest.fail(reason)
+        pytest.skip(reason)
 
 
 @dataclass
@@ -162,19 +163,15 @@ class MailboxHal:
 
 
 class CBoard:
-    """The C firmware behind its mailbox (one per loaded library)."""
+    """The C firmware behind its mailbox (one per target)."""
 
-    def __init__(self, lib_path: Path, board_uid: int) -> None:
-        lib = ctypes.CDLL(str(lib_path))
-        lib.fwc_mailbox.restype = ctypes.POINTER(Mailbox)
-        lib.fwc_mailbox_size.restype = ctypes.c_uint
-        lib.fwc_counters.argtypes = [ctypes.POINTER(ctypes.c_uint32)]
-        if lib.fwc_mailbox_size() != ctypes.sizeof(Mailbox):
-            raise RuntimeError("fwc_mailbox_t and harness.Mailbox differ")
-        self.lib = lib
-        self.mb = lib.fwc_mailbox().contents
+    def __init__(self, target: Target, board_uid: int) -> None:
+        self.target = target
+        self.mb = target.mb
         self.mb.board_uid = board_uid
-        self._counters = (ctypes.c_uint32 * 12)()
+
+    def call(self, entry: int) -> None:
+        self.target.call(entry)
 
     def load(self, inp: TickInput) -> None:
         """Writes one tick's input (or an idle-line service's) into the mailbox."""
@@ -190,18 +187,19 @@ class CBoard:
         n = len(inp.rx)
         mb.rx_len = n
         if n:
-            ctypes.memmove(ctypes.addressof(mb) + Mailbox.rx.offset, inp.rx, n)
+            mb.rx[:n] = inp.rx
 
     def output(self) -> TickOutput:
         mb = self.mb
-        tx = ctypes.string_at(ctypes.addressof(mb) + Mailbox.tx.offset, mb.tx_len)
-        return TickOutput(tx, tuple(mb.out[:mb.out_len]), bool(mb.reset_requested))
+        return TickOutput(bytes(mb.tx[:mb.tx_len]), tuple(mb.out[:mb.out_len]),
+                          bool(mb.reset_requested))
 
     def counters(self) -> list[int]:
         """mode, fault flags, clears refused, fault episodes, pongs sent and dropped, and the
-        decoder's frames_ok, garbage_bytes, bad_crc, bad_length, unknown_id, oversize."""
-        self.lib.fwc_counters(self._counters)
-        return list(self._counters)
+        decoder's frames_ok, garbage_bytes, bad_crc, bad_length, unknown_id, oversize (the
+        mailbox's status words after the last call)."""
+        s = self.mb.status
+        return [*s[0:6], *s[10:16]]
 
 
 @dataclass
@@ -237,7 +235,7 @@ class Pair:
             hal.begin()
             assert self.py is not None
             self.py.service_uart()
-            cb.lib.fwc_service_uart()
+            cb.call(ENTRY_SERVICE_UART)
             boot_tx, boot_c = bytes(hal.tx), cb.output().tx
             early_reset = hal.reset_requested
             if early_reset != cb.output().reset_requested:
@@ -250,14 +248,14 @@ class Pair:
             hal.begin()
             self.py = Firmware(hal)
             boot_tx += bytes(hal.tx)
-            cb.lib.fwc_boot()
+            cb.call(ENTRY_BOOT)
             boot_c += cb.output().tx
             cb.mb.tx_room = inp.tx_room
             self.pending_reboot = False
         hal.begin()
         assert self.py is not None
         self.py.tick()
-        cb.lib.fwc_tick()
+        cb.call(ENTRY_TICK)
         out_py = TickOutput(boot_tx + bytes(hal.tx), tuple(hal.motors),
                             hal.reset_requested or early_reset)
         oc = cb.output()

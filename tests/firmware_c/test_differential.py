@@ -1,30 +1,23 @@
 """firmware_c against firmware_py, tick for tick: the same per-tick input (received bytes, ADC,
 encoders, IMUs, the fault line, the clock, the TX room) through the mailbox, identical TX bytes
-and motor calls required (docs/firmware.md, "C port"). Needs gcc: skipped with a one-line
-reason without it, unless AECOM_REQUIRE_C=1 (CI)."""
+and motor calls required (docs/firmware.md, "C port"). The C side runs as the host library
+(every session) and as the Cortex-M4 ELF under unicorn (the scripted sessions and a few
+hypothesis ones: the 10^5 ticks are the host's). Skipped with a one-line reason without gcc
+(AECOM_REQUIRE_C=1 fails instead), or without arm-none-eabi-gcc or unicorn for the ELF
+(AECOM_REQUIRE_FIRMWARE_C=1 fails instead)."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import zlib
 from collections import Counter
-from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.firmware_c.harness import (
-    MOTOR_VELOCITY,
-    CBoard,
-    Pair,
-    TickOutput,
-    build_host_library,
-)
+from tests.firmware_c.harness import MOTOR_VELOCITY, CBoard, Pair, TickOutput, need
 from tests.firmware_c.sessions import Event, Session
 
-REQUIRE_C = os.environ.get("AECOM_REQUIRE_C") == "1"
 #: ticks of the random sessions (with the scripted ones: above 10^5 in all)
 RANDOM_SESSIONS = 20
 RANDOM_TICKS = 5_000
@@ -33,15 +26,15 @@ COVERAGE_MIN = 20
 
 
 @pytest.fixture(scope="module")
-def cboard(tmp_path_factory: pytest.TempPathFactory) -> CBoard:
-    cc = shutil.which("gcc")
-    if cc is None:
-        reason = "gcc not found: firmware_c is not built (AECOM_REQUIRE_C=1 makes this fail)"
-        if REQUIRE_C:
-            pytest.fail(reason)
-        pytest.skip(reason)
-    lib = build_host_library(tmp_path_factory.mktemp("firmware_c"), cc)
-    return CBoard(lib, board_uid=0)
+def cboard() -> CBoard:
+    """The host build."""
+    return CBoard(need("host"), board_uid=0)
+
+
+@pytest.fixture(scope="module")
+def elf_board() -> CBoard:
+    """The Cortex-M4 ELF under unicorn (pre-warmed)."""
+    return CBoard(need("unicorn"), board_uid=0)
 
 
 def _describe(t: int, py: TickOutput, c: TickOutput) -> str:
@@ -152,12 +145,16 @@ SCRIPT_SHOWS: dict[str, tuple[str, ...]] = {
 }
 
 
+@pytest.mark.parametrize("target", ["host", "unicorn"])
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
-def test_scripted_session_is_bit_identical(cboard: CBoard, name: str) -> None:
-    """Each scripted session: identical TX and motor calls every tick, and its paths taken."""
+def test_scripted_session_is_bit_identical(request: pytest.FixtureRequest, target: str,
+                                           name: str) -> None:
+    """Each scripted session, on the host build and on the ELF: identical TX and motor calls
+    every tick, and its paths taken."""
+    board: CBoard = request.getfixturevalue("cboard" if target == "host" else "elf_board")
     total: Counter[str] = Counter()
-    run_session(cboard, Session(seed=zlib.crc32(name.encode()), ticks=2_000,
-                                events=SCRIPTS[name]), total)
+    run_session(board, Session(seed=zlib.crc32(name.encode()), ticks=2_000,
+                               events=SCRIPTS[name]), total)
     assert [key for key in SCRIPT_SHOWS[name] if not total[key]] == []
 
 
@@ -219,15 +216,22 @@ def test_hypothesis_sessions_are_bit_identical(cboard: CBoard, seed: int,
     run_session(cboard, Session(seed=seed, ticks=600, events=events, chaos=chaos), Counter())
 
 
-def test_differential_catches_a_difference(cboard: CBoard,
-                                           tmp_path_factory: pytest.TempPathFactory) -> None:
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1),
+       schedule=st.lists(st.tuples(st.integers(0, 599), st.sampled_from(ACTIONS)),
+                         max_size=40),
+       chaos=st.sampled_from([0.0, 0.5, 2.0]))
+def test_hypothesis_sessions_are_bit_identical_on_the_elf(
+        elf_board: CBoard, seed: int, schedule: list[tuple[int, tuple[str, object]]],
+        chaos: float) -> None:
+    """A few hypothesis-scheduled sessions on the ELF under unicorn."""
+    events: list[Event] = [*_handshake(), *((t, a, arg) for t, (a, arg) in schedule)]
+    run_session(elf_board, Session(seed=seed, ticks=600, events=events, chaos=chaos), Counter())
+
+
+def test_differential_catches_a_difference(cboard: CBoard) -> None:
     """The test can fail: a C build that sets the LOCKSTEP capability (one bit of BOARD_INFO
     and of every telemetry's status) is caught at the first frame that carries it."""
-    cc = shutil.which("gcc")
-    assert cc is not None
-    lib = build_host_library(tmp_path_factory.mktemp("firmware_c_variant"), cc,
-                             ("-DFW_EXTRA_CAPABILITIES=16u",), name="libfirmware_c_variant.so")
-    variant = CBoard(lib, board_uid=0)
+    variant = CBoard(need("host", ("-DFW_EXTRA_CAPABILITIES=16u",)), board_uid=0)
     with pytest.raises(AssertionError, match="TX py="):
         run_session(variant, Session(seed=7, ticks=200, events=_handshake()), Counter())
-    assert Path(lib).exists()
