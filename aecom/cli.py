@@ -88,10 +88,10 @@ class BoardProcess(boardproc.BoardProcess):
 
 def _board_cmd(args: argparse.Namespace, scenario: Scenario, seed: int, out: Path,
                extra: tuple[str, ...] = ()) -> list[str]:
-    firmware = getattr(args, "firmware", "py")
+    fw = getattr(args, "firmware", "py")
     return boardproc.board_command("--clock", "realtime" if args.realtime else "lockstep",
                                    "--seed", str(seed), "--truth", str(out / "truth.jsonl"),
-                                   *(("--firmware", firmware) if firmware != "py" else ()),
+                                   *(("--firmware", fw) if fw != "py" else ()),
                                    *scenario.board_args_for(seed), *extra)
 
 
@@ -375,8 +375,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     workers = max(1, min(args.jobs or os.cpu_count() or 1, len(jobs)))
     if args.port:
         if args.firmware != "py":
-            print("aecom run: --firmware chooses the emulated board's firmware: not with "
-                  "--port", file=sys.stderr)
+            print("aecom run: --firmware is the emulated board's: not with --port", file=sys.stderr)
             return 2
         workers = 1  # one real board
     tty = sys.stdout.isatty()

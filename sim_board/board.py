@@ -25,8 +25,8 @@ from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
 from protocol import messages as m
 from sim_board.base_motion import BaseMotion, PushDisturbance
-from sim_board.flight_controller import FlightPath
 from sim_board.firmware_c import FIRMWARES, CFirmware, Target, make_target
+from sim_board.flight_controller import FlightPath
 from sim_board.flying_base import FlyingBase
 from sim_board.fwc_build import calibration_defines
 from sim_board.plant_api import Plant, PlantFactory, PlantTruth, load_plant_factory

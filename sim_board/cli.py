@@ -58,9 +58,9 @@ from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.firmware_c import FIRMWARES
 from sim_board.flight_controller import FlightPath
+from sim_board.fwc_build import FirmwareCUnavailable
 from sim_board.mavlink_fc import MavlinkFc, mavlink_url, open_mavlink
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
-from sim_board.fwc_build import FirmwareCUnavailable
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS

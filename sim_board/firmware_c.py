@@ -15,6 +15,7 @@ board fault: motors disabled and stopped, one JSON line on stderr, the firmware 
 from __future__ import annotations
 
 import ctypes
+import importlib
 import json
 import os
 import shutil
@@ -29,7 +30,7 @@ from typing import Any, Protocol
 from firmware_py.hal import Hal
 from protocol import messages as m
 from protocol.framing import DecoderStats, FrameEncoder
-from sim_board.fwc_build import FirmwareCUnavailable, build, calibration_defines
+from sim_board.fwc_build import FirmwareCUnavailable, build
 
 RX_CAP, TX_CAP, OUT_CAP, STATUS_LEN = 4096, 8192, 64, 20
 #: set_motor_velocity and set_motors_enabled in the motor log
@@ -62,7 +63,7 @@ class Mailbox(ctypes.Structure):
     ]
 
 
-_OFF = {name: getattr(Mailbox, name).offset for name, _ in Mailbox._fields_}
+_OFF: dict[str, int] = {f[0]: getattr(Mailbox, f[0]).offset for f in Mailbox._fields_}
 _REQUEST_FIELD = {REQUEST_IMU_EE: ("imu_ee", 12), REQUEST_IMU_BASE: ("imu_base", 12),
                   REQUEST_TIMER: ("timer_us", 8)}
 
@@ -115,7 +116,7 @@ class HostTarget:
     def set_request_handler(self, handler: Callable[[int], bool] | None) -> None:
         proto = ctypes.CFUNCTYPE(None, ctypes.c_uint32)
         if handler is None:
-            self._cb = ctypes.cast(None, proto)
+            self._cb = proto(0)  # a NULL function pointer
         else:
             def cb(what: int) -> None:
                 handler(what)
@@ -171,8 +172,8 @@ class UnicornTarget:
     def __init__(self, elf_path: Path, max_instructions: int = MAX_INSTRUCTIONS,
                  count_instructions: bool = False) -> None:
         try:
-            import unicorn
-            from unicorn import arm_const
+            unicorn: Any = importlib.import_module("unicorn")
+            arm_const: Any = importlib.import_module("unicorn.arm_const")
         except ImportError:
             raise FirmwareCUnavailable("unicorn not installed (pip install unicorn): the "
                                        "Cortex-M4 ELF cannot run") from None
@@ -188,7 +189,7 @@ class UnicornTarget:
         if mb_size != ctypes.sizeof(Mailbox):
             raise RuntimeError("the ELF's fwc_mailbox_t and sim_board.firmware_c.Mailbox differ")
         self.max_instructions = max_instructions
-        uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+        uc: Any = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
         uc.ctl_set_cpu_model(arm_const.UC_CPU_ARM_CORTEX_M4)
         for addr, size in (self.FLASH, self.SRAM):
             uc.mem_map(addr, size)
@@ -406,10 +407,9 @@ class CFirmware:
             else:
                 hal.set_motors_enabled(bool(log[k + 1]))
                 k += 2
-        if mb.tx_len:
-            if not hal.uart_write(ctypes.string_at(ctypes.addressof(mb) + _OFF["tx"],
-                                                   mb.tx_len)):
-                raise RuntimeError("the board's TX queue refused bytes within its tx_room")
+        if mb.tx_len and not hal.uart_write(ctypes.string_at(ctypes.addressof(mb) + _OFF["tx"],
+                                                             mb.tx_len)):
+            raise RuntimeError("the board's TX queue refused bytes within its tx_room")
         if mb.reset_requested:
             hal.request_reset()
         s = mb.status

@@ -36,7 +36,7 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from firmware_py.firmware import RESET_MAGIC
+from firmware_py.firmware import RESET_MAGIC, Firmware
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import SentFrames, StreamDecoder, encode_frame
@@ -342,6 +342,7 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
         if board.firmware is not fw:  # a reset made a new firmware instance
             fw = board.firmware
             install()
+        assert isinstance(fw, Firmware), "the fuzzer patches firmware_py's decoder"
         vlim = fw.velocity_limit
         if any(abs(v) > vlim for v in board.hal.motor_velocity_mrad_s):
             vviol += 1

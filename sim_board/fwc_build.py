@@ -21,6 +21,7 @@ from pathlib import Path
 
 from firmware_py.config import FIRMWARE_VERSION, FirmwareConfig
 from protocol.generate_c import C_DIR, SOURCE
+from protocol.messages import CapabilitiesFlag
 
 ROOT = Path(__file__).resolve().parents[1]
 FW_DIR = ROOT / "firmware_c"
@@ -81,9 +82,9 @@ def calibration_defines(config: FirmwareConfig) -> tuple[str, ...]:
 
 def sources(target: str) -> list[Path]:
     """Every file a build of `target` reads (what its cache key hashes)."""
-    files = sorted(FW_DIR.glob("*.[ch]")) + [SOURCE, *sorted(C_DIR.glob("*.h"))]
+    files = [*sorted(FW_DIR.glob("*.[ch]")), SOURCE, *sorted(C_DIR.glob("*.h"))]
     if target == "unicorn":
-        files += sorted(UNICORN_PORT.glob("*.[ch]")) + [UNICORN_PORT / "link.ld"]
+        files += [*sorted(UNICORN_PORT.glob("*.[ch]")), UNICORN_PORT / "link.ld"]
     return files
 
 
@@ -157,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lockstep", action="store_true",
                     help="the lockstep board's build (the LOCKSTEP capability)")
     args = ap.parse_args(argv)
-    extra = 16 if args.lockstep else 0
+    extra = int(CapabilitiesFlag.LOCKSTEP) if args.lockstep else 0
     try:
         path = build(args.target, calibration_defines(FirmwareConfig(extra_capabilities=extra)))
     except (FirmwareCUnavailable, RuntimeError) as e:

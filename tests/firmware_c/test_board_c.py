@@ -149,6 +149,6 @@ def test_conformance_fast_subset_passes_on_the_elf() -> None:
                               "--timeout-scale", "3"],
                              capture_output=True, text=True, timeout=120, cwd=ROOT)
     report = json.loads(res.stdout)
-    assert {c["name"]: c["status"] for c in report["checks"]} == {
-        name: "PASS" for name in ("ping", "handshake", "nacks", "latch", "reset", "boot")}, res.stderr
+    want = {name: "PASS" for name in ("ping", "handshake", "nacks", "latch", "reset", "boot")}
+    assert {c["name"]: c["status"] for c in report["checks"]} == want, res.stderr
     assert res.returncode == 0
