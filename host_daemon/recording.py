@@ -56,6 +56,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2._dynamic import EncoderFunction, serialize_dynamic
 
+from host_daemon.mcap_fast import FastMessages
 from host_daemon.recording_meta import (
     META_CLOCK,
     META_RUN,
@@ -170,6 +171,7 @@ class Recorder:
         self._w = McapWriter(cast(IO[Any], self._file), chunk_size=chunk_size,
                              compression=_COMPRESSION[compression])
         self._w.start(profile="ros2", library="aecom host_daemon.recording")
+        self._messages = FastMessages(self._w, chunk_size)
         self._w.add_metadata(META_RUN, dict(metadata) if metadata is not None
                              else run_metadata())
         self.frames = frames
@@ -301,9 +303,7 @@ class Recorder:
         if self.closed:
             raise ValueError("the recorder is closed")
         n = self.counts.get(topic, 0)
-        self._w.add_message(
-            channel_id=self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns,
-            sequence=n)
+        self._messages.add(self._channels[topic], t_ns, data, n)
         self.counts[topic] = n + 1
         if self.t_first_ns is None or t_ns < self.t_first_ns:
             self.t_first_ns = t_ns

@@ -11,7 +11,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from host_daemon.control import ArmState, slack_bits
-from host_daemon.kinematics import ERROR_FORMS, ee_pose_world, rotation_b_e
+from host_daemon.kinematics import (
+    ERROR_FORMS,
+    forward_kinematics,
+    homogeneous,
+    rotation_b_e,
+    transform_v_b,
+    transform_w_v,
+)
 from host_daemon.sample import CycleSample
 from host_daemon.util import enum_name
 from protocol import messages as m
@@ -333,6 +340,20 @@ class _Frame:
     frames: Frames = DEFAULT_FRAMES
 
 
+_T_W_B: dict[tuple[Any, ...], Any] = {}
+
+
+def _t_w_b(pos: Sequence[float], quat: Sequence[float], base_offset_m: float) -> Any:
+    """T_W^V T_V^B (4x4) of a UAV pose, remembered for the next frames."""
+    key = (*pos, *quat, base_offset_m)
+    t = _T_W_B.get(key)
+    if t is None:
+        if len(_T_W_B) >= 64:  # a flying base: a new pose every frame
+            _T_W_B.clear()
+        t = _T_W_B[key] = transform_w_v(pos, quat) @ transform_v_b(base_offset_m)
+    return t
+
+
 def frame_of(snap: Snapshot, t_ns: int, arm_length_m: float, base_offset_m: float,
              frames: Frames = DEFAULT_FRAMES) -> _Frame:
     """What every per-frame message of `snap` needs (the recorder's and the live view's): R_B^E
@@ -340,8 +361,10 @@ def frame_of(snap: Snapshot, t_ns: int, arm_length_m: float, base_offset_m: floa
     controller used (or, for a snapshot made by hand, the one of `error_form`)."""
     st = snap.state
     r_b_e = rotation_b_e(st.theta_rad, st.phi_rad)
-    t_w_e = ee_pose_world(snap.uav_position_m, snap.uav_quat_wxyz, base_offset_m,
-                          st.theta_rad, st.phi_rad, arm_length_m)
+    # kinematics.ee_pose_world's (T_W^V T_V^B) T_B^E, the same products in the same order (bit
+    # for bit), with T_W^V T_V^B kept while the UAV's pose stays (a fixed base: always)
+    t_w_e = _t_w_b(snap.uav_position_m, snap.uav_quat_wxyz, base_offset_m) @ homogeneous(
+        r_b_e, forward_kinematics(st.theta_rad, st.phi_rad, arm_length_m))
     if snap.error is not None:
         e_x, e_y = snap.error
     elif math.isnan(snap.theta_d) or math.isnan(snap.phi_d):

@@ -57,13 +57,22 @@ from protocol.release import version_line
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.flight_controller import FlightPath
-from sim_board.mavlink_fc import MavlinkFc, mavlink_url, open_mavlink
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
 from sim_board.runner import CLOCKS, BoardRunner
 from sim_board.sensors import ADC_MAX_COUNTS
 from sim_board.uart import DeviceUart, PtyUart, TcpUart, UartPort
 from sim_board.uav_params import load_uav_config
+
+@validator("a pymavlink connection string: udp|udpin|udpout|tcp|tcpin:HOST:PORT or "
+           "/dev/DEVICE[,BAUD]")
+def _fc_url(text: str) -> str:
+    """--fc-url (`sim_board.mavlink_fc.mavlink_url`; pymavlink, 70 ms of start-up, is imported
+    only by a board that is given one)."""
+    from sim_board.mavlink_fc import mavlink_url
+
+    return mavlink_url(text)
+
 
 #: one fault argument: (lowest, highest, integer?)
 Arg = tuple[float, float, bool]
@@ -243,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--flight-path", type=existing_file, metavar="CSV",
                     help="--base flying: fly this path (t_s,x_m,y_m,z_m[,yaw_rad] in the "
                     "world frame, ENU), deterministic in board time")
-    ap.add_argument("--fc-url", type=mavlink_url, metavar="URL",
+    ap.add_argument("--fc-url", type=_fc_url, metavar="URL",
                     help="--base flying: publish the flight controller over MAVLink 2 here "
                     "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
     ap.add_argument("--defect", action="append", choices=list(DEFECTS), default=[],
@@ -283,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
             path = FlightPath.load(args.flight_path) if args.flight_path else None
             base = board.fly(uav, path)
             if args.fc_url:
+                from sim_board.mavlink_fc import MavlinkFc, open_mavlink
+
                 mavlink = MavlinkFc(base, open_mavlink(args.fc_url, uav.link.system_id,
                                                        uav.link.component_id),
                                     uav.link, seed=args.seed)

@@ -78,6 +78,22 @@ class GroundTruth:
     creep_m: FloatArray
 
 
+@dataclass(frozen=True, slots=True)
+class TruthPose:
+    """The part of `GroundTruth` the truth file holds (`PlantReadout.truth_pose`)."""
+
+    theta_rad: float
+    phi_rad: float
+    joint_angles_rad: FloatArray
+    ee_pos_b_m: FloatArray
+    ee_quat_b_wxyz: FloatArray
+    ee_pos_w_m: FloatArray
+    ee_quat_w_wxyz: FloatArray
+    tension_n: FloatArray
+    slack: NDArray[np.bool_]
+    payload_kg: float
+
+
 class PlantReadout:
     """Sensors and ground truth of `ArmPlant` (a mixin: the state is the plant's)."""
 
@@ -201,6 +217,23 @@ class PlantReadout:
         return np.array(acc), np.array(gyr)
 
     # ================================================================== truth
+    def truth_pose(self) -> TruthPose:
+        """What the truth file holds (`sim_board.runner.truth_record`): the fields of `truth()`
+        it needs, by the same arithmetic (bit for bit), without the rest (tendon geometry,
+        joint tensions, IMU forces): the file's line is written at 50 Hz in the hot loop."""
+        q = self._z[:self._n2].copy()
+        kin = self.model.kinematics(q)
+        rot_be = kin.rot[-1].copy()
+        theta, phi = configuration_of(rot_be)
+        rot_wv = np.array(self._base_rot_wv)
+        rot_wb = rot_wv @ RX_PI
+        pos_wv = np.array(self._base.pos_w_m, dtype=float)
+        pos_wb = pos_wv + rot_wv @ np.array([0.0, 0.0, -self.params.d_base_m])
+        return TruthPose(theta, phi, q, kin.tip_pos.copy(), rot_to_quat(rot_be),
+                         pos_wb + rot_wb @ kin.tip_pos, rot_to_quat(rot_wb @ rot_be),
+                         np.array(self._tension), np.array([not t for t in self._taut]),
+                         self._payload_kg)
+
     def truth(self) -> GroundTruth:
         """Ground truth (exact forward kinematics at the current state)."""
         m = self.model

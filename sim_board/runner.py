@@ -47,7 +47,7 @@ CLOCKS = ("realtime", "fast", "lockstep")
 
 def truth_record(board: EmulatedBoard) -> TruthRecord:
     """One line of the truth file (`protocol.truth`'s schema): the simulator's VICON, SI units."""
-    t = board.truth()
+    t = board.plant.truth_pose()  # the fields of board.truth() the file holds, bit for bit
     fb = board.flying_base
     uav = fb.quad.base_state() if fb is not None else None
     return {
