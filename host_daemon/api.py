@@ -16,7 +16,6 @@ from host_daemon.config import config_path, dump_toml, liveview_address, load_co
 from host_daemon.control import ArmState, tendon_model_config
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.foxglove import LiveView, parse_address
-from host_daemon.integration import attach_mqtt
 from host_daemon.kinematics import (
     config_error,
     config_from_tendon_lengths,
@@ -45,6 +44,7 @@ from host_daemon.urlhandlers.protocol_mem import fresh_url
 if TYPE_CHECKING:
     from host_daemon.fc_link import FcLink, attach_fc, fc_url
     from host_daemon.fc_link import open_connection as open_fc_connection
+    from host_daemon.integration import attach_mqtt
 
 #: imported on first use (pymavlink takes ~0.6 s to import: a process that does not talk to a
 #: flight controller should not pay it, least of all before it answers a lockstep board)
@@ -53,6 +53,10 @@ _LAZY = {"FcLink": "FcLink", "attach_fc": "attach_fc", "fc_url": "fc_url",
 
 
 def __getattr__(name: str) -> Any:
+    if name == "attach_mqtt":  # the MQTT bridge (aiomqtt, the command schemas): ~0.15 s
+        from host_daemon.integration import attach_mqtt
+
+        return attach_mqtt
     if name in _LAZY:
         from host_daemon import fc_link
 
