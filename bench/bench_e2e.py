@@ -6,9 +6,10 @@ Prints, for the demo (250 Hz loop, 1 kHz board tick, lockstep): the real-time fa
 running part (the scenario's `start` to `done`, process start-up excluded) and of the whole
 run, and the CPU time both processes spent per simulated second (start-up included; on a
 machine shared with other work the CPU figure is the steadier one). Target: RTF >= 12.
-Then it runs the paper set (`aecom run paper --jobs N --no-recording`, default 2; `--no-paper`
-skips it) and prints its wall time and the simulated seconds it contains (target: within 3
-minutes with --jobs 2).
+Then it runs the paper set (`aecom run paper --jobs N --no-recording --no-figures`, default
+--jobs 2; `--no-paper` skips it) and prints its wall time beside the simulated seconds it
+contains (target: within 3 minutes with --jobs 2). No figure here is asserted: on a machine
+shared with other work compare before and after in the same minute.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
             t0 = time.monotonic()
             proc = subprocess.run([sys.executable, "-m", "aecom.cli", "run", "paper",
                                    "--jobs", str(args.jobs), "--no-recording",
-                                   "--out", str(Path(tmp) / "paper")],
+                                   "--no-figures", "--out", str(Path(tmp) / "paper")],
                                   capture_output=True, text=True, timeout=3600)
             wall = time.monotonic() - t0
             results = json.loads((Path(tmp) / "paper" / "results.json").read_text())
