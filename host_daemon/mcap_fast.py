@@ -51,9 +51,7 @@ class FastMessages:
             return
         st = self._stats
         # Writer.add_message: the file's statistics
-        if st.message_count == 0:
-            st.message_start_time = t_ns
-        elif t_ns < st.message_start_time:
+        if st.message_count == 0 or t_ns < st.message_start_time:
             st.message_start_time = t_ns
         if t_ns > st.message_end_time:
             st.message_end_time = t_ns
@@ -61,9 +59,7 @@ class FastMessages:
         st.message_count += 1
         # ChunkBuilder.add_message: the chunk's times, its message index, the record
         cb = self._cb
-        if cb.num_messages == 0:
-            cb.message_start_time = t_ns
-        elif t_ns < cb.message_start_time:
+        if cb.num_messages == 0 or t_ns < cb.message_start_time:
             cb.message_start_time = t_ns
         if t_ns > cb.message_end_time:
             cb.message_end_time = t_ns

@@ -64,6 +64,7 @@ from sim_board.sensors import ADC_MAX_COUNTS
 from sim_board.uart import DeviceUart, PtyUart, TcpUart, UartPort
 from sim_board.uav_params import load_uav_config
 
+
 @validator("a pymavlink connection string: udp|udpin|udpout|tcp|tcpin:HOST:PORT or "
            "/dev/DEVICE[,BAUD]")
 def _fc_url(text: str) -> str:

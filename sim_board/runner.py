@@ -47,7 +47,9 @@ CLOCKS = ("realtime", "fast", "lockstep")
 
 def truth_record(board: EmulatedBoard) -> TruthRecord:
     """One line of the truth file (`protocol.truth`'s schema): the simulator's VICON, SI units."""
-    t = board.plant.truth_pose()  # the fields of board.truth() the file holds, bit for bit
+    # the fields of board.truth() the file holds, bit for bit (a plug-in plant without it: all)
+    pose = getattr(board.plant, "truth_pose", None)
+    t = pose() if pose is not None else board.truth()
     fb = board.flying_base
     uav = fb.quad.base_state() if fb is not None else None
     return {
