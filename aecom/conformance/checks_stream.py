@@ -165,7 +165,10 @@ def _observe_fast(ctx: Context, r: Recorder) -> tuple[list[Rx], int, int] | None
     link.run_for(0.05)
     mark = len(link.frames)
     rejected0 = link.dec.stats.rejected
-    window = min(3.0, max(SEQUENCE_WINDOW_S, 300.0 / rate))
+    # 300 frames at the rate the board really sends (BRD-TEL-1 rounds the divider up: 192 Hz
+    # asked is 167 Hz sent), enough for a wrap with margin for a few missed ticks
+    sent_hz = 1e6 / expected_period_us(ctx.tick_rate_hz, rate)
+    window = min(3.0, max(SEQUENCE_WINDOW_S, 300.0 / sent_hz))
     link.run_for(window)
     frames = link.since(mark)
     ctx.set_parameters(DOCUMENTED_DEFAULTS)
