@@ -131,7 +131,7 @@
 #define RCC_APB2ENR_ADC1EN (1u << 8)
 #define RCC_CSR_RMVF (1u << 24)
 #define RCC_CSR_BORRSTF (1u << 25)
-#define RCC_CSR_PINRSTF (1u << 26)
+#define RCC_CSR_PADRSTF (1u << 26)
 #define RCC_CSR_PORRSTF (1u << 27)
 #define RCC_CSR_SFTRSTF (1u << 28)
 #define RCC_CSR_WDGRSTF (1u << 29)
@@ -199,7 +199,7 @@
 #define I2C_SR1_TXE (1u << 7)
 #define I2C_SR1_AF (1u << 10)
 #define I2C_SR2_BUSY (1u << 1)
-#define I2C_CCR_FS (1u << 15)
+#define I2C_CCR_F_S (1u << 15)
 
 /* ---- interrupt numbers (NVIC lines) ---- */
 #define STM32_IRQ_TIM2 28u
