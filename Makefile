@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench bench-soak lint generate clean
+.PHONY: run test bench bench-soak lint generate clean firmware-c
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || { echo "make: creating the virtual environment $(VENV)/"; \
@@ -38,6 +38,12 @@ lint: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(PY) -m tools.check_module_size
 	$(PY) -m tools.check_firmware_rules firmware_py
+
+# the C firmware's ELFs for qemu's netduinoplus2 and the STM32F4DISCOVERY (arm-none-eabi-gcc,
+# libnewlib-arm-none-eabi); `make -C firmware_c/port/stm32f4discovery flash` writes the board
+firmware-c:
+	$(MAKE) -C firmware_c/port/qemu_netduinoplus2
+	$(MAKE) -C firmware_c/port/stm32f4discovery
 
 generate: $(STAMP)
 	$(PY) -m protocol.generate

@@ -9,7 +9,7 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from aecom import campaign, conformance, dump, replay, results_aerial
+from aecom import campaign, conformance, dump, qemu_board, replay, results_aerial
 from aecom import cli as aecom_cli
 from host_daemon import cli as daemon_cli
 from sim_board import cli as board_cli
@@ -23,6 +23,7 @@ MAINS: dict[str, Callable[[list[str]], int]] = {
     "python -m aecom.replay": replay.main,
     "aecom-dump": dump.main,
     "python -m aecom.results_aerial": results_aerial.main,
+    "python -m aecom.qemu_board": qemu_board.main,
 }
 PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom-daemon": daemon_cli.build_parser,
@@ -33,12 +34,14 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "python -m aecom.replay": replay.build_parser,
     "aecom-dump": dump.build_parser,
     "python -m aecom.results_aerial": results_aerial.build_parser,
+    "python -m aecom.qemu_board": qemu_board.build_parser,
 }
 #: `python -m` module of each CLI (subprocess cases)
 MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
            "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
            "python -m aecom.replay": "aecom.replay", "aecom-dump": "aecom.dump",
-           "python -m aecom.results_aerial": "aecom.results_aerial"}
+           "python -m aecom.results_aerial": "aecom.results_aerial",
+           "python -m aecom.qemu_board": "aecom.qemu_board"}
 #: prepended to every case's argv: what the CLI requires, and for the board a short run in
 #: case a bad value slipped through (the test then fails on the exit code, not a hang)
 BASE: dict[str, list[str]] = {
@@ -49,6 +52,7 @@ BASE: dict[str, list[str]] = {
     "python -m aecom.replay": [],
     "aecom-dump": [],
     "python -m aecom.results_aerial": [],
+    "python -m aecom.qemu_board": ["--duration", "0.01"],
 }
 
 
@@ -259,6 +263,13 @@ CASES: list[Case] = [
     C("aecom-conformance", "--only bogus", "aecom-conformance --only", "known: ping"),
     C("aecom-conformance", "--timeout-scale nan", "aecom-conformance --timeout-scale",
       "--timeout-scale"),
+    # --- the qemu board's launcher (issue 16) -----------------------------------------------
+    C("python -m aecom.qemu_board", "--elf {tmp}/none.elf", "python -m aecom.qemu_board --elf",
+      "no such file"),
+    C("python -m aecom.qemu_board", "--qemu {tmp}/no-qemu", "python -m aecom.qemu_board --qemu",
+      "no such executable"),
+    C("python -m aecom.qemu_board", "--duration -1", "python -m aecom.qemu_board --duration",
+      "--duration"),
     # --- the flying base (issue 15) --------------------------------------------------------
     C(B, "--base hovering", "aecom-board --base", "--base"),
     C(B, "--base flying --uav-params {tmp}/none.toml", "aecom-board --uav-params",
