@@ -5,7 +5,8 @@ MAVROS do for PX4 SITL's onboard link; `udpout:HOST:PORT`, `tcp:HOST:PORT`, a se
 `/dev/ttyUSB1[,BAUD]`), reads it in the asyncio loop (`add_reader`), keeps only the messages of
 the flight controller's system and component (default 1/1, PX4's MAV_SYS_ID and autopilot
 component: a ground station's HEARTBEAT on the same link, 255/190, is ignored and counted),
-and converts PX4's NED/FRD to ENU/FLU (REP-103):
+and converts PX4's NED/FRD to ENU/FLU (REP-103; `protocol.frames`, shared with the simulated
+flight controller):
 
     p_ENU = (p_E, p_N, -p_D),  w_FLU = (w_x, -w_y, -w_z),
     q_ENU^FLU = q(R_ENU^NED) * q_NED^FRD * q(R_FRD^FLU),  q(R_ENU^NED) = (0, 1/sqrt2, 1/sqrt2, 0),
@@ -52,47 +53,24 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink: MAVLink 2 framing (read at
 from pymavlink import mavutil
 
 from protocol.argtypes import validator
+from protocol.frames import (
+    enu_yaw_to_ned,
+    frd_to_flu,
+    ned_to_enu,
+    quat_enu_flu_to_base,
+    quat_ned_frd_to_enu_flu,
+)
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
-_S2 = math.sqrt(0.5)
+#: the conversions, from protocol.frames (one copy for both ends of the link)
+__all__ = ["FcLink", "attach_fc", "check_fc_url", "enu_yaw_to_ned", "fc_url", "frd_to_flu",
+           "ned_to_enu", "open_connection", "quat_enu_flu_to_base", "quat_ned_frd_to_enu_flu"]
 NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
 MAV_TYPE_GCS = 6
 MAV_FRAME_LOCAL_NED = 1
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use position, velocity, yaw (ignore accel, rate)
 MASK_POS_VEL_YAW = 0b111000000 | (1 << 11)
-
-
-# ------------------------------------------------------------------------------------------
-# REP-103 conversions
-# ------------------------------------------------------------------------------------------
-def ned_to_enu(v: Vec3) -> Vec3:
-    """World vector NED -> ENU (its own inverse)."""
-    return (v[1], v[0], -v[2])
-
-
-def frd_to_flu(v: Vec3) -> Vec3:
-    """Body vector FRD -> FLU (its own inverse)."""
-    return (v[0], -v[1], -v[2])
-
-
-def quat_ned_frd_to_enu_flu(q: Quat) -> Quat:
-    """q of R_NED^FRD -> q of R_ENU^FLU (w >= 0): (0,s,s,0) * q * (0,1,0,0) by hand."""
-    w, x, y, z = q
-    r = (_S2 * (w + z), _S2 * (x + y), _S2 * (x - y), _S2 * (w - z))
-    return r if r[0] >= 0.0 else (-r[0], -r[1], -r[2], -r[3])
-
-
-def quat_enu_flu_to_base(q: Quat) -> Quat:
-    """q_W^V (FLU) -> q_W^B of the arm's base (R_V^B = diag(1, -1, -1)): q * (0, 1, 0, 0)."""
-    w, x, y, z = q
-    r = (-x, w, z, -y)
-    return r if r[0] >= 0.0 else (-r[0], -r[1], -r[2], -r[3])
-
-
-def enu_yaw_to_ned(yaw_enu_rad: float) -> float:
-    """REP-103 yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise)."""
-    return math.remainder(0.5 * math.pi - yaw_enu_rad, 2.0 * math.pi)
 
 
 # ------------------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from protocol.frames import enu_yaw_to_ned
 from sim_board.quadrotor import ArmMass, Quadrotor, Vec3
 from sim_board.uav_params import FcGains
 
@@ -47,11 +48,6 @@ class Setpoint:
     vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
     acc_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
-
-
-def enu_yaw_to_ned(yaw_enu_rad: float) -> float:
-    """REP-103 yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise)."""
-    return math.remainder(0.5 * math.pi - yaw_enu_rad, 2.0 * math.pi)
 
 
 class FlightPath:
@@ -126,15 +122,6 @@ def _sp(k: tuple[float, float, float, float, float], vel_enu: Vec3) -> Setpoint:
                     enu_yaw_to_ned(k[4]))
 
 
-def _cross(a: Vec3, b: Vec3) -> Vec3:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _unit(a: Vec3) -> Vec3:
-    n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    return (a[0] / n, a[1] / n, a[2] / n)
-
-
 class GeometricController:
     """Eq. 14-16 on a `Quadrotor` (NED/FRD); `update()` once per controller period."""
 
@@ -152,76 +139,140 @@ class GeometricController:
         self.moment_nm: Vec3 = (0.0, 0.0, 0.0)
         self.e_r: Vec3 = (0.0, 0.0, 0.0)
         self.e_x: Vec3 = (0.0, 0.0, 0.0)
+        # constants of update()
+        k = gains
+        self._kp, self._kv, self._ki = (tuple(k.k_p_per_s2), tuple(k.k_v_per_s),
+                                        tuple(k.k_i_per_s3))
+        self._kr, self._kw, self._kir = (tuple(k.k_r_per_s2), tuple(k.k_w_per_s),
+                                         tuple(k.k_ir_per_s3))
+        self._ff = k.arm_feedforward
+        self._thrust_lo, self._thrust_hi = quad.p.thrust_min_n, quad.p.thrust_max_n
+        self._i_lim = [k.i_limit_m_s2 / ki if ki > 0.0 else 0.0 for ki in k.k_i_per_s3]
+        self._ir_lim = [k.ir_limit_rad_s2 / ki if ki > 0.0 else 0.0 for ki in k.k_ir_per_s3]
+        self._tan_tilt = math.tan(k.max_tilt_rad)
+        self._yaw = math.nan
+        self._cy = self._sy = 0.0
 
     def reset_integrators(self) -> None:
         self.int_x = [0.0, 0.0, 0.0]
         self.int_r = [0.0, 0.0, 0.0]
 
     def update(self, sp: Setpoint, dt_s: float) -> None:
-        """One control step toward `sp`: thrust and moments, then the rotor commands."""
-        q, k = self.quad, self.k
-        m, g = q.mass_kg, q.g
-        x = q.position_v_ned()
-        v = q.velocity_v_ned()
-        ex = (x[0] - sp.pos_ned_m[0], x[1] - sp.pos_ned_m[1], x[2] - sp.pos_ned_m[2])
-        ev = (v[0] - sp.vel_ned_m_s[0], v[1] - sp.vel_ned_m_s[1], v[2] - sp.vel_ned_m_s[2])
-        self.e_x = ex
-        a_cmd = [0.0, 0.0, 0.0]
-        for i in range(3):
-            ki = k.k_i_per_s3[i]
-            if ki > 0.0 and abs(ex[i]) < INTEGRATE_WITHIN_M:  # conditional: no windup
-                lim = k.i_limit_m_s2 / ki
-                self.int_x[i] = max(-lim, min(lim, self.int_x[i] + ex[i] * dt_s))
-            a_cmd[i] = (-k.k_p_per_s2[i] * ex[i] - k.k_v_per_s[i] * ev[i] - ki * self.int_x[i]
-                        + sp.acc_ned_m_s2[i])
-        a_cmd[2] -= g  # -g e3: the thrust holds the weight
-        # tilt limit: at most max_tilt from the vertical, never pushing down
-        az = min(a_cmd[2], -0.2 * g)
-        h = math.hypot(a_cmd[0], a_cmd[1])
-        hmax = -az * math.tan(k.max_tilt_rad)
-        if h > hmax:
-            a_cmd[0] *= hmax / h
-            a_cmd[1] *= hmax / h
-        fd: Vec3 = (m * a_cmd[0], m * a_cmd[1], m * az)
-        r = q.rot
-        re3 = (r[0][2], r[1][2], r[2][2])
-        f = -(fd[0] * re3[0] + fd[1] * re3[1] + fd[2] * re3[2])
-        b3 = _unit((-fd[0], -fd[1], -fd[2]))
-        b1c = (math.cos(sp.yaw_rad), math.sin(sp.yaw_rad), 0.0)
-        b2 = _unit(_cross(b3, b1c))
-        b1 = _cross(b2, b3)
-        rd = [[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]]
-        # e_R = 1/2 (Rd^T R - R^T Rd)^v, A = Rd^T R: only its off-diagonal terms are needed
-        def a_(i: int, j: int) -> float:
-            return rd[0][i] * r[0][j] + rd[1][i] * r[1][j] + rd[2][i] * r[2][j]
+        """One control step toward `sp`: thrust and moments, then the rotor commands.
 
-        er = (0.5 * (a_(2, 1) - a_(1, 2)), 0.5 * (a_(0, 2) - a_(2, 0)),
-              0.5 * (a_(1, 0) - a_(0, 1)))
-        self.e_r = er
-        wx, wy, wz = q.w_b  # e_w = w - R^T Rd w_d, w_d = 0
-        j = self.j_fc
-        kr, kw, kir_ = k.k_r_per_s2, k.k_w_per_s, k.k_ir_per_s3
+        Scalar Python, unrolled per axis (docs/simulator.md, "Cost"); the operations and
+        their order are those of the vector form in the module docstring (and of
+        `Quadrotor.allocate` / `command_thrusts` for the rotors)."""
+        q = self.quad
+        m, g = q.mass_kg, q.g
+        r0, r1, r2 = q.rot
+        r00, r01, r02 = r0
+        r10, r11, r12 = r1
+        r20, r21, r22 = r2
+        cx, cy, cz = q.c_b
+        wx, wy, wz = q.w_b
+        # V's origin: the COM minus R c; its velocity: v_c minus R (w x c)
+        pc, vc = q.p_c, q.v_c
+        ux, uy, uz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        p_d, v_d, a_d = sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2
+        e0 = pc[0] - (r00 * cx + r01 * cy + r02 * cz) - p_d[0]
+        e1 = pc[1] - (r10 * cx + r11 * cy + r12 * cz) - p_d[1]
+        e2 = pc[2] - (r20 * cx + r21 * cy + r22 * cz) - p_d[2]
+        ev0 = vc[0] - (r00 * ux + r01 * uy + r02 * uz) - v_d[0]
+        ev1 = vc[1] - (r10 * ux + r11 * uy + r12 * uz) - v_d[1]
+        ev2 = vc[2] - (r20 * ux + r21 * uy + r22 * uz) - v_d[2]
+        self.e_x = (e0, e1, e2)
+        (kp0, kp1, kp2), (kv0, kv1, kv2), (ki0, ki1, ki2) = self._kp, self._kv, self._ki
+        ix = self.int_x
+        i0, i1, i2 = ix
+        if ki0 > 0.0 and abs(e0) < INTEGRATE_WITHIN_M:  # conditional: no windup
+            lim = self._i_lim[0]
+            u = i0 + e0 * dt_s
+            u = u if u < lim else lim
+            i0 = ix[0] = u if u > -lim else -lim
+        if ki1 > 0.0 and abs(e1) < INTEGRATE_WITHIN_M:
+            lim = self._i_lim[1]
+            u = i1 + e1 * dt_s
+            u = u if u < lim else lim
+            i1 = ix[1] = u if u > -lim else -lim
+        if ki2 > 0.0 and abs(e2) < INTEGRATE_WITHIN_M:
+            lim = self._i_lim[2]
+            u = i2 + e2 * dt_s
+            u = u if u < lim else lim
+            i2 = ix[2] = u if u > -lim else -lim
+        a0 = -kp0 * e0 - kv0 * ev0 - ki0 * i0 + a_d[0]
+        a1 = -kp1 * e1 - kv1 * ev1 - ki1 * i1 + a_d[1]
+        az = -kp2 * e2 - kv2 * ev2 - ki2 * i2 + a_d[2] - g  # -g e3: the thrust holds the weight
+        # tilt limit: at most max_tilt from the vertical, never pushing down
+        az_min = -0.2 * g
+        if az > az_min:
+            az = az_min
+        h = math.hypot(a0, a1)
+        hmax = -az * self._tan_tilt
+        if h > hmax:
+            a0 *= hmax / h
+            a1 *= hmax / h
+        f0, f1, f2 = m * a0, m * a1, m * az
+        f = -(f0 * r02 + f1 * r12 + f2 * r22)
+        # R_d: b3 = -F_d/|F_d|, b2 = b3 x b1c / |.|, b1 = b2 x b3
+        n = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        b30, b31, b32 = -f0 / n, -f1 / n, -f2 / n
+        yaw = sp.yaw_rad
+        if yaw != self._yaw:
+            self._yaw = yaw
+            self._cy, self._sy = math.cos(yaw), math.sin(yaw)
+        c1, c2 = self._cy, self._sy
+        u0, u1, u2 = b31 * 0.0 - b32 * c2, b32 * c1 - b30 * 0.0, b30 * c2 - b31 * c1
+        n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        b20, b21, b22 = u0 / n, u1 / n, u2 / n
+        b10, b11, b12 = b21 * b32 - b22 * b31, b22 * b30 - b20 * b32, b20 * b31 - b21 * b30
+        # e_R = 1/2 (Rd^T R - R^T Rd)^v; (Rd^T R)_ij = b_i . (column j of R)
+        er0 = 0.5 * ((b30 * r01 + b31 * r11 + b32 * r21) - (b20 * r02 + b21 * r12 + b22 * r22))
+        er1 = 0.5 * ((b10 * r02 + b11 * r12 + b12 * r22) - (b30 * r00 + b31 * r10 + b32 * r20))
+        er2 = 0.5 * ((b20 * r00 + b21 * r10 + b22 * r20) - (b10 * r01 + b11 * r11 + b12 * r21))
+        self.e_r = (er0, er1, er2)
+        # e_w = w - R^T Rd w_d, w_d = 0
+        (kr0, kr1, kr2), (kw0, kw1, kw2), (kj0, kj1, kj2) = self._kr, self._kw, self._kir
         ir = self.int_r
-        al = [0.0, 0.0, 0.0]
-        for i, ew_i in enumerate((wx, wy, wz)):
-            kir = kir_[i]
-            if kir > 0.0:
-                lim = k.ir_limit_rad_s2 / kir
-                v_ = ir[i] + er[i] * dt_s
-                ir[i] = lim if v_ > lim else (-lim if v_ < -lim else v_)
-            al[i] = -kr[i] * er[i] - kw[i] * ew_i - kir * ir[i]
-        j0, j1, j2 = j
-        hx = j0[0] * wx + j0[1] * wy + j0[2] * wz
-        hy = j1[0] * wx + j1[1] * wy + j1[2] * wz
-        hz = j2[0] * wx + j2[1] * wy + j2[2] * wz
-        mom = [j0[0] * al[0] + j0[1] * al[1] + j0[2] * al[2] + wy * hz - wz * hy,
-               j1[0] * al[0] + j1[1] * al[1] + j1[2] * al[2] + wz * hx - wx * hz,
-               j2[0] * al[0] + j2[1] * al[1] + j2[2] * al[2] + wx * hy - wy * hx]
-        ff = k.arm_feedforward
+        j0, j1, j2 = self._ir_lim
+        if kj0 > 0.0:
+            u = ir[0] + er0 * dt_s
+            ir[0] = j0 if u > j0 else (-j0 if u < -j0 else u)
+        if kj1 > 0.0:
+            u = ir[1] + er1 * dt_s
+            ir[1] = j1 if u > j1 else (-j1 if u < -j1 else u)
+        if kj2 > 0.0:
+            u = ir[2] + er2 * dt_s
+            ir[2] = j2 if u > j2 else (-j2 if u < -j2 else u)
+        l0 = -kr0 * er0 - kw0 * wx - kj0 * ir[0]
+        l1 = -kr1 * er1 - kw1 * wy - kj1 * ir[1]
+        l2 = -kr2 * er2 - kw2 * wz - kj2 * ir[2]
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.j_fc
+        hx = j00 * wx + j01 * wy + j02 * wz
+        hy = j10 * wx + j11 * wy + j12 * wz
+        hz = j20 * wx + j21 * wy + j22 * wz
+        m0 = j00 * l0 + j01 * l1 + j02 * l2 + wy * hz - wz * hy
+        m1 = j10 * l0 + j11 * l1 + j12 * l2 + wz * hx - wx * hz
+        m2 = j20 * l0 + j21 * l1 + j22 * l2 + wx * hy - wy * hx
+        ff = self._ff
         if ff:
             s = self.arm.moment_kg_m
-            mom[0] += ff * (-s[1] / m) * f
-            mom[1] += ff * (s[0] / m) * f
+            m0 += ff * (-s[1] / m) * f
+            m1 += ff * (s[0] / m) * f
         self.thrust_n = f
-        self.moment_nm = (mom[0], mom[1], mom[2])
-        q.command_thrusts(q.allocate(f, mom[0], mom[1], mom[2]))
+        self.moment_nm = (m0, m1, m2)
+        # Quadrotor.allocate + command_thrusts, inlined
+        a, c, kf = q._a, q._km_kf, q._kf
+        x, y, z = m0 / a, m1 / a, m2 / c
+        lo, hi = self._thrust_lo, self._thrust_hi
+        t1 = 0.25 * (f - x + y + z)
+        t2 = 0.25 * (f + x - y + z)
+        t3 = 0.25 * (f + x + y - z)
+        t4 = 0.25 * (f - x - y - z)
+        t1 = lo if t1 < lo else (hi if t1 > hi else t1)
+        t2 = lo if t2 < lo else (hi if t2 > hi else t2)
+        t3 = lo if t3 < lo else (hi if t3 > hi else t3)
+        t4 = lo if t4 < lo else (hi if t4 > hi else t4)
+        sqrt = math.sqrt
+        q.rotor_cmd = [sqrt(t1 / kf) if t1 > 0.0 else 0.0, sqrt(t2 / kf) if t2 > 0.0 else 0.0,
+                       sqrt(t3 / kf) if t3 > 0.0 else 0.0, sqrt(t4 / kf) if t4 > 0.0 else 0.0]

@@ -15,11 +15,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from sim_board.base_motion import BaseState
 from sim_board.flight_controller import FlightPath, GeometricController, Setpoint
-from sim_board.quadrotor import Quadrotor, arm_mass_of_plant, ned_to_enu
+from sim_board.quadrotor import Quadrotor, arm_mass_of_model, arm_mass_of_plant, ned_to_enu
 from sim_board.uav_params import UavConfig, load_uav_config
 
 Vec3 = tuple[float, float, float]
@@ -48,7 +46,7 @@ class FlyingBase:
         self._arm_every = 1
         self._fc_dt = 0.0
         self._feed_every = 1
-        self._arm_key: tuple[Any, float] | None = None
+        self._arm_key: tuple[list[float], float] | None = None
         self.state: BaseState = self.quad.base_state()
 
     def _rates(self, dt_s: float) -> None:
@@ -85,17 +83,20 @@ class FlyingBase:
 
     def _update_arm(self, plant: Any) -> None:
         """Reads the arm's mass distribution again if a joint moved more than 1 mrad (or the
-        payload changed) since the last read."""
+        payload changed) since the last read (scalar: it runs every arm update period)."""
         z = getattr(plant, "_z", None)
         model = getattr(plant, "model", None)
-        if z is not None and model is not None:
-            q = np.array(z[: model.ndof])
+        if z is not None and model is not None and hasattr(model, "kinematics"):
+            q = z[: model.ndof].tolist()
+            payload = float(model.payload_kg)
             key = self._arm_key
-            if key is not None and key[1] == model.payload_kg and \
-                    float(np.abs(q - key[0]).max()) < 1e-3:
+            if key is not None and key[1] == payload and \
+                    max([abs(a - b) for a, b in zip(q, key[0], strict=True)]) < 1e-3:
                 return
-            self._arm_key = (q, float(model.payload_kg))
-        arm = arm_mass_of_plant(plant)
+            self._arm_key = (q, payload)
+            arm = arm_mass_of_model(model, q)
+        else:
+            arm = arm_mass_of_plant(plant)
         self.quad.set_arm(arm)
         self.fc.arm = arm
 

@@ -24,11 +24,12 @@ The base's motion feeds the arm as a `BaseState` (W = ENU, V = FLU, REP-103) eve
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
+from protocol.frames import frd_to_flu, ned_to_enu, quat_ned_frd_to_enu_flu
 from sim_board.base_motion import BaseState
 from sim_board.uav_params import QuadParams
 
@@ -36,41 +37,30 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 GRAVITY_M_S2 = 9.81
 _S2 = math.sqrt(0.5)
+#: the slot setters of BaseState's fields in order: base_state() builds one every feed, at
+#: half the cost of the frozen dataclass's __init__ (the same object: tests/aerial)
+_BASE_STATE_SETTERS = tuple(getattr(BaseState, f.name).__set__ for f in fields(BaseState))
+_new = object.__new__
 #: PX4 quad_x: (x, y) in FRD and spin (+1 CCW: drag moment +z_FRD), M1..M4
 ROTOR_LAYOUT = ((1.0, 1.0, 1.0), (-1.0, -1.0, 1.0), (1.0, -1.0, -1.0), (-1.0, 1.0, -1.0))
 
 
 # ------------------------------------------------------------------------------------------
-# frames: NED/FRD (PX4, MAVLink) <-> ENU/FLU (REP-103, the arm, the daemon)
+# frames: NED/FRD (PX4, MAVLink) <-> ENU/FLU (REP-103, the arm, the daemon): the conversions
+# are protocol.frames' (one copy for the FC and the daemon); base_state() inlines them
 # ------------------------------------------------------------------------------------------
+__all__ = ["GRAVITY_M_S2", "ROTOR_LAYOUT", "ArmMass", "Quadrotor", "arm_mass_from_points",
+           "arm_mass_of_model",
+           "arm_mass_of_plant", "euler_zyx_from_quat", "frd_to_flu", "ned_to_enu",
+           "quat_mul", "quat_ned_frd_to_enu_flu", "quat_to_rot"]
+
+
 def quat_mul(a: Quat, b: Quat) -> Quat:
     """Hamilton product a*b, [w, x, y, z]."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
     return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def ned_to_enu(v: Vec3) -> Vec3:
-    """A world vector NED -> ENU (also ENU -> NED: the map is its own inverse)."""
-    return (v[1], v[0], -v[2])
-
-
-def frd_to_flu(v: Vec3) -> Vec3:
-    """A body vector FRD -> FLU (and back)."""
-    return (v[0], -v[1], -v[2])
-
-
-def quat_ned_frd_to_enu_flu(q: Quat) -> Quat:
-    """q of R_NED^FRD -> q of R_ENU^FLU = R_ENU^NED R_NED^FRD R_FRD^FLU (w >= 0).
-
-    R_ENU^NED is a half turn about (1, 1, 0)/sqrt2: q = (0, s, s, 0); R_FRD^FLU a half turn
-    about x: q = (0, 1, 0, 0). Multiplied out by hand."""
-    w, x, y, z = q
-    # (0, s, s, 0) * (w, x, y, z) = s (-x-y, w+z, w-z, y-x); (a, b, c, d) * (0, 1, 0, 0) =
-    # (-b, a, d, -c) -> s (-w-z, -x-y, y-x, z-w), the same rotation as its negative:
-    r = (_S2 * (w + z), _S2 * (x + y), _S2 * (x - y), _S2 * (w - z))
-    return r if r[0] >= 0.0 else (-r[0], -r[1], -r[2], -r[3])
 
 
 def quat_to_rot(q: Quat) -> list[list[float]]:
@@ -146,11 +136,68 @@ def arm_mass_of_plant(plant: Any) -> ArmMass:
     if model is None or not hasattr(model, "kinematics"):
         return ArmMass.none()
     z = getattr(plant, "_z", None)  # ArmPlant's state vector: q first (cheaper than truth())
-    q = np.asarray(z[: model.ndof]) if z is not None else plant.truth().joint_angles_rad
-    kin = model.kinematics(q)
-    masses = [*model.body_mass.tolist(), float(model.payload_kg)]
-    pts = np.vstack([kin.body_com, kin.payload_pos])
-    return arm_mass_from_points(masses, pts, kin.tip_pos.tolist(), model.params.d_base_m)
+    q = z[: model.ndof].tolist() if z is not None else \
+        plant.truth().joint_angles_rad.tolist()
+    return arm_mass_of_model(model, q)
+
+
+def arm_mass_of_model(model: Any, q: list[float]) -> ArmMass:
+    """`arm_mass_from_points` of the model's segment centres and payload at q, in scalar
+    Python: `ArmModel.kinematics`' recursion and the same sums in the same order (so the
+    same bits), without its arrays (it runs every `arm_update_period_s`)."""
+    n = model.n
+    seg = model.seg_len
+    offs = model.body_com_offset.tolist()
+    masses = model.body_mass.tolist()
+    d = model.params.d_base_m
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.5 * seg
+    cos, sin = math.cos, math.sin
+    mt = sx = sy = sz = ixx = iyy = izz = ixy = ixz = iyz = 0.0
+    for k in range(n):
+        a, b = q[2 * k], q[2 * k + 1]
+        ca, sa, cb, sb = cos(a), sin(a), cos(b), sin(b)
+        q10, q12, q20, q22 = sa * sb, -sa * cb, -ca * sb, ca * cb
+        r00, r01, r02 = (r00 * cb + r01 * q10 + r02 * q20, r01 * ca + r02 * sa,
+                         r00 * sb + r01 * q12 + r02 * q22)
+        r10, r11, r12 = (r10 * cb + r11 * q10 + r12 * q20, r11 * ca + r12 * sa,
+                         r10 * sb + r11 * q12 + r12 * q22)
+        r20, r21, r22 = (r20 * cb + r21 * q10 + r22 * q20, r21 * ca + r22 * sa,
+                         r20 * sb + r21 * q12 + r22 * q22)
+        o = offs[k]
+        mi = masses[k]
+        x, y, zz = px + o * r02, py + o * r12, pz + o * r22
+        zz += d
+        mt += mi
+        sx += mi * x
+        sy += mi * y
+        sz += mi * zz
+        ixx += mi * (y * y + zz * zz)
+        iyy += mi * (x * x + zz * zz)
+        izz += mi * (x * x + y * y)
+        ixy -= mi * x * y
+        ixz -= mi * x * zz
+        iyz -= mi * y * zz
+        if k < n - 1:
+            px, py, pz = px + seg * r02, py + seg * r12, pz + seg * r22
+    h = 0.5 * seg
+    tx, ty, tz = px + h * r02, py + h * r12, pz + h * r22
+    off = model.params.payload_com_offset_m
+    mi = float(model.payload_kg)
+    x, y, zz = tx + off * r02, ty + off * r12, tz + off * r22
+    zz += d
+    mt += mi
+    sx += mi * x
+    sy += mi * y
+    sz += mi * zz
+    ixx += mi * (y * y + zz * zz)
+    iyy += mi * (x * x + zz * zz)
+    izz += mi * (x * x + y * y)
+    ixy -= mi * x * y
+    ixz -= mi * x * zz
+    iyz -= mi * y * zz
+    return ArmMass(mt, (sx, sy, sz), ((ixx, ixy, ixz), (ixy, iyy, iyz), (ixz, iyz, izz)),
+                   (tx, ty, tz + d))
 
 
 # ------------------------------------------------------------------------------------------
@@ -167,6 +214,7 @@ class Quadrotor:
         self._a = a
         self._kf = p.thrust_coeff_n_s2
         self._km = p.drag_coeff_nm_s2
+        self._km_kf = self._km / self._kf
         self._tau_m = p.rotor_time_constant_s
         self._wmax = p.rotor_speed_max_rad_s
         self._wmin = p.rotor_speed_min_rad_s
@@ -178,7 +226,8 @@ class Quadrotor:
         self._alpha = 0.0
         # state: COM position / velocity (NED), attitude R_NED^FRD, body rate (FRD)
         self.q: Quat = (1.0, 0.0, 0.0, 0.0)
-        self.rot = quat_to_rot(self.q)
+        #: (q, R_NED^FRD of q): `rot` builds it when read; step() needs only its last column
+        self._rot: tuple[Quat, list[list[float]]] | None = None
         self.w_b: list[float] = [0.0, 0.0, 0.0]
         self.dw_b: list[float] = [0.0, 0.0, 0.0]
         self.v_c: list[float] = [0.0, 0.0, 0.0]
@@ -190,6 +239,17 @@ class Quadrotor:
         self.set_arm(arm or ArmMass.none())
         c = self.c_b
         self.p_c = [position_ned_m[0] + c[0], position_ned_m[1] + c[1], position_ned_m[2] + c[2]]
+
+    @property
+    def rot(self) -> list[list[float]]:
+        """R_NED^FRD (rows) of the attitude q (`quat_to_rot`, built on the first read after a
+        step)."""
+        q, c = self.q, self._rot
+        if c is not None and c[0] is q:
+            return c[1]
+        r = quat_to_rot(q)
+        self._rot = (q, r)
+        return r
 
     # -- mass properties ---------------------------------------------------------------------
     def set_arm(self, arm: ArmMass) -> None:
@@ -223,6 +283,9 @@ class Quadrotor:
         k = 1.0 / (a00 * b00 + a01 * b01 + a02 * b02)
         self.j_c_inv = [[b00 * k, b01 * k, b02 * k], [b01 * k, b11 * k, b12 * k],
                         [b02 * k, b12 * k, b22 * k]]
+        #: the six distinct entries of J_c and J_c^-1 (both symmetric), for step()
+        self._j6 = (a00, a01, a02, a11, a12, a22)
+        self._i6 = (b00 * k, b01 * k, b02 * k, b11 * k, b12 * k, b22 * k)
 
     def hover_trim(self) -> None:
         """Rotors at the speeds that hold the current mass level (moments balanced about the
@@ -238,7 +301,7 @@ class Quadrotor:
     def allocate(self, thrust_n: float, mx: float, my: float, mz: float) -> list[float]:
         """(total thrust, moments about V in FRD) -> rotor thrusts, clamped to the rotors'
         range (no desaturation priority: yaw is clamped along with the rest)."""
-        a, c = self._a, self._km / self._kf
+        a, c = self._a, self._km_kf
         x, y, z = mx / a, my / a, mz / c
         lo, hi = self.p.thrust_min_n, self.p.thrust_max_n
         raw = (0.25 * (thrust_n - x + y + z), 0.25 * (thrust_n + x - y + z),
@@ -253,54 +316,74 @@ class Quadrotor:
     # -- stepping ----------------------------------------------------------------------------
     def step(self, h: float) -> None:
         """Advance h seconds: rotor lag, forces, the body (midpoint for the rates, the exact
-        rotation of the step for the attitude, semi-implicit Euler for the COM)."""
+        rotation of the step for the attitude, semi-implicit Euler for the COM).
+
+        Scalar Python, unrolled (it runs every plant step: docs/simulator.md, "Cost")."""
         if h != self._h:
             self._h = h
             self._alpha = 1.0 - math.exp(-h / self._tau_m)
-        al, kf, km = self._alpha, self._kf, self._km
+        al, kf = self._alpha, self._kf
         wmax, wmin = self._wmax, self._wmin
-        w, cmd, thr = self.rotor_w, self.rotor_cmd, self.thrust_n
-        for i in range(4):
-            c = cmd[i]
-            c = wmax if c > wmax else (wmin if c < wmin else c)
-            wi = w[i] + (c - w[i]) * al
-            w[i] = wi
-            thr[i] = kf * wi * wi
-        t1, t2, t3, t4 = thr
+        w = self.rotor_w
+        c1, c2, c3, c4 = self.rotor_cmd
+        w1, w2, w3, w4 = w
+        c1 = wmax if c1 > wmax else (wmin if c1 < wmin else c1)
+        c2 = wmax if c2 > wmax else (wmin if c2 < wmin else c2)
+        c3 = wmax if c3 > wmax else (wmin if c3 < wmin else c3)
+        c4 = wmax if c4 > wmax else (wmin if c4 < wmin else c4)
+        w1 = w1 + (c1 - w1) * al
+        w2 = w2 + (c2 - w2) * al
+        w3 = w3 + (c3 - w3) * al
+        w4 = w4 + (c4 - w4) * al
+        w[0], w[1], w[2], w[3] = w1, w2, w3, w4
+        t1, t2, t3, t4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
+        thr = self.thrust_n
+        thr[0], thr[1], thr[2], thr[3] = t1, t2, t3, t4
         a = self._a
         ft = t1 + t2 + t3 + t4
         cx, cy, cz = self.c_b
         # moments about the COM: rotors about V, then the thrust's lever arm (-c) x (0, 0, -T)
         mx = a * (-t1 + t2 + t3 - t4) + cy * ft
         my = a * (t1 - t2 + t3 - t4) - cx * ft
-        mz = (km / kf) * (t1 + t2 - t3 - t4)
-        r = self.rot
+        mz = self._km_kf * (t1 + t2 - t3 - t4)
         fe = self.ext_force_ned
-        if fe[0] or fe[1] or fe[2]:
+        push = fe[0] or fe[1] or fe[2]
+        if push:
+            r0, r1, r2 = self.rot
             # a push on the EE: its moment about the COM, in FRD
-            fb = [r[0][j] * fe[0] + r[1][j] * fe[1] + r[2][j] * fe[2] for j in range(3)]
+            fb0 = r0[0] * fe[0] + r1[0] * fe[1] + r2[0] * fe[2]
+            fb1 = r0[1] * fe[0] + r1[1] * fe[1] + r2[1] * fe[2]
+            fb2 = r0[2] * fe[0] + r1[2] * fe[1] + r2[2] * fe[2]
             tip = self.arm.tip_m
             lx, ly, lz = tip[0] - cx, tip[1] - cy, tip[2] - cz
-            mx += ly * fb[2] - lz * fb[1]
-            my += lz * fb[0] - lx * fb[2]
-            mz += lx * fb[1] - ly * fb[0]
-        # body rates, midpoint rule on J dw = M - w x J w (inlined: it runs every step)
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.j_c
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self.j_c_inv
+            mx += ly * fb2 - lz * fb1
+            my += lz * fb0 - lx * fb2
+            mz += lx * fb1 - ly * fb0
+        # body rates, midpoint rule on J dw = M - w x J w: two passes, unrolled
+        j00, j01, j02, j11, j12, j22 = self._j6
+        i00, i01, i02, i11, i12, i22 = self._i6
         wx, wy, wz = self.w_b
-        ox, oy, oz = wx, wy, wz
         hh = 0.5 * h
-        for _ in range(2):
-            hx = j00 * ox + j01 * oy + j02 * oz
-            hy = j10 * ox + j11 * oy + j12 * oz
-            hz = j20 * ox + j21 * oy + j22 * oz
-            ex = mx - (oy * hz - oz * hy)
-            ey = my - (oz * hx - ox * hz)
-            ez = mz - (ox * hy - oy * hx)
-            d0 = i00 * ex + i01 * ey + i02 * ez
-            d1 = i10 * ex + i11 * ey + i12 * ez
-            d2 = i20 * ex + i21 * ey + i22 * ez
-            ox, oy, oz = wx + hh * d0, wy + hh * d1, wz + hh * d2  # then: the midpoint's
+        hx = j00 * wx + j01 * wy + j02 * wz
+        hy = j01 * wx + j11 * wy + j12 * wz
+        hz = j02 * wx + j12 * wy + j22 * wz
+        ex = mx - (wy * hz - wz * hy)
+        ey = my - (wz * hx - wx * hz)
+        ez = mz - (wx * hy - wy * hx)
+        d0 = i00 * ex + i01 * ey + i02 * ez
+        d1 = i01 * ex + i11 * ey + i12 * ez
+        d2 = i02 * ex + i12 * ey + i22 * ez
+        ox, oy, oz = wx + hh * d0, wy + hh * d1, wz + hh * d2
+        hx = j00 * ox + j01 * oy + j02 * oz
+        hy = j01 * ox + j11 * oy + j12 * oz
+        hz = j02 * ox + j12 * oy + j22 * oz
+        ex = mx - (oy * hz - oz * hy)
+        ey = my - (oz * hx - ox * hz)
+        ez = mz - (ox * hy - oy * hx)
+        d0 = i00 * ex + i01 * ey + i02 * ez
+        d1 = i01 * ex + i11 * ey + i12 * ez
+        d2 = i02 * ex + i12 * ey + i22 * ez
+        ox, oy, oz = wx + hh * d0, wy + hh * d1, wz + hh * d2  # the midpoint's rate
         self.dw_b = [d0, d1, d2]
         self.w_b = [wx + h * d0, wy + h * d1, wz + h * d2]
         # attitude: q <- q * exp(h w_mid / 2), w_mid = w + h/2 dw(w + h/2 dw(w))
@@ -308,26 +391,37 @@ class Quadrotor:
         if n > 1e-12:
             half = 0.5 * h * n
             s = math.sin(half) / n
-            dq = (math.cos(half), ox * s, oy * s, oz * s)
-            qw, qx, qy, qz = quat_mul(self.q, dq)
+            bw, bx, by, bz = math.cos(half), ox * s, oy * s, oz * s
+            aw, ax, ay, az = self.q
+            qw = aw * bw - ax * bx - ay * by - az * bz
+            qx = aw * bx + ax * bw + ay * bz - az * by
+            qy = aw * by - ax * bz + ay * bw + az * bx
+            qz = aw * bz + ax * by - ay * bx + az * bw
             k = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-            self.q = (qw * k, qx * k, qy * k, qz * k)
-            self.rot = r = quat_to_rot(self.q)
+            w, x, y, z = qw * k, qx * k, qy * k, qz * k
+            self.q = (w, x, y, z)
+        else:
+            w, x, y, z = self.q
+        # the last column of quat_to_rot(q): the thrust's direction
+        r02, r12, r22 = 2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)
         # translation of the COM: gravity + thrust along -z_FRD (+ the push)
         m = self.mass_kg
         k = -ft / m
-        ax = k * r[0][2] + fe[0] / m
-        ay = k * r[1][2] + fe[1] / m
-        az = k * r[2][2] + fe[2] / m + self.g
+        if push:
+            ax = k * r02 + fe[0] / m
+            ay = k * r12 + fe[1] / m
+            az = k * r22 + fe[2] / m + self.g
+        else:
+            # (+ 0.0: a zero stays +0.0, as with a zero push added)
+            ax, ay, az = k * r02 + 0.0, k * r12 + 0.0, k * r22 + self.g
         self.a_c = [ax, ay, az]
         v = self.v_c
-        v[0] += ax * h
-        v[1] += ay * h
-        v[2] += az * h
+        vx, vy, vz = v[0] + ax * h, v[1] + ay * h, v[2] + az * h
+        v[0], v[1], v[2] = vx, vy, vz
         pc = self.p_c
-        pc[0] += v[0] * h
-        pc[1] += v[1] * h
-        pc[2] += v[2] * h
+        pc[0] += vx * h
+        pc[1] += vy * h
+        pc[2] += vz * h
         self.time_s += h
 
     def _wdot(self, w: list[float], mx: float, my: float, mz: float) -> list[float]:
@@ -413,7 +507,14 @@ class Quadrotor:
             quat = (s * (qw + qz), s * (qx + qy), s * (qx - qy), s * (qw - qz))
         else:
             quat = (-s * (qw + qz), -s * (qx + qy), -s * (qx - qy), -s * (qw - qz))
-        return BaseState(quat, (wx, -wy, -wz), (dx, -dy, -dz), (ae, an, -ad), (pe, pn, -pd))
+        b = _new(BaseState)  # BaseState(...) without the frozen dataclass's __init__
+        sq, sw, sd, sa, sp = _BASE_STATE_SETTERS
+        sq(b, quat)
+        sw(b, (wx, -wy, -wz))
+        sd(b, (dx, -dy, -dz))
+        sa(b, (ae, an, -ad))
+        sp(b, (pe, pn, -pd))
+        return b
 
     # -- sanity quantities (tests) -----------------------------------------------------------
     def kinetic_energy_j(self) -> float:

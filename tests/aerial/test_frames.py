@@ -1,4 +1,6 @@
-"""NED/FRD -> ENU/FLU (REP-103) against hand-computed fixtures, in both rooms' copies."""
+"""NED/FRD -> ENU/FLU (REP-103) against hand-computed fixtures: protocol.frames (the one copy
+both ends of the flight-controller link use) and the simulated FC's inlined form in
+Quadrotor.base_state."""
 
 from __future__ import annotations
 
@@ -7,7 +9,9 @@ import math
 import pytest
 
 from host_daemon import fc_link
-from sim_board import quadrotor
+from protocol import frames
+from sim_board import flight_controller, quadrotor
+from sim_board.uav_params import load_uav_config
 
 S = math.sqrt(0.5)
 C22, S22 = math.cos(math.pi / 8), math.sin(math.pi / 8)
@@ -41,36 +45,57 @@ def _same_rotation(a: tuple[float, ...], b: tuple[float, ...]) -> None:
     assert dot == pytest.approx(1.0, abs=1e-12), (a, b)
 
 
-@pytest.mark.parametrize("conv", [quadrotor.quat_ned_frd_to_enu_flu,
-                                  fc_link.quat_ned_frd_to_enu_flu])
 @pytest.mark.parametrize(("q_ned", "q_enu"), QUATS)
-def test_attitude_fixtures(conv, q_ned, q_enu) -> None:  # type: ignore[no-untyped-def]
-    _same_rotation(conv(q_ned), q_enu)
-    assert conv(q_ned)[0] >= 0.0
+def test_attitude_fixtures(q_ned, q_enu) -> None:  # type: ignore[no-untyped-def]
+    _same_rotation(frames.quat_ned_frd_to_enu_flu(q_ned), q_enu)
+    assert frames.quat_ned_frd_to_enu_flu(q_ned)[0] >= 0.0
 
 
-@pytest.mark.parametrize("conv", [quadrotor.ned_to_enu, fc_link.ned_to_enu])
+@pytest.mark.parametrize(("q_ned", "q_enu"), QUATS)
+def test_base_state_inlines_the_same_conversion(q_ned, q_enu) -> None:  # type: ignore[no-untyped-def]
+    # the simulated FC publishes the arm's BaseState with the conversion inlined (it runs every
+    # feed): the same fixtures, and the same bits as protocol.frames
+    quad = quadrotor.Quadrotor(load_uav_config().uav)
+    quad.q = q_ned
+    got = quad.base_state().quat_wv_wxyz
+    _same_rotation(got, q_enu)
+    assert got == frames.quat_ned_frd_to_enu_flu(q_ned)
+
+
 @pytest.mark.parametrize(("v_ned", "v_enu"), VECS)
-def test_position_fixtures(conv, v_ned, v_enu) -> None:  # type: ignore[no-untyped-def]
-    assert conv(v_ned) == v_enu
+def test_position_fixtures(v_ned, v_enu) -> None:  # type: ignore[no-untyped-def]
+    assert frames.ned_to_enu(v_ned) == v_enu
+    assert frames.ned_to_enu(v_enu) == v_ned  # its own inverse
 
 
-@pytest.mark.parametrize("conv", [quadrotor.frd_to_flu, fc_link.frd_to_flu])
-def test_body_rates(conv) -> None:  # type: ignore[no-untyped-def]
+def test_body_rates() -> None:
     # rolling right, pitching up, yawing right (FRD) = +x, +y... in FLU: roll +, pitch -, yaw -
-    assert conv((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
+    assert frames.frd_to_flu((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
+
+
+def test_one_copy_for_both_rooms() -> None:
+    # the daemon's reader and the simulated FC convert with the same functions
+    for name in ("ned_to_enu", "frd_to_flu", "quat_ned_frd_to_enu_flu", "quat_enu_flu_to_base",
+                 "enu_yaw_to_ned"):
+        assert getattr(fc_link, name) is getattr(frames, name)
+    for name in ("ned_to_enu", "frd_to_flu", "quat_ned_frd_to_enu_flu"):
+        assert getattr(quadrotor, name) is getattr(frames, name)
+    assert flight_controller.enu_yaw_to_ned is frames.enu_yaw_to_ned
 
 
 def test_yaw_conventions() -> None:
-    assert fc_link.enu_yaw_to_ned(math.pi / 2) == pytest.approx(0.0)  # north
-    assert fc_link.enu_yaw_to_ned(0.0) == pytest.approx(math.pi / 2)  # east
+    assert frames.enu_yaw_to_ned(math.pi / 2) == pytest.approx(0.0)  # north
+    assert frames.enu_yaw_to_ned(0.0) == pytest.approx(math.pi / 2)  # east
+    assert frames.enu_yaw_to_ned(math.pi) == pytest.approx(-math.pi / 2)  # west
+    assert frames.ned_yaw_to_enu(math.pi / 2) == pytest.approx(0.0)  # NED east = ENU 0
+    assert frames.ned_yaw_to_enu(math.pi) == pytest.approx(-math.pi / 2)  # south
 
 
 def test_base_frame_hangs_below() -> None:
     # level UAV facing east (identity in ENU/FLU): B = V turned half a turn about x,
     # so z_B points down the backbone
-    q = fc_link.quat_enu_flu_to_base((1.0, 0.0, 0.0, 0.0))
+    q = frames.quat_enu_flu_to_base((1.0, 0.0, 0.0, 0.0))
     _same_rotation(q, (0.0, 1.0, 0.0, 0.0))
     # facing north: q_W^V = (S, 0, 0, S); R_W^B = Rz(90) Rx(180) = [[0,1,0],[1,0,0],[0,0,-1]]
     # -> the half turn about (1,1,0)/sqrt2: (0, S, S, 0)
-    _same_rotation(fc_link.quat_enu_flu_to_base((S, 0.0, 0.0, S)), (0.0, S, S, 0.0))
+    _same_rotation(frames.quat_enu_flu_to_base((S, 0.0, 0.0, S)), (0.0, S, S, 0.0))
