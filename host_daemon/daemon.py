@@ -550,6 +550,10 @@ class Daemon(RunModePolicy):
         self.uav_position_m = position_m
         self.uav_quat_wxyz = quat_wxyz
 
+    def set_base_attitude(self, quat_wxyz: tuple[float, float, float, float]) -> None:
+        """The base attitude R_W^V from the flight controller (`--fc`) into the estimator."""
+        self.estimator.set_base_attitude(quat_wxyz)
+
     def ee_pose_world(self) -> Any:
         """T_E^W = T_W^V T_V^B T_B^E (eq. 1-2) for the current configuration, 4x4."""
         st = self.state

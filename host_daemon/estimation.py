@@ -280,6 +280,23 @@ class ConfigEstimator:
         self.base = MahonyFilter(k_p, k_i, init_from_accel=init_from_accel)
         self.theta = 0.0
         self.phi = 0.0
+        #: attitudes taken from an external source (the flight controller) so far
+        self.external_base_samples = 0
+
+    def set_base_attitude(self, q_wv: Sequence[float]) -> None:
+        """The base attitude ``R_W^V`` from an external source (`aecom-daemon --fc`: the
+        flight controller's EKF, ENU/FLU), replacing the base IMU filter's estimate; between
+        samples that filter propagates it with the base IMU.
+
+        The first sample also turns the EE filter's world frame by the same rotation
+        (``q_fc q_base^-1`` on the left), so ``R_V^E`` and the configuration are unchanged by
+        the switch: the filters' W (the initial placement's) becomes the FC's ENU."""
+        q = quat_normalize(q_wv)
+        if not self.external_base_samples:
+            turn = kin.quat_mul(q, kin.quat_conj(self.base.q))
+            self.ee.q = kin.quat_mul(turn, self.ee.q)
+        self.base.q = q
+        self.external_base_samples += 1
 
     def update_raw(self, ee_gyro: Sequence[int], ee_accel: Sequence[int],
                    base_gyro: Sequence[int], base_accel: Sequence[int],

@@ -13,7 +13,10 @@ flight controller):
     q(R_FRD^FLU) = (0, 1, 0, 0);  the arm's base B: q_W^B = q_ENU^FLU * (0, 1, 0, 0).
 
 With an attitude (ATTITUDE_QUATERNION) and a position (LOCAL_POSITION_NED) it calls
-`on_pose(position_enu_m, quat_enu_flu_wxyz)` (`Daemon.set_uav_pose`).
+`on_pose(position_enu_m, quat_enu_flu_wxyz)` (`Daemon.set_uav_pose`: the UAV pose of eq. 1-2),
+and with every attitude `on_attitude(quat_enu_flu_wxyz)` (`Daemon.set_base_attitude`: the
+estimator's base attitude R_W^V, which replaces the base IMU filter's; see
+`ConfigEstimator.set_base_attitude`).
 
 Clocks (the FC's and the board's are not synchronised):
 - "receive" (a real link): a sample is applied when it is read, and its time is the
@@ -129,6 +132,7 @@ class FcLink:
                  component_id: int = 1, clock: str = "receive", holdoff_s: float = 0.02,
                  heartbeat_timeout_s: float = 3.0,
                  on_pose: Callable[[Vec3, Quat], None] | None = None,
+                 on_attitude: Callable[[Quat], None] | None = None,
                  on_lost: Callable[[], None] | None = None,
                  on_regained: Callable[[], None] | None = None) -> None:
         if clock not in ("receive", "board"):
@@ -144,6 +148,8 @@ class FcLink:
         self.holdoff_s = holdoff_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.on_pose, self.on_lost, self.on_regained = on_pose, on_lost, on_regained
+        #: called with q_ENU^FLU of every applied attitude (the estimator's base attitude)
+        self.on_attitude = on_attitude
         #: the latest applied state (ENU/FLU), None until known
         self.position_enu_m: Vec3 | None = None
         self.velocity_enu_m_s: Vec3 | None = None
@@ -220,6 +226,8 @@ class FcLink:
 
     def _apply_att(self, stamp: float, q: Quat, w: Vec3) -> None:
         self.stamp_s, self.quat_enu_flu_wxyz, self.rates_flu_rad_s = stamp, q, w
+        if self.on_attitude:
+            self.on_attitude(q)
         self._publish()
 
     def _apply_pos(self, p: Vec3, v: Vec3) -> None:
@@ -248,6 +256,8 @@ class FcLink:
             self.position_enu_m, self.velocity_enu_m_s = pos[1], pos[2]
         if att is not None:
             self.stamp_s, self.quat_enu_flu_wxyz, self.rates_flu_rad_s = att
+            if self.on_attitude:
+                self.on_attitude(att[1])
         if att is not None or pos is not None:
             self._publish()
         if self.heartbeats and not self.lost and \
@@ -317,8 +327,9 @@ class FcLink:
 
 def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
               clock: str | None = None) -> FcLink:
-    """Wires an FcLink to a started Daemon: its pose into `daemon.set_uav_pose`, the "board"
-    clock through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
+    """Wires an FcLink to a started Daemon: its pose into `daemon.set_uav_pose`, its attitude
+    into `daemon.set_base_attitude` (the estimator's base attitude: the FC's EKF instead of
+    the base IMU's filter, which a flying base's accelerations mislead), the "board" clock through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
     heartbeat loss -> hold the arm, an `fc_lost` event, resume on `fc_regained`."""
     if clock is None:
         clock = "board" if daemon.telemetry_driven else "receive"
@@ -350,7 +361,8 @@ def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
         if mode is not None and daemon.run_mode == "hold":
             spawn(mode)
 
-    link = FcLink(url, conn=conn, clock=clock, on_pose=daemon.set_uav_pose, on_lost=lost,
+    link = FcLink(url, conn=conn, clock=clock, on_pose=daemon.set_uav_pose,
+                  on_attitude=getattr(daemon, "set_base_attitude", None), on_lost=lost,
                   on_regained=regained)
     if clock == "board":
         daemon.state_listeners.append(lambda st: link.on_board_time(st.time_s))
