@@ -56,7 +56,7 @@ from protocol.argtypes import (
 from protocol.release import version_line
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
-from sim_board.flight_controller import FlightPath
+from sim_board.flight_controller import INTERPOLATIONS, FlightPath
 from sim_board.mavlink_fc import MavlinkFc, mavlink_url, open_mavlink
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
@@ -243,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--flight-path", type=existing_file, metavar="CSV",
                     help="--base flying: fly this path (t_s,x_m,y_m,z_m[,yaw_rad] in the "
                     "world frame, ENU), deterministic in board time")
+    ap.add_argument("--flight-path-interpolation", choices=INTERPOLATIONS, default="linear",
+                    help="--flight-path between knots: linear (velocity feed-forward only) or "
+                    "cubic (C1 Hermite: velocity and acceleration feed-forward)")
     ap.add_argument("--fc-url", type=mavlink_url, metavar="URL",
                     help="--base flying: publish the flight controller over MAVLink 2 here "
                     "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
@@ -280,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     else:
         try:
             uav = load_uav_config(args.uav_params)
-            path = FlightPath.load(args.flight_path) if args.flight_path else None
+            path = FlightPath.load(args.flight_path, args.flight_path_interpolation) \
+                if args.flight_path else None
             base = board.fly(uav, path)
             if args.fc_url:
                 mavlink = MavlinkFc(base, open_mavlink(args.fc_url, uav.link.system_id,

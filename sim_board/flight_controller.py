@@ -50,25 +50,54 @@ class Setpoint:
     yaw_rad: float = 0.0
 
 
-class FlightPath:
-    """A path in the world frame W (ENU, REP-103): knots (t_s, x, y, z, yaw), linear between
-    them (velocity feed-forward = the segment's slope), held after the last knot."""
+#: the take-off heading (north) in REP-103 yaw: a path that gives no yaw keeps it
+YAW_NORTH_ENU_RAD = 0.5 * math.pi
+INTERPOLATIONS = ("linear", "cubic")
 
-    def __init__(self, knots: list[tuple[float, float, float, float, float]]) -> None:
+
+class FlightPath:
+    """A path in the world frame W (ENU, REP-103): knots (t_s, x, y, z, yaw), held after the
+    last knot. Position between knots:
+
+    - "linear" (the default): straight segments, velocity feed-forward = the segment's slope,
+      no acceleration feed-forward (it would be an impulse at each knot);
+    - "cubic": C1 cubic Hermite through the knots, Catmull-Rom tangents (zero at the first and
+      last knot: from and into a hover); its velocity and acceleration are the set-point's
+      feed-forwards (the m a_d term of eq. 16).
+
+    Yaw is interpolated linearly along the shorter arc (a path from 3.1 to -3.1 rad turns
+    0.08 rad, not 6.2)."""
+
+    def __init__(self, knots: list[tuple[float, float, float, float, float]],
+                 interpolation: str = "linear") -> None:
         if not knots:
             raise ValueError("a flight path needs at least one knot")
+        if interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}")
         for a, b in itertools.pairwise(knots):
             if not b[0] > a[0]:
                 raise ValueError(f"flight path times must increase (t = {b[0]:g} after {a[0]:g})")
         if any(not all(math.isfinite(v) for v in k) for k in knots):
             raise ValueError("flight path values must be finite")
         self.knots = knots
+        self.interpolation = interpolation
         self._i = 0
+        # unwrapped yaws (each knot's within pi of the previous one) and cubic tangents
+        self._yaw = [knots[0][4]]
+        for k in knots[1:]:
+            self._yaw.append(self._yaw[-1] + math.remainder(k[4] - self._yaw[-1], 2 * math.pi))
+        n = len(knots)
+        self._tan: list[Vec3] = [(0.0, 0.0, 0.0)] * n
+        for i in range(1, n - 1):
+            a, b = knots[i - 1], knots[i + 1]
+            dt = b[0] - a[0]
+            self._tan[i] = ((b[1] - a[1]) / dt, (b[2] - a[2]) / dt, (b[3] - a[3]) / dt)
 
     @classmethod
-    def load(cls, path: Path | str) -> FlightPath:
+    def load(cls, path: Path | str, interpolation: str = "linear") -> FlightPath:
         """CSV: `t_s,x_m,y_m,z_m[,yaw_rad]` per line (ENU; a header line and # comments are
-        skipped); ValueError naming the line."""
+        skipped); ValueError naming the line. A row without a yaw keeps the previous row's
+        (the first: north, YAW_NORTH_ENU_RAD, the take-off heading)."""
         knots: list[tuple[float, float, float, float, float]] = []
         try:
             with Path(path).open(newline="") as fh:
@@ -84,29 +113,45 @@ class FlightPath:
                     except ValueError:
                         raise ValueError(f"{path}:{n}: not a number") from None
                     if len(vals) == 4:
-                        vals.append(0.0)
+                        vals.append(knots[-1][4] if knots else YAW_NORTH_ENU_RAD)
                     knots.append((vals[0], vals[1], vals[2], vals[3], vals[4]))
         except OSError as e:
             raise ValueError(f"{path}: {e.strerror or e}") from None
-        return cls(knots)
+        return cls(knots, interpolation)
 
     def setpoint(self, t_s: float) -> Setpoint:
         """The NED set-point at time t_s (board seconds)."""
         k = self.knots
+        zero = (0.0, 0.0, 0.0)
         if t_s <= k[0][0] or len(k) == 1:
-            return _sp(k[0], (0.0, 0.0, 0.0))
+            return _sp(k[0][1:4], zero, zero, k[0][4])
         if t_s >= k[-1][0]:
-            return _sp(k[-1], (0.0, 0.0, 0.0))
+            return _sp(k[-1][1:4], zero, zero, k[-1][4])
         i = self._i if k[self._i][0] <= t_s else 0
         while k[i + 1][0] < t_s:
             i += 1
         self._i = i
         a, b = k[i], k[i + 1]
-        u = (t_s - a[0]) / (b[0] - a[0])
         span = b[0] - a[0]
-        pt = tuple(a[j] + u * (b[j] - a[j]) for j in range(5))
-        vel = ((b[1] - a[1]) / span, (b[2] - a[2]) / span, (b[3] - a[3]) / span)
-        return _sp((pt[0], pt[1], pt[2], pt[3], pt[4]), vel)
+        u = (t_s - a[0]) / span
+        yaw = self._yaw[i] + u * (self._yaw[i + 1] - self._yaw[i])
+        if self.interpolation == "linear":
+            pt = (a[1] + u * (b[1] - a[1]), a[2] + u * (b[2] - a[2]), a[3] + u * (b[3] - a[3]))
+            vel = ((b[1] - a[1]) / span, (b[2] - a[2]) / span, (b[3] - a[3]) / span)
+            return _sp(pt, vel, zero, yaw)
+        ma, mb = self._tan[i], self._tan[i + 1]
+        u2, u3 = u * u, u * u * u
+        h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
+        d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
+        s00, s10, s01, s11 = 12 * u - 6, 6 * u - 4, -12 * u + 6, 6 * u - 2
+        pos, vel, acc = [], [], []
+        for j in range(3):
+            pa, pb, ta, tb = a[j + 1], b[j + 1], span * ma[j], span * mb[j]
+            pos.append(h00 * pa + h10 * ta + h01 * pb + h11 * tb)
+            vel.append((d00 * pa + d10 * ta + d01 * pb + d11 * tb) / span)
+            acc.append((s00 * pa + s10 * ta + s01 * pb + s11 * tb) / (span * span))
+        return _sp((pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
+                   (acc[0], acc[1], acc[2]), yaw)
 
 
 def _is_number(text: str) -> bool:
@@ -117,9 +162,11 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _sp(k: tuple[float, float, float, float, float], vel_enu: Vec3) -> Setpoint:
-    return Setpoint((k[2], k[1], -k[3]), (vel_enu[1], vel_enu[0], -vel_enu[2]), (0.0, 0.0, 0.0),
-                    enu_yaw_to_ned(k[4]))
+def _sp(p_enu: tuple[float, ...], vel_enu: tuple[float, ...], acc_enu: tuple[float, ...],
+        yaw_enu_rad: float) -> Setpoint:
+    """An ENU point, velocity, acceleration and yaw -> the NED set-point."""
+    return Setpoint((p_enu[1], p_enu[0], -p_enu[2]), (vel_enu[1], vel_enu[0], -vel_enu[2]),
+                    (acc_enu[1], acc_enu[0], -acc_enu[2]), enu_yaw_to_ned(yaw_enu_rad))
 
 
 class GeometricController:

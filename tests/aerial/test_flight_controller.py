@@ -3,10 +3,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from sim_board.flight_controller import FlightPath, Setpoint
 from tests.aerial.helpers import arm_at, flying, tilt_rad
@@ -121,3 +123,57 @@ def test_printed_pd_law_holds_the_arm_with_an_attitude_error() -> None:
     for fc in ({"arm_feedforward": 0.0}, {"k_ir_per_s3": (0.0, 0.0, 0.0)}):
         er2, ex2 = _standing_error(**fc)
         assert er2 < 0.05 * expected and ex2 < 0.02
+
+
+# -- the flight path's yaw and its acceleration feed-forward ---------------------------------
+def test_a_path_without_yaw_keeps_the_take_off_heading(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    f = tmp_path / "p.csv"
+    f.write_text("t_s,x_m,y_m,z_m\n0,0,0,1\n1,1,0,1\n2,1,1,1,3.0\n3,0,1,1\n")
+    path = FlightPath.load(f)
+    assert path.setpoint(0.0).yaw_rad == 0.0  # ENU pi/2 = north = NED 0: as it took off
+    assert path.setpoint(0.5).yaw_rad == 0.0
+    # a row without a yaw keeps the previous row's
+    assert path.setpoint(3.0).yaw_rad == path.setpoint(2.0).yaw_rad
+
+
+def test_yaw_turns_the_short_way_across_pi() -> None:
+    path = FlightPath([(0.0, 0, 0, 1, 3.0), (1.0, 0, 0, 1, -3.0)])
+    mid = path.setpoint(0.5).yaw_rad  # NED; ENU pi is NED -pi/2
+    assert abs(math.remainder(mid - (-math.pi / 2), 2 * math.pi)) < 1e-9
+
+
+def _circle(interpolation: str) -> FlightPath:
+    """A 1 m circle at 1 rad/s (1 m/s^2 centripetal), ENU, knots every 0.25 s."""
+    knots = [(0.0, 1.0, 0.0, 1.0, math.pi / 2)]
+    knots += [(1.0 + 0.25 * i, math.cos(0.25 * i), math.sin(0.25 * i), 1.0, math.pi / 2)
+              for i in range(41)]
+    return FlightPath(knots, interpolation)
+
+
+def test_cubic_path_gives_the_acceleration_of_the_curve() -> None:
+    sp = _circle("cubic").setpoint(1.0 + 3.1)
+    acc_enu = (sp.acc_ned_m_s2[1], sp.acc_ned_m_s2[0], -sp.acc_ned_m_s2[2])
+    pos_enu = (sp.pos_ned_m[1], sp.pos_ned_m[0])
+    # centripetal: -omega^2 p, 1 m/s^2 toward the centre (Catmull-Rom at 0.25 rad a knot: its
+    # acceleration is piecewise linear, within 10 % of the curve's)
+    assert acc_enu[0] == pytest.approx(-pos_enu[0], abs=0.1)
+    assert acc_enu[1] == pytest.approx(-pos_enu[1], abs=0.1)
+    assert _circle("linear").setpoint(4.1).acc_ned_m_s2 == (0.0, 0.0, 0.0)
+
+
+def test_acceleration_feed_forward_tracks_a_curve_better() -> None:
+    path = _circle("cubic")
+
+    def error(with_acc: bool) -> float:
+        def sp(t: float) -> Setpoint:
+            s = path.setpoint(t)
+            return s if with_acc else dataclasses.replace(s, acc_ned_m_s2=(0.0, 0.0, 0.0))
+        t, pos, _ = fly(sp, 9.0)
+        want = np.array([path.setpoint(x).pos_ned_m for x in t])
+        after = t >= 4.0
+        return float(np.sqrt(np.mean(np.sum((pos[after] - want[after]) ** 2, axis=1))))
+
+    with_ff, without = error(True), error(False)
+    # docs/simulator.md, "Tracking bounds": the feed-forward at least halves the error
+    print(f"circle RMSE: {with_ff:.4f} m with the acceleration feed-forward, {without:.4f} m without")
+    assert with_ff < 0.5 * without, (with_ff, without)
