@@ -329,7 +329,8 @@ def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
               clock: str | None = None) -> FcLink:
     """Wires an FcLink to a started Daemon: its pose into `daemon.set_uav_pose`, its attitude
     into `daemon.set_base_attitude` (the estimator's base attitude: the FC's EKF instead of
-    the base IMU's filter, which a flying base's accelerations mislead), the "board" clock through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
+    the base IMU's filter, which a flying base's accelerations mislead), the "board" clock
+    through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
     heartbeat loss -> hold the arm, an `fc_lost` event, resume on `fc_regained`."""
     if clock is None:
         clock = "board" if daemon.telemetry_driven else "receive"

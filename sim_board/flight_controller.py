@@ -144,14 +144,15 @@ class FlightPath:
         h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
         d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
         s00, s10, s01, s11 = 12 * u - 6, 6 * u - 4, -12 * u + 6, 6 * u - 2
-        pos, vel, acc = [], [], []
+        pj: list[float] = []
+        vj: list[float] = []
+        aj: list[float] = []
         for j in range(3):
             pa, pb, ta, tb = a[j + 1], b[j + 1], span * ma[j], span * mb[j]
-            pos.append(h00 * pa + h10 * ta + h01 * pb + h11 * tb)
-            vel.append((d00 * pa + d10 * ta + d01 * pb + d11 * tb) / span)
-            acc.append((s00 * pa + s10 * ta + s01 * pb + s11 * tb) / (span * span))
-        return _sp((pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]),
-                   (acc[0], acc[1], acc[2]), yaw)
+            pj.append(h00 * pa + h10 * ta + h01 * pb + h11 * tb)
+            vj.append((d00 * pa + d10 * ta + d01 * pb + d11 * tb) / span)
+            aj.append((s00 * pa + s10 * ta + s01 * pb + s11 * tb) / (span * span))
+        return _sp(tuple(pj), tuple(vj), tuple(aj), yaw)
 
 
 def _is_number(text: str) -> bool:

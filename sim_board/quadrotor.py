@@ -324,9 +324,9 @@ class Quadrotor:
             self._alpha = 1.0 - math.exp(-h / self._tau_m)
         al, kf = self._alpha, self._kf
         wmax, wmin = self._wmax, self._wmin
-        w = self.rotor_w
+        wr = self.rotor_w
         c1, c2, c3, c4 = self.rotor_cmd
-        w1, w2, w3, w4 = w
+        w1, w2, w3, w4 = wr
         c1 = wmax if c1 > wmax else (wmin if c1 < wmin else c1)
         c2 = wmax if c2 > wmax else (wmin if c2 < wmin else c2)
         c3 = wmax if c3 > wmax else (wmin if c3 < wmin else c3)
@@ -335,7 +335,7 @@ class Quadrotor:
         w2 = w2 + (c2 - w2) * al
         w3 = w3 + (c3 - w3) * al
         w4 = w4 + (c4 - w4) * al
-        w[0], w[1], w[2], w[3] = w1, w2, w3, w4
+        wr[0], wr[1], wr[2], wr[3] = w1, w2, w3, w4
         t1, t2, t3, t4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
         thr = self.thrust_n
         thr[0], thr[1], thr[2], thr[3] = t1, t2, t3, t4

@@ -1,5 +1,6 @@
 """attach_fc's wiring on a daemon: pose into set_uav_pose, attitude into set_base_attitude
-(the estimator's base attitude), heartbeat loss -> hold, flag, resume. The daemon here is a stand-in with the Daemon's public surface that attach_fc uses."""
+(the estimator's base attitude), heartbeat loss -> hold, flag, resume. The daemon here is a
+stand-in with the Daemon's public surface that attach_fc uses."""
 
 from __future__ import annotations
 

@@ -175,5 +175,6 @@ def test_acceleration_feed_forward_tracks_a_curve_better() -> None:
 
     with_ff, without = error(True), error(False)
     # docs/simulator.md, "Tracking bounds": the feed-forward at least halves the error
-    print(f"circle RMSE: {with_ff:.4f} m with the acceleration feed-forward, {without:.4f} m without")
+    print(f"circle RMSE: {with_ff:.4f} m with the acceleration feed-forward, "
+          f"{without:.4f} m without")
     assert with_ff < 0.5 * without, (with_ff, without)
