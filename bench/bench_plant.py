@@ -132,10 +132,12 @@ def bench_cost(n: int) -> None:
     print(f"{(time.perf_counter() - t0) / 200 * 1e6:.0f} us (not meant for every tick)")
 
 
-def bench_flying_base(n: int) -> None:
-    """Issue 15 item 5: the plant step with and without the flying base (same run, best of 3),
-    and the board alone (firmware + plant, no host) fixed vs flying. CPU time of this process
-    (time.process_time), so other load on a shared machine inflates it less than wall time."""
+def bench_flying_base(n: int, rounds: int = 5) -> None:
+    """Issue 15 item 5: the plant step with and without the flying base side by side (same
+    run, the two interleaved, best of `rounds`), the base's parts, and the board alone
+    (firmware + plant, no host) in lockstep, fixed vs flying. CPU time of this process
+    (time.process_time), so other load on a shared machine inflates it less than wall time;
+    the best of interleaved rounds keeps the pair comparable."""
     from sim_board.board import EmulatedBoard
     from sim_board.flying_base import FlyingBase
 
@@ -158,24 +160,60 @@ def bench_flying_base(n: int) -> None:
                 plant.step(TICK_S, cmds[k], fb.step(TICK_S, plant))
         return (time.process_time() - t0) / n * 1e6
 
-    print(f"\nflying base (issue 15; budget +10 us per plant step), mean over {n} ticks, "
-          "best of 3")
+    def best_us(fn, reps: int) -> float:  # type: ignore[no-untyped-def]
+        best = math.inf
+        for _ in range(rounds):
+            t0 = time.process_time()
+            for _ in range(reps):
+                fn()
+            best = min(best, (time.process_time() - t0) / reps * 1e6)
+        return best
+
+    print(f"\nflying base (issue 15; budget: the base adds <= 10 us per plant step), mean over "
+          f"{n} ticks, best of {rounds} interleaved rounds")
+    print(f"  {'plant step':43s} {'fixed base':>11s} {'flying base':>12s} {'the base adds':>14s}")
     for label, cmd_fn in (("arm at rest, hover", lambda t: [0.0] * 4),
                           ("arm swinging 0.5 rad/s, hover", swing_cmd)):
-        fixed = min(run(cmd_fn, False) for _ in range(3))
-        fly = min(run(cmd_fn, True) for _ in range(3))
-        print(f"  {label}: plant step {fixed:6.1f} us fixed base, {fly:6.1f} us flying "
-              f"-> the base adds {fly - fixed:5.1f} us")
+        fixed = fly = math.inf
+        for _ in range(rounds):
+            fixed = min(fixed, run(cmd_fn, False))
+            fly = min(fly, run(cmd_fn, True))
+        print(f"    {label:41s} {fixed:8.1f} us {fly:9.1f} us {fly - fixed:11.1f} us")
+    # the parts, per call and per plant step (at their rates)
+    plant = ArmPlant(params, seed=0)
+    fb = FlyingBase(plant)
+    for k in range(500):
+        plant.step(TICK_S, swing_cmd(k * TICK_S), fb.step(TICK_S, plant))
+    q, sp, state = fb.quad, fb.setpoint(), fb.quad.base_state()
+    fc_every = round(1.0 / (fb.cfg.fc.rate_hz * TICK_S))
+    feed_every = round(fb.cfg.uav.base_feed_period_s / TICK_S)
+    arm_every = round(fb.cfg.uav.arm_update_period_s / TICK_S)
+
+    def arm_full() -> None:
+        fb._arm_key = None
+        fb._update_arm(plant)
+
+    parts = [("rigid body (Quadrotor.step)", best_us(lambda: q.step(TICK_S), 2000), 1),
+             ("flight controller (eq. 14-16)", best_us(lambda: fb.fc.update(sp, 0.004), 1000),
+              fc_every),
+             ("BaseState for the arm", best_us(q.base_state, 1000), feed_every),
+             ("the plant takes the BaseState", best_us(lambda: plant._apply_base(state), 1000),
+              feed_every),
+             ("arm mass distribution (moving)", best_us(arm_full, 500), arm_every)]
+    print("  its parts (per call, then per plant step at their rates):")
+    for label, us, every in parts:
+        print(f"    {label:32s} {us:6.2f} us / {every} -> {us / every:5.2f} us")
     for flying in (False, True):
         best = math.inf
-        for _ in range(3):
+        for _ in range(rounds):
             board = EmulatedBoard(params, lockstep=True)
             if flying:
                 board.fly()
             t0 = time.process_time()
             board.step(n)
             best = min(best, time.process_time() - t0)
-        print(f"  board alone ({'flying' if flying else 'fixed'} base, firmware idle): "
+        kind = "flying" if flying else "fixed"
+        print(f"  board alone in lockstep ({kind} base, firmware idle): "
               f"{best / n * 1e6:6.1f} us/tick -> RTF {n * TICK_S / best:5.1f}")
 
 
