@@ -243,9 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--flight-path", type=existing_file, metavar="CSV",
                     help="--base flying: fly this path (t_s,x_m,y_m,z_m[,yaw_rad] in the "
                     "world frame, ENU), deterministic in board time")
-    ap.add_argument("--flight-path-interpolation", choices=INTERPOLATIONS, default="linear",
+    ap.add_argument("--flight-path-interpolation", choices=INTERPOLATIONS,
                     help="--flight-path between knots: linear (velocity feed-forward only) or "
-                    "cubic (C1 Hermite: velocity and acceleration feed-forward)")
+                    "cubic (C1 Hermite: velocity and acceleration feed-forward); default linear")
     ap.add_argument("--fc-url", type=mavlink_url, metavar="URL",
                     help="--base flying: publish the flight controller over MAVLink 2 here "
                     "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
@@ -277,13 +277,14 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(str(e))
     mavlink = None
     if args.base == "fixed":
-        for flag in ("uav_params", "flight_path", "fc_url"):
+        for flag in ("uav_params", "flight_path", "flight_path_interpolation", "fc_url"):
             if getattr(args, flag) is not None:
                 ap.error(f"--{flag.replace('_', '-')} needs --base flying")
     else:
         try:
             uav = load_uav_config(args.uav_params)
-            path = FlightPath.load(args.flight_path, args.flight_path_interpolation) \
+            path = FlightPath.load(args.flight_path,
+                                   args.flight_path_interpolation or "linear") \
                 if args.flight_path else None
             base = board.fly(uav, path)
             if args.fc_url:
