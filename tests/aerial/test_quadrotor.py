@@ -10,7 +10,7 @@ import pytest
 from sim_board.plant import ArmPlant
 from sim_board.quadrotor import GRAVITY_M_S2, Quadrotor, arm_mass_of_plant
 from sim_board.uav_params import load_uav_config
-from tests.aerial.helpers import arm_at
+from tests.aerial.helpers import PARAMS, arm_at
 
 #: tolerance of the static moment against issue 15's first-principles figures (their
 #: constant-curvature arc vs the PRB chain's joints at mid-segment)
@@ -106,3 +106,36 @@ def test_rotor_lag_and_saturation() -> None:
     for _ in range(1000):
         quad.step(0.001)
     assert quad.thrust_n[0] == pytest.approx(u.thrust_max_n, rel=1e-6)
+
+
+# -- the scalar paths (docs/simulator.md, "Cost") give the same bits as the vector forms --------
+def test_scalar_arm_mass_is_the_array_path_bit_for_bit() -> None:
+    import numpy as np
+
+    from sim_board.geometry import ArmModel
+    from sim_board.quadrotor import arm_mass_from_points, arm_mass_of_model
+
+    model = ArmModel(PARAMS, payload_kg=0.26)
+    q = np.random.default_rng(7).uniform(-0.4, 0.4, model.ndof)
+    kin = model.kinematics(q)
+    ref = arm_mass_from_points([*model.body_mass.tolist(), 0.26],
+                               np.vstack([kin.body_com, kin.payload_pos]), kin.tip_pos.tolist(),
+                               PARAMS.d_base_m)
+    assert arm_mass_of_model(model, q.tolist()) == ref  # exact, not approx
+
+
+def test_rotation_follows_the_attitude_and_base_state_is_a_base_state() -> None:
+    from sim_board.base_motion import BaseState
+    from sim_board.quadrotor import quat_to_rot
+
+    quad = Quadrotor(load_uav_config().uav, arm_at(math.pi / 3, 0.26), (0.0, 0.0, -1.0))
+    quad.hover_trim()
+    quad.rotor_cmd = [400.0, 300.0, 420.0, 310.0]
+    for _ in range(50):
+        quad.step(0.001)
+        assert quad.rot == quat_to_rot(quad.q)
+    s = quad.base_state()
+    assert isinstance(s, BaseState)
+    assert s == BaseState(s.quat_wv_wxyz, s.omega_v_rad_s, s.omega_dot_v_rad_s2,
+                          s.accel_w_m_s2, s.pos_w_m)
+    assert s.omega_v_rad_s != (0.0, 0.0, 0.0)
