@@ -5,14 +5,18 @@ MAVROS do for PX4 SITL's onboard link; `udpout:HOST:PORT`, `tcp:HOST:PORT`, a se
 `/dev/ttyUSB1[,BAUD]`), reads it in the asyncio loop (`add_reader`), keeps only the messages of
 the flight controller's system and component (default 1/1, PX4's MAV_SYS_ID and autopilot
 component: a ground station's HEARTBEAT on the same link, 255/190, is ignored and counted),
-and converts PX4's NED/FRD to ENU/FLU (REP-103):
+and converts PX4's NED/FRD to ENU/FLU (REP-103; `protocol.frames`, shared with the simulated
+flight controller):
 
     p_ENU = (p_E, p_N, -p_D),  w_FLU = (w_x, -w_y, -w_z),
     q_ENU^FLU = q(R_ENU^NED) * q_NED^FRD * q(R_FRD^FLU),  q(R_ENU^NED) = (0, 1/sqrt2, 1/sqrt2, 0),
     q(R_FRD^FLU) = (0, 1, 0, 0);  the arm's base B: q_W^B = q_ENU^FLU * (0, 1, 0, 0).
 
 With an attitude (ATTITUDE_QUATERNION) and a position (LOCAL_POSITION_NED) it calls
-`on_pose(position_enu_m, quat_enu_flu_wxyz)` (`Daemon.set_uav_pose`).
+`on_pose(position_enu_m, quat_enu_flu_wxyz)` (`Daemon.set_uav_pose`: the UAV pose of eq. 1-2),
+and with every attitude `on_attitude(quat_enu_flu_wxyz)` (`Daemon.set_base_attitude`: the
+estimator's base attitude R_W^V, which replaces the base IMU filter's; see
+`ConfigEstimator.set_base_attitude`).
 
 Clocks (the FC's and the board's are not synchronised):
 - "receive" (a real link): a sample is applied when it is read, and its time is the
@@ -52,47 +56,24 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink: MAVLink 2 framing (read at
 from pymavlink import mavutil
 
 from protocol.argtypes import validator
+from protocol.frames import (
+    enu_yaw_to_ned,
+    frd_to_flu,
+    ned_to_enu,
+    quat_enu_flu_to_base,
+    quat_ned_frd_to_enu_flu,
+)
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
-_S2 = math.sqrt(0.5)
+#: the conversions, from protocol.frames (one copy for both ends of the link)
+__all__ = ["FcLink", "attach_fc", "check_fc_url", "enu_yaw_to_ned", "fc_url", "frd_to_flu",
+           "ned_to_enu", "open_connection", "quat_enu_flu_to_base", "quat_ned_frd_to_enu_flu"]
 NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
 MAV_TYPE_GCS = 6
 MAV_FRAME_LOCAL_NED = 1
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use position, velocity, yaw (ignore accel, rate)
 MASK_POS_VEL_YAW = 0b111000000 | (1 << 11)
-
-
-# ------------------------------------------------------------------------------------------
-# REP-103 conversions
-# ------------------------------------------------------------------------------------------
-def ned_to_enu(v: Vec3) -> Vec3:
-    """World vector NED -> ENU (its own inverse)."""
-    return (v[1], v[0], -v[2])
-
-
-def frd_to_flu(v: Vec3) -> Vec3:
-    """Body vector FRD -> FLU (its own inverse)."""
-    return (v[0], -v[1], -v[2])
-
-
-def quat_ned_frd_to_enu_flu(q: Quat) -> Quat:
-    """q of R_NED^FRD -> q of R_ENU^FLU (w >= 0): (0,s,s,0) * q * (0,1,0,0) by hand."""
-    w, x, y, z = q
-    r = (_S2 * (w + z), _S2 * (x + y), _S2 * (x - y), _S2 * (w - z))
-    return r if r[0] >= 0.0 else (-r[0], -r[1], -r[2], -r[3])
-
-
-def quat_enu_flu_to_base(q: Quat) -> Quat:
-    """q_W^V (FLU) -> q_W^B of the arm's base (R_V^B = diag(1, -1, -1)): q * (0, 1, 0, 0)."""
-    w, x, y, z = q
-    r = (-x, w, z, -y)
-    return r if r[0] >= 0.0 else (-r[0], -r[1], -r[2], -r[3])
-
-
-def enu_yaw_to_ned(yaw_enu_rad: float) -> float:
-    """REP-103 yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise)."""
-    return math.remainder(0.5 * math.pi - yaw_enu_rad, 2.0 * math.pi)
 
 
 # ------------------------------------------------------------------------------------------
@@ -151,6 +132,7 @@ class FcLink:
                  component_id: int = 1, clock: str = "receive", holdoff_s: float = 0.02,
                  heartbeat_timeout_s: float = 3.0,
                  on_pose: Callable[[Vec3, Quat], None] | None = None,
+                 on_attitude: Callable[[Quat], None] | None = None,
                  on_lost: Callable[[], None] | None = None,
                  on_regained: Callable[[], None] | None = None) -> None:
         if clock not in ("receive", "board"):
@@ -166,6 +148,8 @@ class FcLink:
         self.holdoff_s = holdoff_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.on_pose, self.on_lost, self.on_regained = on_pose, on_lost, on_regained
+        #: called with q_ENU^FLU of every applied attitude (the estimator's base attitude)
+        self.on_attitude = on_attitude
         #: the latest applied state (ENU/FLU), None until known
         self.position_enu_m: Vec3 | None = None
         self.velocity_enu_m_s: Vec3 | None = None
@@ -242,6 +226,8 @@ class FcLink:
 
     def _apply_att(self, stamp: float, q: Quat, w: Vec3) -> None:
         self.stamp_s, self.quat_enu_flu_wxyz, self.rates_flu_rad_s = stamp, q, w
+        if self.on_attitude:
+            self.on_attitude(q)
         self._publish()
 
     def _apply_pos(self, p: Vec3, v: Vec3) -> None:
@@ -270,6 +256,8 @@ class FcLink:
             self.position_enu_m, self.velocity_enu_m_s = pos[1], pos[2]
         if att is not None:
             self.stamp_s, self.quat_enu_flu_wxyz, self.rates_flu_rad_s = att
+            if self.on_attitude:
+                self.on_attitude(att[1])
         if att is not None or pos is not None:
             self._publish()
         if self.heartbeats and not self.lost and \
@@ -339,8 +327,10 @@ class FcLink:
 
 def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
               clock: str | None = None) -> FcLink:
-    """Wires an FcLink to a started Daemon: its pose into `daemon.set_uav_pose`, the "board"
-    clock through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
+    """Wires an FcLink to a started Daemon: its pose into `daemon.set_uav_pose`, its attitude
+    into `daemon.set_base_attitude` (the estimator's base attitude: the FC's EKF instead of
+    the base IMU's filter, which a flying base's accelerations mislead), the "board" clock
+    through `daemon.state_listeners` when the daemon is telemetry-driven (lockstep),
     heartbeat loss -> hold the arm, an `fc_lost` event, resume on `fc_regained`."""
     if clock is None:
         clock = "board" if daemon.telemetry_driven else "receive"
@@ -372,7 +362,8 @@ def attach_fc(daemon: Any, url: str, *, log: Any = None, conn: Any = None,
         if mode is not None and daemon.run_mode == "hold":
             spawn(mode)
 
-    link = FcLink(url, conn=conn, clock=clock, on_pose=daemon.set_uav_pose, on_lost=lost,
+    link = FcLink(url, conn=conn, clock=clock, on_pose=daemon.set_uav_pose,
+                  on_attitude=getattr(daemon, "set_base_attitude", None), on_lost=lost,
                   on_regained=regained)
     if clock == "board":
         daemon.state_listeners.append(lambda st: link.on_board_time(st.time_s))
