@@ -41,6 +41,7 @@ from typing import Any
 
 import aiomqtt
 
+from aecom import campaign_safety_mqtt
 from aecom.campaign_board import (
     ESTOP_MARGIN_S,
     FLOOD_PER_S,
@@ -53,12 +54,32 @@ from aecom.campaign_board import (
 from aecom.campaign_model import NullLog
 from aecom.campaign_mqtt import Mosquitto, find_mosquitto
 from aecom.campaign_safety import ping_flood_run
-from aecom.campaign_safety_mqtt import Flooder, estop_trial
+from aecom.campaign_safety_mqtt import estop_trial
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
 from host_daemon.trajectory import Hold
 from protocol import argtypes
+
+#: --pin: the daemon (this process, its bridge and the broker: the onboard PC) on this CPU, the
+#: emulated board and the flooding client (hardware and an attacker elsewhere) on the other
+DAEMON_CPU, OTHERS_CPU = 1, 0
+
+
+class PinnedFlooder(campaign_safety_mqtt.Flooder):
+    """The flooding client, on the CPU of the things that are not the onboard PC."""
+
+    pin = False
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        if self.pin:
+            os.sched_setaffinity(self.proc.pid, {OTHERS_CPU})
+
+
+#: --isolation -> the bridge placements measured, in order
+ISOLATIONS: dict[str, tuple[str, ...]] = {"process": ("process",), "thread": ("thread",),
+                                          "both": ("process", "thread")}
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -98,6 +119,8 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
                           **settings: Any) -> dict[str, Any]:
     """(a) and (b) on one board and one daemon."""
     board = Board(tmp / "board", "--seed", "21")
+    if PinnedFlooder.pin:
+        os.sched_setaffinity(board.proc.pid, {OTHERS_CPU})
     d = await started(str(board.link))
     out: dict[str, Any] = {}
     try:
@@ -118,7 +141,7 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
             await asyncio.sleep(1.0)
             for label, flooded in (("quiet", False), ("flood", True)):
                 m0, c0 = timer.missed, timer.cycles
-                f = Flooder(op.port, op.base, FLOOD_PER_S, window_s) if flooded else None
+                f = PinnedFlooder(op.port, op.base, FLOOD_PER_S, window_s) if flooded else None
                 await asyncio.sleep(window_s)
                 out[f"missed_{label}"] = timer.missed - m0
                 out[f"cycles_{label}"] = timer.cycles - c0
@@ -154,6 +177,8 @@ def slope_per_min(ts: list[float], ys: list[float]) -> float:
 async def soak(tmp: Path, seconds: float) -> dict[str, Any]:
     """(d): RSS of this process (the daemon) and of the board at a 1 kHz loop."""
     board = Board(tmp / "soak", "--seed", "22", truth_rate_hz=10)
+    if PinnedFlooder.pin:
+        os.sched_setaffinity(board.proc.pid, {OTHERS_CPU})
     d = Daemon(str(board.link), load_config(), logger=_Quiet(), clock="wall", rate_hz=1000)
     await d.start()
     samples: list[tuple[float, float, float]] = []
@@ -198,34 +223,43 @@ async def main_async(args: argparse.Namespace) -> int:
             broker = Mosquitto(tmp / "mqtt")
             broker.start()
             try:
-                r = await estop_and_flood(tmp, broker, args.trials, args.window, **settings)
+                for isolation in ISOLATIONS[args.isolation]:
+                    (tmp / isolation).mkdir()
+                    r = await estop_and_flood(tmp / isolation, broker, args.trials, args.window,
+                                              isolation=isolation, **settings)
+                    report_ab(args, isolation, r)
             finally:
                 broker.stop()
-            period = r["period_s"]
-            target = period + ESTOP_MARGIN_S
-            print(f"(a) estop latency, publish -> the daemon's first telemetry in ESTOP, "
-                  f"{args.trials} trials each; loop period measured {ms(period)}, target p99 "
-                  f"<= {ms(target)}")
-            for label in ("idle", "flood"):
-                xs = [x for x in r[label] if x is not None]
-                lost = len(r[label]) - len(xs)
-                print(f"  {label:5s}  p50 {ms(pct(xs, 0.5))}  p99 {ms(pct(xs, 0.99))}  max "
-                      f"{ms(max(xs) if xs else math.nan)}  ({lost} not seen)  target "
-                      f"{'met' if xs and pct(xs, 0.99) <= target else 'NOT met'}")
-            print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
-                  f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
-                  f"ESTOP until clear_fault every time: {r['still_estop']}")
-            ratio = (r["missed_flood"] + 1) / (r["missed_quiet"] + 1)
-            print(f"(b) missed cycles over {args.window:g} s: quiet {r['missed_quiet']} of "
-                  f"{r['cycles_quiet']}, under {r.get('window_flooded', 0)} flood commands "
-                  f"{r['missed_flood']} of {r['cycles_flood']}; ratio (n+1) {ratio:.2f} "
-                  f"(target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'}); the bridge "
-                  f"rate-limited {r['rate_limited']}, dropped {r['dropped']}")
         if "c" in parts:
             await ping_part(tmp, args)
         if "d" in parts:
             await soak_part(tmp, args)
     return 0
+
+
+def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> None:
+    """Prints (a) and (b) of one run."""
+    print(f"the MQTT bridge in its own {isolation}:")
+    period = r["period_s"]
+    target = period + ESTOP_MARGIN_S
+    print(f"(a) estop latency, publish -> the daemon's first telemetry in ESTOP, "
+          f"{args.trials} trials each; loop period measured {ms(period)}, target p99 "
+          f"<= {ms(target)}")
+    for label in ("idle", "flood"):
+        xs = [x for x in r[label] if x is not None]
+        lost = len(r[label]) - len(xs)
+        print(f"  {label:5s}  p50 {ms(pct(xs, 0.5))}  p99 {ms(pct(xs, 0.99))}  max "
+              f"{ms(max(xs) if xs else math.nan)}  ({lost} not seen)  target "
+              f"{'met' if xs and pct(xs, 0.99) <= target else 'NOT met'}")
+    print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
+          f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
+          f"ESTOP until clear_fault every time: {r['still_estop']}")
+    ratio = (r["missed_flood"] + 1) / (r["missed_quiet"] + 1)
+    print(f"(b) missed cycles over {args.window:g} s: quiet {r['missed_quiet']} of "
+          f"{r['cycles_quiet']}, under {r.get('window_flooded', 0)} flood commands "
+          f"{r['missed_flood']} of {r['cycles_flood']}; ratio (n+1) {ratio:.2f} "
+          f"(target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'}); the bridge "
+          f"rate-limited {r['rate_limited']}, dropped {r['dropped']}")
 
 
 async def ping_part(tmp: Path, args: argparse.Namespace) -> None:
@@ -260,9 +294,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--soak", action="store_true", help="the 10-minute soak (600 s)")
     ap.add_argument("--only", action="append", choices=("ab", "c", "d"),
                     help="run only these parts (repeatable; default all)")
+    ap.add_argument("--isolation", choices=tuple(ISOLATIONS), default="both",
+                    help="(a), (b): the bridge in its own process (the daemon's default), its "
+                         "own thread, or both, one after the other (default)")
+    ap.add_argument("--pin", choices=("auto", "on", "off"), default="auto",
+                    help="(a), (b): pin the daemon's side and the rest to different CPUs "
+                         "(auto: when there are two)")
     ap.add_argument("--estop-connection", action="store_true",
                     help="the bridge reads command/mode on a second connection of its own")
-    return asyncio.run(main_async(ap.parse_args(argv)))
+    args = ap.parse_args(argv)
+    if args.pin == "on" or (args.pin == "auto" and len(os.sched_getaffinity(0)) >= 2):
+        os.sched_setaffinity(0, {DAEMON_CPU})  # before anything starts: children inherit it
+        PinnedFlooder.pin = True
+        campaign_safety_mqtt.Flooder = PinnedFlooder  # type: ignore[misc]  # estop_trial's
+        print(f"pinned: the daemon, its MQTT bridge and mosquitto on CPU {DAEMON_CPU}; the "
+              f"emulated board and the flooding client on CPU {OTHERS_CPU} (--pin off: none)")
+    return asyncio.run(main_async(args))
 
 
 if __name__ == "__main__":

@@ -1,10 +1,11 @@
 """Wires the MQTT bridge to the daemon: state and events out, validated commands in.
 
-The bridge runs in a thread of its own with its own event loop (`BridgeThread`): the daemon's
-control loop never reads, parses nor rate-limits an MQTT message. The loop only calls
-`MqttBridge.offer_state` / `offer_event`, which never block; accepted commands arrive on the
-loop as typed objects (`host_daemon.commands`), one at a time, and are applied here; an estop
-arrives as the loop's next callback (`Daemon.estop_now`).
+The bridge runs in a process of its own (`host_daemon.mqtt_process.BridgeProcess`; or, with
+`isolation="thread"`, a thread of its own, `BridgeThread`): the daemon's control loop never
+reads, parses nor rate-limits an MQTT message, and with the process not even its interpreter
+does. The loop only calls `offer_state` / `offer_event`, which never block; accepted commands
+arrive on the loop as typed objects (`host_daemon.commands`), one at a time, and are applied
+here; an estop arrives the moment the bridge has read it (`Daemon.estop_now`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from host_daemon.config import MqttConfig
 from host_daemon.daemon import BoardLatchedError, Daemon
 from host_daemon.kinematics import inverse_kinematics
 from host_daemon.mqtt import BridgeThread, MqttBridge, MqttSettings
+from host_daemon.mqtt_process import BridgeProcess
 from host_daemon.sample import CycleSample
 from host_daemon.session import NackError
 from host_daemon.trajectory import DualSwing, Hold, PointToPoint, Swing, Target
@@ -123,12 +125,15 @@ def apply_gains(daemon: Daemon, cmd: GainsCommand) -> None:
 
 
 def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log: Any,
-                **settings: Any) -> asyncio.Task[None]:
-    """Starts the bridge for `daemon` (a URL, or settings already checked) in its own thread;
-    returns a task on the daemon's loop that waits for it (cancel it to stop: the bridge
-    publishes "offline" and the thread ends). An estop command reaches `Daemon.estop_now` as
-    the loop's next callback once the bridge thread has read it; the thread is
-    `daemon.mqtt_bridge.thread`."""
+                isolation: str = "process", **settings: Any) -> asyncio.Task[None]:
+    """Starts the bridge for `daemon` (a URL, or settings already checked) in a process of
+    its own (`isolation="process"`, the default: host_daemon/mqtt_process.py) or a thread of
+    its own (`"thread"`); returns a task on the daemon's loop that waits for it (cancel it to
+    stop: the bridge publishes "offline" and ends). An estop command reaches
+    `Daemon.estop_now` on the daemon's loop the moment the bridge has read it; the bridge's
+    handle is `daemon.mqtt_bridge` (its thread, with "thread", `daemon.mqtt_bridge.thread`)."""
+    if isolation not in ("process", "thread"):
+        raise ValueError(f"isolation must be 'process' or 'thread', not {isolation!r}")
     info = daemon.session.board_info
     board_id = f"{info.board_id:08x}" if info is not None else "board0"
     # the topics and the rate of the config's [mqtt] (the CLI's flags are in it already);
@@ -148,7 +153,19 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
                                   **{**kw, **settings})
     log.info("mqtt_topics", base_topic=s.base, state_rate_hz=s.state_rate_hz)
     loop = asyncio.get_running_loop()
-    bridge = MqttBridge(s, log, on_estop=lambda: daemon.estop_now("mqtt"), control_loop=loop)
+
+    async def handler(cmd: Command) -> None:  # runs on the daemon's loop
+        await apply_command(daemon, cmd)
+
+    def on_estop() -> None:
+        daemon.estop_now("mqtt")
+
+    bridge: MqttBridge | BridgeProcess
+    if isolation == "process":
+        bridge = BridgeProcess(s, log, on_estop=on_estop,
+                               on_command=handler if commands else None)
+    else:
+        bridge = MqttBridge(s, log, on_estop=on_estop, control_loop=loop)
     period = 1.0 / s.state_rate_hz
     last = [-math.inf]
 
@@ -160,10 +177,8 @@ def attach_mqtt(daemon: Daemon, url: str | MqttSettings, *, commands: bool, log:
     daemon.subscribe(on_sample)
     daemon.event_listeners.append(lambda name, payload: bridge.offer_event(name, payload))
     daemon.mqtt_bridge = bridge
-
-    async def handler(cmd: Command) -> None:  # runs on the daemon's loop
-        await apply_command(daemon, cmd)
-
+    if isinstance(bridge, BridgeProcess):
+        return loop.create_task(bridge.serve(), name="mqtt")
     thread = BridgeThread(bridge, on_command=handler if commands else None)
     return loop.create_task(thread.serve(), name="mqtt")
 

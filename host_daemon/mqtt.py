@@ -732,18 +732,25 @@ class MqttBridge:
         if self._on_estop is None:
             self._commands.append(command)  # no fast path: first in the queue
             self._commands_ready.set()
-        elif self._foreign_control_loop() is not None:
-            self._estop_cross(self._on_estop, len(superseded))
         else:
-            try:
-                self._on_estop()
-            except Exception as exc:
-                self._estop_done(exc, len(superseded))
-            else:
-                self._estop_done(None, len(superseded))
+            self._deliver_estop(self._on_estop, len(superseded))
         for cmd in superseded:
             self.stats.commands_dropped += 1
             self._reply(cmd.kind, False, f"{cmd.kind}: dropped: superseded by an estop")
+
+    def _deliver_estop(self, on_estop: EstopHandler, superseded: int) -> None:
+        """Runs ``on_estop`` now (or as the control loop's next callback when that loop is
+        another thread's); ``_estop_done`` follows with the outcome. The bridge process
+        (host_daemon/mqtt_process.py) overrides it to hand the estop to the daemon's process."""
+        if self._foreign_control_loop() is not None:
+            self._estop_cross(on_estop, superseded)
+            return
+        try:
+            on_estop()
+        except Exception as exc:
+            self._estop_done(exc, superseded)
+        else:
+            self._estop_done(None, superseded)
 
     def _estop_cross(self, on_estop: EstopHandler, superseded: int) -> None:
         """The estop handed to the control loop as its next callback; the outcome comes back

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import os
 import socket
 import threading
 from pathlib import Path
@@ -33,11 +34,13 @@ def settings(broker: Broker, **kw: object) -> MqttSettings:
     return MqttSettings.from_url(broker.url, board_id=BOARD, **kw)
 
 
+@pytest.mark.parametrize("isolation", ["process", "thread"])
 async def test_the_control_loop_never_runs_the_bridges_message_handling(
-        tmp_path: Path, broker: Broker, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, broker: Broker, monkeypatch: pytest.MonkeyPatch, isolation: str) -> None:
     """The whole daemon with attach_mqtt under a flood of valid and invalid commands, then an
-    estop: every message is handled on the bridge's thread, never on the control loop's;
-    the accepted commands and the estop run on the control loop's."""
+    estop: every message is handled on the bridge's thread (with "thread") or in the bridge's
+    process (with "process": none in this one), never on the control loop's; the accepted
+    commands and the estop run on the control loop's."""
     handled: list[int] = []
     applied: list[int] = []
     estopped: list[int] = []
@@ -69,24 +72,34 @@ async def test_the_control_loop_never_runs_the_bridges_message_handling(
         info = await daemon.start()
         base = f"aecom/{info.board_id:08x}"
         task = integration.attach_mqtt(daemon, broker.url, commands=True,
-                                       log=structlog.get_logger("mqtt"))
+                                       log=structlog.get_logger("mqtt"), isolation=isolation)
         bridge = daemon.mqtt_bridge
         await wait_until(lambda: bridge.connected, 10, "bridge connected")
-        assert bridge.thread is not None and bridge.thread.ident not in (None, control)
+        if isolation == "thread":
+            assert bridge.thread is not None and bridge.thread.ident not in (None, control)
+        else:
+            assert bridge.thread is None and bridge.pid not in (None, os.getpid())
         async with Observer(broker.port, [f"{base}/command/mode/result"]) as obs:
             valid = json.dumps({"config": {"theta_deg": 10, "phi_deg": 0}}).encode()
             for i in range(FLOOD):
                 await obs.publish(f"{base}/command/target", valid if i % 2 else b"{no json")
             await obs.publish(f"{base}/command/mode", b'{"mode": "estop"}')
             await obs.wait_for(lambda ms: len(ms) >= 1, 20)
-            s = bridge.stats
-            await wait_until(lambda: s.commands_accepted + s.commands_rejected
-                             + s.commands_rate_limited + s.commands_dropped >= FLOOD + 1,
-                             20, "every message handled")
+
+            def every_message_handled() -> bool:
+                s = bridge.stats
+                return (s.commands_accepted + s.commands_rejected + s.commands_rate_limited
+                        + s.commands_dropped >= FLOOD + 1)
+
+            await wait_until(every_message_handled, 20, "every message handled")
         assert obs.messages[0].json() == {"ok": True}
+        s = bridge.stats
         assert s.estops == 1 and s.commands_rate_limited > 0
-        assert len(handled) >= FLOOD + 1
-        assert set(handled) == {bridge.thread.ident}  # none of them on the control loop
+        if isolation == "thread":
+            assert len(handled) >= FLOOD + 1
+            assert set(handled) == {bridge.thread.ident}  # none of them on the control loop
+        else:
+            assert handled == []  # not one MQTT message handled in the daemon's process
         assert applied and set(applied) == {control}  # accepted commands: on the loop
         assert estopped == [control]
         assert daemon.run_mode == "estop"
@@ -97,7 +110,11 @@ async def test_the_control_loop_never_runs_the_bridges_message_handling(
                 await task
         await daemon.stop()
         board.stop()
-    assert bridge.thread is not None and bridge.thread.join(5.0)  # the thread has ended
+    if isolation == "thread":
+        assert bridge.thread is not None and bridge.thread.join(5.0)  # the thread has ended
+    else:
+        with pytest.raises(ProcessLookupError):  # the bridge's process has ended (and was reaped)
+            os.kill(bridge.pid, 0)
 
 
 async def test_a_bridge_thread_publishes_offers_from_the_control_loop(broker: Broker) -> None:
