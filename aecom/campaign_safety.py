@@ -195,11 +195,15 @@ def killed_under_daemon_row(tmp: Path) -> Row:
     proc = subprocess.Popen(_daemon_cli("--port", str(board.link), "--board-lost-timeout-s",
                                         "1", "--duration", "60"),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    time.sleep(2.0)
+    # killed once the daemon's session is up (a fixed 2 s raced the start on a loaded host,
+    # and a board gone before the handshake is exit 2, not a lost board)
+    head = _lines_until(proc, "session_ready", 30.0)
+    time.sleep(1.0)
     board.proc.kill()
     t_kill = time.monotonic()
     try:
         _, err = proc.communicate(timeout=30)
+        err = head + err
     except subprocess.TimeoutExpired:
         proc.kill()
         _, err = proc.communicate()
@@ -210,6 +214,19 @@ def killed_under_daemon_row(tmp: Path) -> Row:
     return safety_row("board-killed", "under aecom-daemon, --board-lost-timeout-s 1", lost="-",
                 fail=fail, worse=[], notes=[f"exit {proc.returncode} {took:.1f} s after the "
                                             f"kill: {lines[0][:120] if lines else '-'}"])
+
+
+def _lines_until(proc: subprocess.Popen[str], marker: str, timeout_s: float) -> str:
+    """`proc`'s stderr up to the first line holding `marker` (or its end, or `timeout_s`)."""
+    assert proc.stderr is not None
+    seen: list[str] = []
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        line = proc.stderr.readline()
+        seen.append(line)
+        if not line or marker in line:
+            break
+    return "".join(seen)
 
 
 # --------------------------------------------------------------------------------- ping flood

@@ -393,9 +393,18 @@ def test_cli_exits_3_when_the_board_stays_gone(tmp_path: Path) -> None:
                              "--board-lost-timeout-s", "0.5", "--duration", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(2.0)
+        # stopped once the session is up: a fixed sleep raced the start on a loaded host (a
+        # board gone before the handshake is a port that does not answer: exit 2)
+        assert proc.stderr is not None
+        head = ""
+        while "session_ready" not in head:
+            line = proc.stderr.readline()
+            assert line, f"the daemon ended before its session was up:\n{head}"
+            head += line
+        time.sleep(0.5)
         board.stop()
         _, err = proc.communicate(timeout=30)
+        err = head + err
     finally:
         if proc.poll() is None:
             proc.kill()
