@@ -50,6 +50,7 @@ from host_daemon.plausibility import (
     ACCEL_NORM_MAX_G,
     ACCEL_NORM_MIN_G,
     IMPLAUSIBLE_HOLD_S,
+    IMPLAUSIBLE_RESUME_INIT_S,
     PlausibilityWatch,
     implausible,
 )
@@ -127,6 +128,9 @@ class Daemon(RunModePolicy):
         #: bumped by every estop: a mode change queued before it is not applied after it
         self._estops = 0
         self._plausibility = PlausibilityWatch()
+        #: an initialization our own plausibility HOLD stopped: it carries on once the frames
+        #: have been plausible for IMPLAUSIBLE_RESUME_INIT_S (any mode change clears it)
+        self._init_held_implausible = False
         self._board_changed = False
         self.session.on_telemetry = self._on_telemetry
         self.session.on_message = self._on_message
@@ -420,7 +424,14 @@ class Daemon(RunModePolicy):
             self.stats.implausible_holds += 1
             self.emit("implausible_hold", {"reason": why, "for_s": round(st.time_s - since, 3),
                                            "frames": self.stats.implausible_frames})
-            self._spawn(self._hold_quietly())
+            self._spawn(self._hold_implausible(self.run_mode == RunMode.INIT))
+        elif self._init_held_implausible and self.run_mode == RunMode.HOLD and \
+                t.mode == m.Mode.HOLD and self._plausibility.plausible_since_s is not None and \
+                st.time_s - self._plausibility.plausible_since_s >= IMPLAUSIBLE_RESUME_INIT_S:
+            self._init_held_implausible = False
+            self.emit("implausible_hold_over", {"resumes": "init", "plausible_for_s": round(
+                st.time_s - self._plausibility.plausible_since_s, 3)})
+            self._spawn(self._init_quietly("plausible again"))
         if t.mode in LATCHED_MODES and self.run_mode in (RunMode.RUN, RunMode.INIT,
                                                          RunMode.HOLD):
             # the board latched (a fault, an estop from elsewhere, a lockout): the daemon

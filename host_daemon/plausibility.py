@@ -16,6 +16,9 @@ ACCEL_NORM_MAX_G = 3.5
 #: board time implausible frames must last, without one plausible frame between, before the
 #: daemon puts the arm in HOLD (as the board does for a stuck sensor)
 IMPLAUSIBLE_HOLD_S = 0.1
+#: board time of plausible frames, without an implausible one between, after which an
+#: initialization that such a HOLD stopped carries on (a RUN stays held for the operator)
+IMPLAUSIBLE_RESUME_INIT_S = 1.0
 ACCEL_LSB_PER_G = 8192  # MPU-6050 at +-4 g (PROTOCOL.md section 3)
 _MODE_MAX = max(int(x) for x in m.Mode)
 _STATUS_BITS = sum(int(f) for f in m.StatusFlag)
@@ -44,16 +47,23 @@ def implausible(t: m.Telemetry) -> str | None:
 class PlausibilityWatch:
     """Says when implausible frames have lasted IMPLAUSIBLE_HOLD_S of board time without a
     plausible frame between (the daemon then holds a running arm); counts them in `stats`
-    (host_daemon.stats.CycleStats)."""
+    (host_daemon.stats.CycleStats); `plausible_since_s` says for how long they have been
+    plausible again."""
 
     def __init__(self) -> None:
         self.since_s: float | None = None
+        #: the first of the plausible frames since the last implausible one (None after an
+        #: implausible frame)
+        self.plausible_since_s: float | None = None
 
     def observe(self, why: str | None, now_s: float, stats: Any) -> tuple[bool, bool]:
         """(log it: the first of an episode, every 1000th; hold now) for one frame's verdict."""
         if why is None:
             self.since_s = None
+            if self.plausible_since_s is None:
+                self.plausible_since_s = now_s
             return False, False
+        self.plausible_since_s = None
         stats.implausible_frames += 1
         stats.implausible_by_reason[why] = stats.implausible_by_reason.get(why, 0) + 1
         if self.since_s is None:

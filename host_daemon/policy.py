@@ -54,6 +54,7 @@ class RunModePolicy:
     _init_since: float | None
     _init_t0: float
     _resuming: asyncio.Task[None] | None
+    _init_held_implausible: bool
     _resume_sent_s: float
     _check_after_reconnect: bool
     _gate: WriteGate
@@ -130,6 +131,7 @@ class RunModePolicy:
         if mode not in RUN_MODES:
             raise ValueError(f"mode must be one of {RUN_MODES}")
         mode = RunMode(mode)
+        self._init_held_implausible = False  # any mode change ends an implausible INIT hold
         if mode == RunMode.ESTOP:
             fut = self.estop_now()
             reply = await asyncio.wait_for(fut, 0.5)
@@ -282,6 +284,14 @@ class RunModePolicy:
     async def _hold_quietly(self) -> None:
         with contextlib.suppress(BoardLatchedError, NackError, TimeoutError, ConnectionError):
             await self.set_run_mode("hold")
+
+    async def _hold_implausible(self, was_init: bool) -> None:
+        """The plausibility HOLD. A RUN stays held for the operator (`run`); an initialization
+        carries on by itself once the frames are plausible again (Sec. V-A: it is meant to
+        converge under a person's push, which can shake the EE IMU past its range)."""
+        with contextlib.suppress(BoardLatchedError, NackError, TimeoutError, ConnectionError):
+            await self.set_run_mode("hold")
+            self._init_held_implausible = was_init
 
     def _check_reconnected_board(self, t: m.Telemetry, last_board_us: int | None) -> None:
         """The first telemetry after a reconnect: the same boot (its clock went on, and it

@@ -27,6 +27,7 @@ from host_daemon.daemon import (
 )
 from host_daemon.integration import apply_command
 from host_daemon.mqtt import MqttBridge, MqttSettings
+from host_daemon.plausibility import IMPLAUSIBLE_RESUME_INIT_S
 from host_daemon.session import BoardChangedError, BoardSession, VersionMismatchError
 from host_daemon.trajectory import Hold
 from protocol import messages as m
@@ -343,6 +344,47 @@ async def test_sustained_implausible_imu_puts_the_arm_in_hold(log: Any) -> None:
     assert held == [m.Mode.HOLD] and daemon.stats.implausible_holds >= 1
     assert daemon.stats.implausible_by_reason == {"ee_imu_saturated": 30}
     await daemon.stop()
+
+
+@pytest.mark.parametrize("start", ["init", "run"])
+async def test_an_implausible_hold_stops_a_run_for_good_but_an_initialization_carries_on(
+        start: str, log: Any) -> None:
+    """Sec. V-A: a push that shakes the EE IMU past its range HOLDs the arm; once the frames
+    are plausible again for IMPLAUSIBLE_RESUME_INIT_S an initialization carries on (issue 13:
+    init seeds 15 and 19 stayed held to the end), a RUN waits for the operator."""
+    shaking = [False]
+
+    def frames(b: FakeBoard, t_us: int) -> m.Telemetry:  # board time at 5x the wall's
+        gyro = (-32768, 0, 0) if shaking[0] else (0, 0, 0)
+        return telemetry(1_000_000 + 5 * (t_us - 1_000_000), b.mode, ee_gyro=gyro)
+
+    async def until(pred: Any, wall_s: float) -> bool:
+        end = time.monotonic() + wall_s
+        while not pred() and time.monotonic() < end:
+            await asyncio.sleep(0.005)
+        return bool(pred())
+
+    board = FakeBoard(telemetry_fn=frames)
+    with board:
+        daemon = await started(board, log)
+        try:
+            shaking[0] = True
+            await daemon.set_run_mode(start)
+            assert await until(lambda: daemon.run_mode == "hold" and board.mode == m.Mode.HOLD,
+                               3)
+            shaking[0] = False
+            t_plausible = daemon.state.time_s
+            assert await until(lambda: daemon.state.time_s - t_plausible >
+                               IMPLAUSIBLE_RESUME_INIT_S + 0.5, 3)
+            await asyncio.sleep(0.05)
+            modes = board.set_modes()
+            if start == "init":
+                assert modes[-2:] == [m.Mode.HOLD, m.Mode.TORQUE]
+                assert daemon.run_mode in ("init", "run") and board.mode == m.Mode.TORQUE
+            else:
+                assert modes[-1] == m.Mode.HOLD and daemon.run_mode == "hold"
+        finally:
+            await daemon.stop()
 
 
 # ---------------------------------------------------------------------------------- memory
