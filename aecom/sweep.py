@@ -12,18 +12,28 @@ becomes a band (median and the 5-95 % interval; fewer than 40 values are flagged
 Spearman rank correlation of every parameter with every metric is the sensitivity figure.
 Written to --out: samples.json (every run: its parameters and metrics), bands.json, bands.md,
 sensitivity.png, and per run its folder (params.toml, result.json, board.log, run.log, ...).
+
+`--dask local|local:N|ADDRESS` runs the same jobs on Dask distributed instead of the local
+process pool (the `[dask]` extra): a LocalCluster of --jobs (or N) single-threaded worker
+processes, or the workers of a running scheduler. Each job is the same function, so each run
+is still its own board and scenario processes, started by the worker, and the rows (their
+order included) are the local pool's for the same samples and seeds. With a remote scheduler
+the per-run folders are written on the workers' machines (the same --out path: give it a
+shared filesystem to keep them); samples.json and the bands are written here.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import json
 import math
 import multiprocessing
 import os
 import sys
 import tomllib
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -31,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.argtypes import int_range, new_dir, one_of
+from protocol.argtypes import dask_cluster, int_range, new_dir, one_of
 
 FloatArray = NDArray[np.float64]
 #: the board's parameter file (data, not code: nothing of sim_board is imported)
@@ -39,6 +49,8 @@ PARAMS_TOML = Path(__file__).resolve().parents[1] / "sim_board" / "plant_params.
 #: fewer values than this make a band that is flagged
 MIN_BAND_SAMPLES = 40
 RANGE_TABLE = "range"
+#: how long `--dask ADDRESS` tries to reach the scheduler (s)
+DASK_CONNECT_TIMEOUT_S = 20.0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -205,9 +217,45 @@ def _run_job(job: dict[str, Any]) -> dict[str, Any]:
             "metrics": numeric_metrics(result.get("metrics", {}))}
 
 
+class DaskMissingError(RuntimeError):
+    """--dask without the `[dask]` extra installed."""
+
+
+def _pool_map(jobs: int, todo: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        yield from pool.map(_run_job, todo)
+
+
+def _dask_map(target: str, jobs: int, todo: list[dict[str, Any]],
+              processes: bool = True) -> Iterator[dict[str, Any]]:
+    """`_run_job` over `todo` on Dask distributed, results in `todo`'s order: a LocalCluster
+    (`local`: `jobs` workers, `local:N`: N) of single-threaded workers, or a scheduler's
+    address. `processes=False` (tests): the workers are threads of this process."""
+    try:  # untyped and optional: through Any
+        dist: Any = importlib.import_module("distributed")
+    except ImportError:
+        raise DaskMissingError("--dask needs Dask distributed: pip install -e '.[dask]'") \
+            from None
+    with contextlib.ExitStack() as stack:
+        if target == "local" or target.startswith("local:"):
+            n = int(target.partition(":")[2] or jobs)
+            cluster = stack.enter_context(dist.LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=processes,
+                dashboard_address=None, silence_logs=40))
+            client = stack.enter_context(dist.Client(cluster))
+        else:
+            client = stack.enter_context(dist.Client(target, timeout=DASK_CONNECT_TIMEOUT_S))
+        futures = client.map(_run_job, todo, pure=False)
+        for fut in futures:
+            yield fut.result()
+
+
 def run_sweep(scenario: str, samples: int, seeds: int, first_seed: int, jobs: int,
-              out: Path, params_path: Path = PARAMS_TOML) -> dict[str, Any]:
-    """Samples, runs and summarises; returns bands.json's content."""
+              out: Path, params_path: Path = PARAMS_TOML, dask: str | None = None,
+              dask_processes: bool = True) -> dict[str, Any]:
+    """Samples, runs and summarises; returns bands.json's content. `dask`: run on Dask
+    distributed (`_dask_map`) instead of the local process pool."""
     defaults, ranges = read_params(params_path)
     dims = dimensions(defaults, ranges)
     unit = latin_hypercube(samples, len(dims), np.random.default_rng(first_seed))
@@ -217,16 +265,17 @@ def run_sweep(scenario: str, samples: int, seeds: int, first_seed: int, jobs: in
              "params_toml": params_toml(defaults, over),
              "out": str(out / f"sample{k:03d}" / f"seed{first_seed + j}")}
             for k, over in enumerate(sets) for j in range(seeds)]
+    where = f"{jobs} at a time" if dask is None else f"on Dask {dask}"
     print(f"aecom sweep: {scenario}, {samples} samples x {seeds} seeds = {len(todo)} runs over "
-          f"{len(dims)} parameters, {jobs} at a time", flush=True)
+          f"{len(dims)} parameters, {where}", flush=True)
     rows: list[dict[str, Any]] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        for row in pool.map(_run_job, todo):
-            rows.append(row)
-            shown = ", ".join(f"{k}={v:g}" for k, v in list(row["metrics"].items())[:3])
-            print(f"  [{len(rows)}/{len(todo)}] sample {row['sample']} seed {row['seed']}: "
-                  f"{row['status']} {shown}", flush=True)
+    results = _pool_map(jobs, todo) if dask is None else \
+        _dask_map(dask, jobs, todo, processes=dask_processes)
+    for row in results:
+        rows.append(row)
+        shown = ", ".join(f"{k}={v:g}" for k, v in list(row["metrics"].items())[:3])
+        print(f"  [{len(rows)}/{len(todo)}] sample {row['sample']} seed {row['seed']}: "
+              f"{row['status']} {shown}", flush=True)
     (out / "samples.json").write_text(json.dumps(rows, indent=1))
     summary = summarise(scenario, rows, dims, ranges)
     (out / "bands.json").write_text(json.dumps(summary, indent=1))
@@ -306,13 +355,24 @@ def add_parser(sub: Any, scenario_names: list[str]) -> None:
                     help="first seed, also the hypercube's (default 1)")
     sw.add_argument("--jobs", type=int_range(1, 1024), default=os.cpu_count() or 1,
                     help="runs at a time (default: the cores)")
+    sw.add_argument("--dask", type=dask_cluster, default=None, metavar="local|local:N|ADDRESS",
+                    help="run on Dask distributed (the [dask] extra): a LocalCluster of --jobs "
+                         "(or N) workers, or a scheduler's address [tcp://]HOST:PORT")
     sw.add_argument("--out", type=new_dir, default=Path("out/sweep"),
                     help="output folder (default ./out/sweep; its parent must exist)")
     sw.set_defaults(func=cmd_sweep)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    s = run_sweep(args.scenario, args.samples, args.seeds, args.seed, args.jobs, Path(args.out))
+    try:
+        s = run_sweep(args.scenario, args.samples, args.seeds, args.seed, args.jobs,
+                      Path(args.out), dask=args.dask)
+    except DaskMissingError as e:
+        print(f"aecom sweep: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a scheduler that cannot be reached
+        print(f"aecom sweep: error: Dask scheduler {args.dask}: {e}", file=sys.stderr)
+        return 2
     print()
     print(bands_markdown(s))
     if any(b["few"] for b in s["bands"].values()):

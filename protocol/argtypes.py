@@ -230,6 +230,35 @@ def tcp_address(text: str) -> str:
     return text
 
 
+#: Dask scheduler address schemes `--dask` accepts (distributed's comm protocols)
+DASK_SCHEMES: tuple[str, ...] = ("tcp", "tls", "ws", "wss")
+
+
+@validator("local, local:N (a LocalCluster of N workers) or a Dask scheduler address "
+           "[tcp://]HOST:PORT")
+def dask_cluster(text: str) -> str:
+    """`local` (a LocalCluster, as many workers as --jobs), `local:N` (N = 1..1024 workers)
+    or a scheduler's address, `tcp://HOST:PORT` (tls, ws, wss too) or `HOST:PORT`."""
+    if text == "local":
+        return text
+    if text.startswith("local:"):
+        n = text[6:]
+        if not n.isdigit() or not 1 <= int(n) <= 1024:
+            raise argparse.ArgumentTypeError(f"{text!r}: local:N needs N workers in 1..1024")
+        return text
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    if scheme not in DASK_SCHEMES:
+        raise argparse.ArgumentTypeError(f"{text!r}: unknown scheme {scheme!r} (known: "
+                                         f"{', '.join(DASK_SCHEMES)}; or local, local:N)")
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: not local, local:N or a scheduler "
+                                         "address HOST:PORT with PORT 1..65535")
+    return f"{scheme}://{rest}"
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse's parser with a one-line error: `PROG: error: MESSAGE (PROG --help)`, exit 2
     (subparsers made by `add_subparsers` are of this class too)."""
