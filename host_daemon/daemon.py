@@ -50,7 +50,6 @@ from host_daemon.plausibility import (
     ACCEL_NORM_MAX_G,
     ACCEL_NORM_MIN_G,
     IMPLAUSIBLE_HOLD_S,
-    IMPLAUSIBLE_RESUME_INIT_S,
     PlausibilityWatch,
     implausible,
 )
@@ -128,9 +127,7 @@ class Daemon(RunModePolicy):
         #: bumped by every estop: a mode change queued before it is not applied after it
         self._estops = 0
         self._plausibility = PlausibilityWatch()
-        #: an initialization our own plausibility HOLD stopped: it carries on once the frames
-        #: have been plausible for IMPLAUSIBLE_RESUME_INIT_S (any mode change clears it)
-        self._init_held_implausible = False
+        self._init_held_implausible = False  # (policy._hold_implausible)
         self._board_changed = False
         self.session.on_telemetry = self._on_telemetry
         self.session.on_message = self._on_message
@@ -425,13 +422,8 @@ class Daemon(RunModePolicy):
             self.emit("implausible_hold", {"reason": why, "for_s": round(st.time_s - since, 3),
                                            "frames": self.stats.implausible_frames})
             self._spawn(self._hold_implausible(self.run_mode == RunMode.INIT))
-        elif self._init_held_implausible and self.run_mode == RunMode.HOLD and \
-                t.mode == m.Mode.HOLD and self._plausibility.plausible_since_s is not None and \
-                st.time_s - self._plausibility.plausible_since_s >= IMPLAUSIBLE_RESUME_INIT_S:
-            self._init_held_implausible = False
-            self.emit("implausible_hold_over", {"resumes": "init", "plausible_for_s": round(
-                st.time_s - self._plausibility.plausible_since_s, 3)})
-            self._spawn(self._init_quietly("plausible again"))
+        elif self._init_held_implausible:
+            self._resume_init_if_plausible(t.mode, self._plausibility.plausible_since_s)
         if t.mode in LATCHED_MODES and self.run_mode in (RunMode.RUN, RunMode.INIT,
                                                          RunMode.HOLD):
             # the board latched (a fault, an estop from elsewhere, a lockout): the daemon

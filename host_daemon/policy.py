@@ -25,6 +25,7 @@ from host_daemon.modes import (
     fault_names,
     latched_message,
 )
+from host_daemon.plausibility import IMPLAUSIBLE_RESUME_INIT_S
 from host_daemon.session import BoardSession, NackError
 from host_daemon.stats import CycleStats
 from host_daemon.util import enum_name
@@ -292,6 +293,18 @@ class RunModePolicy:
         with contextlib.suppress(BoardLatchedError, NackError, TimeoutError, ConnectionError):
             await self.set_run_mode("hold")
             self._init_held_implausible = was_init
+
+    def _resume_init_if_plausible(self, board_mode: int, plausible_since_s: float | None) -> None:
+        """After `_hold_implausible` of an INIT: a new init once the frames have been plausible
+        for IMPLAUSIBLE_RESUME_INIT_S of board time (any mode change since cancels it)."""
+        now = self.state.time_s
+        if self.run_mode != RunMode.HOLD or board_mode != m.Mode.HOLD or \
+                plausible_since_s is None or now - plausible_since_s < IMPLAUSIBLE_RESUME_INIT_S:
+            return
+        self._init_held_implausible = False
+        self.emit("implausible_hold_over", {"resumes": "init",
+                                            "plausible_for_s": round(now - plausible_since_s, 3)})
+        self._spawn(self._init_quietly("plausible again"))
 
     def _check_reconnected_board(self, t: m.Telemetry, last_board_us: int | None) -> None:
         """The first telemetry after a reconnect: the same boot (its clock went on, and it
