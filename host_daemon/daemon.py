@@ -127,6 +127,7 @@ class Daemon(RunModePolicy):
         #: bumped by every estop: a mode change queued before it is not applied after it
         self._estops = 0
         self._plausibility = PlausibilityWatch()
+        self._init_held_implausible = False  # (policy._hold_implausible)
         self._board_changed = False
         self.session.on_telemetry = self._on_telemetry
         self.session.on_message = self._on_message
@@ -420,7 +421,9 @@ class Daemon(RunModePolicy):
             self.stats.implausible_holds += 1
             self.emit("implausible_hold", {"reason": why, "for_s": round(st.time_s - since, 3),
                                            "frames": self.stats.implausible_frames})
-            self._spawn(self._hold_quietly())
+            self._spawn(self._hold_implausible(self.run_mode == RunMode.INIT))
+        elif self._init_held_implausible:
+            self._resume_init_if_plausible(t.mode, self._plausibility.plausible_since_s)
         if t.mode in LATCHED_MODES and self.run_mode in (RunMode.RUN, RunMode.INIT,
                                                          RunMode.HOLD):
             # the board latched (a fault, an estop from elsewhere, a lockout): the daemon
