@@ -240,6 +240,12 @@ class MahonyFilter:
 ConfigMethod = Literal["no_twist", "attitudes", "tilts"]
 
 
+#: the share of the gap to the flight controller's attitude the base filter closes per FC
+#: sample (`ConfigEstimator.set_base_attitude`): at PX4's 50 Hz ATTITUDE_QUATERNION a time
+#: constant of about 0.4 s, long beside the FC's ~10 ms latency, short beside gyro drift
+FC_ATTITUDE_BLEND = 0.05
+
+
 class ConfigEstimator:
     """Both IMU filters plus the eq. 9-11 configuration (theta, phi) of the arm.
 
@@ -285,8 +291,13 @@ class ConfigEstimator:
 
     def set_base_attitude(self, q_wv: Sequence[float]) -> None:
         """The base attitude ``R_W^V`` from an external source (`aecom-daemon --fc`: the
-        flight controller's EKF, ENU/FLU), replacing the base IMU filter's estimate; between
-        samples that filter propagates it with the base IMU.
+        flight controller's EKF, ENU/FLU) as the base IMU filter's reference: the first sample
+        sets it; every later one pulls the filter's estimate toward it by
+        ``FC_ATTITUDE_BLEND`` (a complementary filter: the base IMU's gyro carries the fast
+        motion, the FC corrects the slow drift and the yaw). Overwriting the estimate with
+        every sample fed the FC's ~10 ms of latency into the configuration (the base's rate
+        times the delay, against an EE filter that is current) and made a hovering UAV with
+        500 g at 90 deg oscillate at about 1 Hz (results_aerial/, lift500_hover).
 
         The first sample also turns the EE filter's world frame by the same rotation
         (``q_fc q_base^-1`` on the left), so ``R_V^E`` and the configuration are unchanged by
@@ -295,7 +306,14 @@ class ConfigEstimator:
         if not self.external_base_samples:
             turn = kin.quat_mul(q, kin.quat_conj(self.base.q))
             self.ee.q = kin.quat_mul(turn, self.ee.q)
-        self.base.q = q
+            self.base.q = q
+        else:
+            qb = self.base.q
+            if sum(a * b for a, b in zip(qb, q, strict=True)) < 0.0:
+                q = tuple(-x for x in q)  # the same rotation, on qb's side of the sphere
+            a = FC_ATTITUDE_BLEND
+            self.base.q = quat_normalize([(1.0 - a) * x + a * y
+                                          for x, y in zip(qb, q, strict=True)])
         self.external_base_samples += 1
 
     def update_raw(self, ee_gyro: Sequence[int], ee_accel: Sequence[int],

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 from host_daemon import kinematics as kin
-from host_daemon.estimation import ConfigEstimator
+from host_daemon.estimation import FC_ATTITUDE_BLEND, ConfigEstimator
 from host_daemon.fc_link import attach_fc
 from sim_board.board import EmulatedBoard
 from sim_board.mavlink_fc import MavlinkFc, open_mavlink
@@ -101,7 +101,7 @@ def _angle(a: Any, b: Any) -> float:
     return 2.0 * math.acos(min(1.0, dot))
 
 
-def test_the_fc_attitude_replaces_the_base_filter_and_keeps_the_configuration() -> None:
+def test_the_fc_attitude_steers_the_base_filter_and_keeps_the_configuration() -> None:
     est = ConfigEstimator(method="attitudes")
     # the filters' own W (the initial placement): base tilted, EE bent 0.6 rad toward +y
     qb = kin.quat_mul(kin.quat_about_z(0.3), (math.cos(0.05), math.sin(0.05), 0.0, 0.0))
@@ -114,10 +114,16 @@ def test_the_fc_attitude_replaces_the_base_filter_and_keeps_the_configuration() 
     est.set_base_attitude(q_fc)
     assert _angle(est.base.q, q_fc) < 1e-12
     assert kin.config_from_attitudes(est.base.q, est.ee.q) == pytest.approx(before, abs=1e-9)
-    # later samples replace the base attitude only: the EE filter is not turned again
+    # later samples pull the base filter toward the FC's attitude (a complementary filter,
+    # FC_ATTITUDE_BLEND per sample), never jump to it; the EE filter is not turned again
     ee = est.ee.q
-    q2 = kin.quat_mul(q_fc, (math.cos(0.05), 0.0, math.sin(0.05), 0.0))
+    q2 = kin.quat_mul(q_fc, (math.cos(0.05), 0.0, math.sin(0.05), 0.0))  # 0.1 rad away
     est.set_base_attitude(q2)
-    assert est.ee.q == ee and _angle(est.base.q, q2) < 1e-12
-    assert est.external_base_samples == 2
+    assert est.ee.q == ee
+    gap = _angle(est.base.q, q2)
+    assert gap == pytest.approx(0.1 * (1 - FC_ATTITUDE_BLEND), rel=1e-3)
+    for _ in range(200):  # 4 s at 50 Hz: the gap closes
+        est.set_base_attitude(q2)
+    assert _angle(est.base.q, q2) < 1e-5
+    assert est.external_base_samples == 202
     assert kin.config_from_attitudes(est.base.q, est.ee.q) != pytest.approx(before, abs=1e-3)
