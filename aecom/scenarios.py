@@ -540,4 +540,9 @@ GROUPS: dict[str, list[str]] = {
     "paper": ["init", "lift500", "swings_cascaded", "swings_open_loop", "swings_config_pi",
               *[f"load_{g}g" for g in LOAD_GRAMS], *[f"load_static_{g}g" for g in LOAD_GRAMS],
               "grasp_15deg", "grasp_50deg", "grasp_80deg"],
+    #: the aerial set (issue 15; README "The aerial half"): Fig. 15 and every hover variant
+    #: (not the *_quick ones of the tests); not part of the paper set's time target
+    "aerial": ["fig15", "swings_cascaded_hover", "swings_open_loop_hover",
+               "swings_config_pi_hover", "lift500_hover", "grasp_15deg_hover",
+               "grasp_50deg_hover", "grasp_80deg_hover"],
 }
