@@ -1,12 +1,18 @@
-"""The README's results table, generated from the output of `aecom run paper` (never typed).
+"""The README's results tables, generated from the output of `aecom run` (never typed).
 
     python -m aecom.results_table OUT            # print the table from OUT/results.json
     python -m aecom.results_table OUT --readme README.md   # rewrite it between the markers
+    python -m aecom.results_table results_aerial --readme README.md --fixed results
 
-The table sits between `<!-- results:begin -->` and `<!-- results:end -->`. Every figure comes
-from OUT/results.json (the per-run result.json files merged by `aecom run`); a band over
-seeds is its median with the 95th percentile (and the failing seeds where the paper gives a
-bound). Scored against the ground truth where the paper used VICON; the controller's own error
+Two blocks. `paper` (the output of `aecom run paper`) sits between `<!-- results:begin -->`
+and `<!-- results:end -->`; `aerial` (the output of `aecom run aerial`: Fig. 15 and the hover
+variants) between `<!-- results-aerial:begin -->` and `<!-- results-aerial:end -->`, each hover
+variant beside its fixed-base scenario read from `--fixed DIR`/results.json (default
+`results`, the paper set's committed run). `--block` picks one; without it the block follows
+from the runs in OUT (all aerial: `aerial`, none: `paper`). Every figure comes from
+OUT/results.json (the per-run result.json files merged by `aecom run`); a band over seeds is
+its median with the 95th percentile (and the failing seeds where the paper gives a bound).
+Scored against the ground truth where the paper used VICON; the controller's own error
 (estimate vs target) is named as such.
 """
 
@@ -22,8 +28,16 @@ from typing import Any
 
 import numpy as np
 
+from aecom.scenarios_aerial import ROTOR_THRUST_MAX_N
+from protocol.argtypes import ArgumentParser, existing_file, existing_path
+
 BEGIN = "<!-- results:begin -->"
 END = "<!-- results:end -->"
+BEGIN_AERIAL = "<!-- results-aerial:begin -->"
+END_AERIAL = "<!-- results-aerial:end -->"
+#: block name -> its markers
+MARKERS: dict[str, tuple[str, str]] = {"paper": (BEGIN, END),
+                                       "aerial": (BEGIN_AERIAL, END_AERIAL)}
 
 
 def _by_name(results: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
@@ -139,37 +153,179 @@ def table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def replace_between_markers(text: str, block: str) -> str:
-    """`text` with what lies between BEGIN and END replaced by `block`."""
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"the markers {BEGIN} and {END} are missing")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n{block}\n{END}{tail}"
+def is_aerial(name: str) -> bool:
+    """A scenario of the aerial half (Fig. 15 or a hover variant, the tests' quick ones too)."""
+    return name.startswith("fig15") or "_hover" in name
+
+
+def _flight(runs: list[dict[str, Any]] | None) -> str:
+    """The base's attitude excursion and drift of a hover run."""
+    return (f"UAV peak tilt {_one(runs, 'uav_tilt_max_deg', '{:.2f}')}°, peak drift "
+            f"{_one(runs, 'uav_pos_dev_max_mm', '{:.0f}')} mm")
+
+
+def _thrust(runs: list[dict[str, Any]] | None) -> str:
+    """The lift's thrust margin: the most-loaded rotor against its maximum, the least-loaded."""
+    head = _vals(runs or [], "rotor_headroom")
+    margin = f"{100 * (1 - head[0]):.0f} %" if head else "n/a"
+    return (f"rotors: most-loaded peak {_one(runs, 'rotor_thrust_max_n')} N of the "
+            f"{ROTOR_THRUST_MAX_N:g} N maximum (thrust margin {margin}), least-loaded min "
+            f"{_one(runs, 'rotor_thrust_min_n')} N (min/max "
+            f"{_one(runs, 'rotor_thrust_min_over_max')})")
+
+
+def _swing_cells(runs: list[dict[str, Any]] | None) -> str:
+    cells = []
+    for phase in ("pitch_swing", "roll_swing", "dual_swing"):
+        cells.append(f"{phase.split('_')[0]} {_one(runs, f'{phase}.tracking_rmse_deg')}°, "
+                     f"{_one(runs, f'{phase}.slack_events', '{:.0f}')} slack, min tension "
+                     f"{_one(runs, f'{phase}.min_tension_n', '{:.1f}')} N")
+    return "tracking RMS vs truth: " + "; ".join(cells)
+
+
+def _lift_cell(runs: list[dict[str, Any]] | None) -> str:
+    return (f"{_one(runs, 'final_true_pitch_deg', '{:.1f}')}° (truth), "
+            f"{_one(runs, 'final_pitch_deg', '{:.1f}')}° (IMU estimate), "
+            f"{_one(runs, 'slack_events', '{:.0f}')} slack events")
+
+
+def _grasp_cell(by: dict[str, list[dict[str, Any]]], suffix: str, world: bool) -> str:
+    angles = (15, 50, 80)
+    got = [by.get(f"grasp_{a}deg{suffix}") for a in angles]
+    pos = ", ".join(_one(r, "final_position_error_mm", "{:.1f}") for r in got)
+    ori = ", ".join(_one(r, "final_true_orientation_error_deg", "{:.3f}") for r in got)
+    out = f"position vs truth {pos} mm; orientation vs truth {ori}°"
+    if world:
+        w = ", ".join(_one(r, "final_world_position_error_mm", "{:.1f}") for r in got)
+        tilt = ", ".join(_one(r, "uav_tilt_max_deg", "{:.2f}") for r in got)
+        out += f"; EE to the object in W (truth) {w} mm; UAV peak tilt {tilt}°"
+    return out
+
+
+def aerial_table(results: list[dict[str, Any]], fixed: list[dict[str, Any]]) -> str:
+    """The README's aerial block (Markdown): Fig. 15, and each hover variant of `results`
+    beside its fixed-base scenario of `fixed` (the paper set's results)."""
+    by, base = _by_name(results), _by_name(fixed)
+    rows: list[tuple[str, str, str, str, str]] = []
+    f15 = by.get("fig15")
+    title = f15[0].get("title", "fig15") if f15 else "EE tracking a world-frame path (fig15)"
+    rows.append((
+        "Sec. V-D, Fig. 15", title, "- (a flight)",
+        "EE world-frame RMSE vs truth: x " + _one(f15, "ee_world_rmse_x_mm", "{:.1f}")
+        + ", y " + _one(f15, "ee_world_rmse_y_mm", "{:.1f}")
+        + ", z " + _one(f15, "ee_world_rmse_z_mm", "{:.1f}")
+        + ", 3D " + _one(f15, "ee_world_rmse_mm", "{:.1f}") + " mm (max "
+        + _one(f15, "ee_world_max_mm", "{:.1f}") + " mm over a "
+        + _one(f15, "path_length_m", "{:.2f}") + " m EE path); UAV path RMSE "
+        + _one(f15, "uav_tracking_rmse_mm", "{:.1f}") + " mm; UAV peak tilt "
+        + _one(f15, "uav_tilt_max_deg", "{:.2f}") + "°",
+        "curves only: desired vs real-time EE X-Y-Z in the world frame (Fig. 15c); "
+        "no number"))
+    lift = by.get("lift500_hover")
+    rows.append(("Sec. V-B, Fig. 11", "500 g lift, pitch 0→90°, during hover",
+                 _lift_cell(base.get("lift500")),
+                 f"{_lift_cell(lift)}; {_flight(lift)}; {_thrust(lift)}",
+                 "reaches 90° during hovering flight; no thrust figure"))
+    for c, label, paper in (("cascaded", "cascaded", "error near 0, no slack"),
+                            ("open_loop", "open loop", "lags"),
+                            ("config_pi", "configuration PI", "loses tension")):
+        runs = by.get(f"swings_{c}_hover")
+        rows.append(("Sec. V-C, Fig. 10, 12", f"±90° pitch / roll, 50° dual swing, 260 g, "
+                     f"0.52 rad/s, {label}, during hover",
+                     _swing_cells(base.get(f"swings_{c}")),
+                     f"{_swing_cells(runs)}; {_flight(runs)}", f"{paper} (during hover)"))
+    rows.append(("Sec. V-E, Fig. 16", "grasp approach at 15, 50, 80°; hover: after a 1 m "
+                 "approach flight", _grasp_cell(base, "", False), _grasp_cell(by, "_hover", True),
+                 "< 3 mm, < 0.05° (at the end of the approach flight)"))
+    lines = ["| paper | experiment | fixed base | base free (hover / flight) | paper reports |",
+             "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {a} | {b} | {c} | {d} | {e} |" for a, b, c, d, e in rows]
+    sim_s = sum(float(r.get("board_s", 0.0)) for r in results)
+    walls = [f"{r['scenario']} {float(r['wall_s']):.0f}" for r in results
+             if isinstance(r.get("wall_s"), int | float)]
+    lines.append("")
+    lines.append(f"_Generated by `python -m aecom.results_table --block aerial` from "
+                 f"{len(results)} runs ({sim_s:.0f} s simulated), the fixed base from "
+                 f"{len(fixed)} runs of the paper set._"
+                 + (f" _Wall time per run (s; not part of the paper set's time target): "
+                    f"{', '.join(walls)}._" if walls else ""))
+    return "\n".join(lines)
+
+
+def replace_between_markers(text: str, block: str, begin: str = BEGIN,
+                            end: str = END) -> str:
+    """`text` with what lies between `begin` and `end` replaced by `block`."""
+    if begin not in text or end not in text:
+        raise ValueError(f"the markers {begin} and {end} are missing")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{block}\n{end}{tail}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = ArgumentParser(prog="python -m aecom.results_table", description=__doc__,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out", type=existing_path, help="the --out folder of `aecom run`")
+    ap.add_argument("--readme", type=existing_file, help="rewrite this file between the markers")
+    ap.add_argument("--block", choices=sorted(MARKERS),
+                    help="which table (default: from the runs in OUT: all aerial -> aerial)")
+    ap.add_argument("--fixed", type=existing_path,
+                    help="the aerial block's fixed-base runs: an `aecom run paper` folder "
+                         "(default: results)")
+    return ap
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    """The results list of `path` (results.json); raises ValueError with a one-line reason."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: {' '.join(str(e).split())}") from None
+    if not isinstance(data, list) or not all(isinstance(r, dict) and "scenario" in r
+                                             for r in data):
+        raise ValueError(f"{path}: not a list of results (the results.json of `aecom run`)")
+    return data
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m aecom.results_table", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("out", type=Path, help="the --out folder of `aecom run paper`")
-    ap.add_argument("--readme", type=Path, help="rewrite this file between the markers")
-    args = ap.parse_args(argv)
-    path = args.out / "results.json"
+    args = build_parser().parse_args(argv)
+    prog = "python -m aecom.results_table"
     try:
-        results = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        print(f"aecom.results_table: {path}: {e}", file=sys.stderr)
+        results = _load(Path(args.out) / "results.json")
+    except ValueError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
         return 2
-    block = table(results)
+    block = args.block
+    if block is None:
+        kinds = {is_aerial(str(r["scenario"])) for r in results}
+        if kinds == {True, False}:
+            print(f"{prog}: {args.out} holds both paper-set and aerial runs: pass --block",
+                  file=sys.stderr)
+            return 2
+        block = "aerial" if kinds == {True} else "paper"
+    if block == "aerial":
+        try:
+            fixed = _load(Path(args.fixed or "results") / "results.json")
+        except ValueError as e:
+            print(f"{prog}: --fixed: {e}", file=sys.stderr)
+            return 2
+        text = aerial_table(results, fixed)
+    elif args.fixed is not None:
+        print(f"{prog}: --fixed is for --block aerial only", file=sys.stderr)
+        return 2
+    else:
+        text = table(results)
     if args.readme is None:
-        print(block)
+        print(text)
         return 0
+    begin, end = MARKERS[block]
     try:
-        args.readme.write_text(replace_between_markers(args.readme.read_text(), block))
+        args.readme.write_text(replace_between_markers(args.readme.read_text(), text,
+                                                       begin, end))
     except (OSError, ValueError) as e:
-        print(f"aecom.results_table: {args.readme}: {e}", file=sys.stderr)
+        print(f"{prog}: {args.readme}: {e}", file=sys.stderr)
         return 2
-    print(f"wrote the results table into {args.readme}")
+    print(f"wrote the {block} results table into {args.readme}")
     return 0
 
 

@@ -9,7 +9,15 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from aecom import campaign, conformance, dump, qemu_board, replay, results_aerial
+from aecom import (
+    campaign,
+    conformance,
+    dump,
+    qemu_board,
+    replay,
+    results_aerial,
+    results_table,
+)
 from aecom import cli as aecom_cli
 from host_daemon import cli as daemon_cli
 from sim_board import cli as board_cli
@@ -23,6 +31,7 @@ MAINS: dict[str, Callable[[list[str]], int]] = {
     "python -m aecom.replay": replay.main,
     "aecom-dump": dump.main,
     "python -m aecom.results_aerial": results_aerial.main,
+    "python -m aecom.results_table": results_table.main,
     "python -m aecom.qemu_board": qemu_board.main,
 }
 PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
@@ -34,6 +43,7 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "python -m aecom.replay": replay.build_parser,
     "aecom-dump": dump.build_parser,
     "python -m aecom.results_aerial": results_aerial.build_parser,
+    "python -m aecom.results_table": results_table.build_parser,
     "python -m aecom.qemu_board": qemu_board.build_parser,
 }
 #: `python -m` module of each CLI (subprocess cases)
@@ -41,6 +51,7 @@ MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
            "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
            "python -m aecom.replay": "aecom.replay", "aecom-dump": "aecom.dump",
            "python -m aecom.results_aerial": "aecom.results_aerial",
+           "python -m aecom.results_table": "aecom.results_table",
            "python -m aecom.qemu_board": "aecom.qemu_board"}
 #: prepended to every case's argv: what the CLI requires, and for the board a short run in
 #: case a bad value slipped through (the test then fails on the exit code, not a hang)
@@ -52,6 +63,7 @@ BASE: dict[str, list[str]] = {
     "python -m aecom.replay": [],
     "aecom-dump": [],
     "python -m aecom.results_aerial": [],
+    "python -m aecom.results_table": [],
     "python -m aecom.qemu_board": ["--duration", "0.01"],
 }
 
@@ -257,6 +269,18 @@ CASES: list[Case] = [
       "no such file"),
     C("python -m aecom.results_aerial", "{tmp} --doc {tmp}/missing/r.md",
       "python -m aecom.results_aerial --doc", "does not exist"),
+    C("python -m aecom.results_table", "{tmp}/none", "python -m aecom.results_table out",
+      "no such file"),
+    C("python -m aecom.results_table", "{tmp} --readme {tmp}/none.md",
+      "python -m aecom.results_table --readme", "no such file"),
+    C("python -m aecom.results_table", "{tmp} --block bogus",
+      "python -m aecom.results_table --block", "invalid choice"),
+    C("python -m aecom.results_table", "{tmp} --fixed {tmp}/none",
+      "python -m aecom.results_table --fixed", "no such file"),
+    C("python -m aecom.results_table", "{tmp} --block aerial --fixed {tmp}/results.json",
+      "python -m aecom.results_table --fixed", "--fixed: ", files={"results.json": "[]"}),
+    C("python -m aecom.results_table", "{tmp}", "python -m aecom.results_table out",
+      "not a list of results", files={"results.json": "{}"}),
     # --- the conformance checker's arguments ----------------------------------------------
     C("aecom-conformance", "--port socket://host:99999", "aecom-conformance --port",
       "99999"),
