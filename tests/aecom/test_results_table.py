@@ -145,3 +145,14 @@ def test_main_refuses_mixed_runs_missing_markers_and_bad_files(tmp_path: Path,
     assert "--fixed" in err and "not a list of results" in err
     assert rt.main([str(fixed), "--block", "paper", "--fixed", str(fixed)]) == 2
     assert "--block aerial only" in capsys.readouterr().err
+
+
+def test_the_aerial_group_is_fig15_and_every_hover_variant_but_the_quick_ones() -> None:
+    from aecom.scenarios import GROUPS, all_scenarios
+
+    names = set(all_scenarios())
+    want = {n for n in names if rt.is_aerial(n) and not n.endswith("_quick")}
+    assert set(GROUPS["aerial"]) == want and "fig15" in want
+    assert not set(GROUPS["aerial"]) & set(GROUPS["paper"])
+    # every hover variant's fixed-base scenario is in the paper set (the block's other column)
+    assert {n.removesuffix("_hover") for n in want - {"fig15"}} <= set(GROUPS["paper"])
