@@ -310,7 +310,7 @@ class ConfigEstimator:
         else:
             qb = self.base.q
             if sum(a * b for a, b in zip(qb, q, strict=True)) < 0.0:
-                q = tuple(-x for x in q)  # the same rotation, on qb's side of the sphere
+                q = (-q[0], -q[1], -q[2], -q[3])  # the same rotation, on qb's side
             a = FC_ATTITUDE_BLEND
             self.base.q = quat_normalize([(1.0 - a) * x + a * y
                                           for x, y in zip(qb, q, strict=True)])
