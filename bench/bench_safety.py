@@ -205,10 +205,24 @@ class _Quiet:
         return lambda *a, **k: None
 
 
+#: the daemon's statistics rings (60 000 samples) are full after 60 s at 1 kHz: RSS after
+#: this much is the steady state (a leak shows as a slope there; the fill does not)
+RINGS_FULL_S = 90.0
+
+
 def report_rss(name: str, ts: list[float], ys: list[float]) -> None:
     print(f"  {name:7s} RSS first {ys[0]:6.1f} MB, last {ys[-1]:6.1f} MB, max - min "
           f"{max(ys) - min(ys):5.2f} MB, slope {slope_per_min(ts, ys):+.3f} MB/min "
           f"(target: flat within 5 MB: {'met' if max(ys) - min(ys) <= 5 else 'NOT met'})")
+    late = [(t, y) for t, y in zip(ts, ys, strict=True) if t >= RINGS_FULL_S]
+    if len(late) >= 2:
+        lt, ly = [t for t, _ in late], [y for _, y in late]
+        print(f"  {'':7s} from {RINGS_FULL_S:g} s on (rings full): {ly[0]:6.1f} -> {ly[-1]:6.1f} "
+              f"MB, max - min {max(ly) - min(ly):5.2f} MB, slope {slope_per_min(lt, ly):+.3f} "
+              f"MB/min")
+    marks = [next((y for t, y in zip(ts, ys, strict=True) if t >= k), ys[-1])
+             for k in range(0, int(ts[-1]) + 1, 60)]
+    print(f"  {'':7s} each minute: {' '.join(f'{y:.1f}' for y in marks)} MB")
 
 
 async def main_async(args: argparse.Namespace) -> int:
