@@ -58,6 +58,7 @@ from aecom.campaign_safety_mqtt import estop_trial
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
+from host_daemon.realtime import set_realtime_priority
 from host_daemon.trajectory import Hold
 from protocol import argtypes
 
@@ -78,8 +79,11 @@ class PinnedFlooder(campaign_safety_mqtt.Flooder):
 
 
 #: --isolation -> the bridge placements measured, in order
-ISOLATIONS: dict[str, tuple[str, ...]] = {"process": ("process",), "thread": ("thread",),
-                                          "both": ("process", "thread")}
+ISOLATIONS: dict[str, tuple[str, ...]] = {
+    "process": ("process",), "thread": ("thread",), "fifo": ("process+fifo",),
+    "both": ("process", "thread"), "all": ("process", "process+fifo", "thread")}
+#: the daemon's --realtime-priority in the "+fifo" variant (ros2_control's default is 50)
+FIFO_PRIORITY = 50
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -237,11 +241,21 @@ async def main_async(args: argparse.Namespace) -> int:
             broker = Mosquitto(tmp / "mqtt")
             broker.start()
             try:
-                for isolation in ISOLATIONS[args.isolation]:
-                    (tmp / isolation).mkdir()
-                    r = await estop_and_flood(tmp / isolation, broker, args.trials, args.window,
-                                              isolation=isolation, **settings)
-                    report_ab(args, isolation, r)
+                for variant in ISOLATIONS[args.isolation]:
+                    isolation, _, fifo = variant.partition("+")
+                    (tmp / variant).mkdir()
+                    if fifo:
+                        refused = set_realtime_priority(FIFO_PRIORITY)
+                        if refused is not None:
+                            print(f"{variant}: skipped, SCHED_FIFO refused: {refused}")
+                            continue
+                    try:
+                        r = await estop_and_flood(tmp / variant, broker, args.trials,
+                                                  args.window, isolation=isolation, **settings)
+                    finally:
+                        if fifo:
+                            set_realtime_priority(0)
+                    report_ab(args, variant, r)
             finally:
                 broker.stop()
         if "c" in parts:
@@ -253,7 +267,10 @@ async def main_async(args: argparse.Namespace) -> int:
 
 def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> None:
     """Prints (a) and (b) of one run."""
-    print(f"the MQTT bridge in its own {isolation}:")
+    bridge, _, fifo = isolation.partition("+")
+    print(f"the MQTT bridge in its own {bridge}"
+          + (f", the control loop SCHED_FIFO {FIFO_PRIORITY} (--realtime-priority)" if fifo
+             else "") + ":")
     period = r["period_s"]
     target = period + ESTOP_MARGIN_S
     print(f"(a) estop latency, publish -> the daemon's first telemetry in ESTOP, "
@@ -308,9 +325,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--soak", action="store_true", help="the 10-minute soak (600 s)")
     ap.add_argument("--only", action="append", choices=("ab", "c", "d"),
                     help="run only these parts (repeatable; default all)")
-    ap.add_argument("--isolation", choices=tuple(ISOLATIONS), default="both",
-                    help="(a), (b): the bridge in its own process (the daemon's default), its "
-                         "own thread, or both, one after the other (default)")
+    ap.add_argument("--isolation", choices=tuple(ISOLATIONS), default="all",
+                    help="(a), (b): the bridge in its own process (the daemon's default), "
+                         "that and the control loop SCHED_FIFO (fifo), the bridge in its own "
+                         "thread, both of the first and the last, or all three one after the "
+                         "other (default)")
     ap.add_argument("--pin", choices=("auto", "on", "off"), default="auto",
                     help="(a), (b): pin the daemon's side and the rest to different CPUs "
                          "(auto: when there are two)")

@@ -100,6 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate-hz", "--rate", dest="rate", metavar="HZ",
                     type=finite_float(1, 1000, unit="Hz"),
                     help="outer loop rate, 1..1000 Hz (default from the config: 250)")
+    ap.add_argument("--realtime-priority", type=int_range(0, 99), default=0, metavar="N",
+                    help="run the control loop SCHED_FIFO at priority N (1..99, as "
+                         "ros2_control's thread_priority; needs CAP_SYS_NICE or an rtprio "
+                         "limit, else a warning and normal scheduling); 0: normal (default)")
     ap.add_argument("--clock", choices=("auto", "wall", "telemetry"), default="auto",
                     help="drive the loop by a wall-clock timer or by the board's telemetry; "
                          "auto: telemetry when the board runs in lockstep (default)")
@@ -372,6 +376,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     from host_daemon.mqtt import MqttConfigError
 
+    if args.realtime_priority:
+        from host_daemon.realtime import current_policy, set_realtime_priority
+
+        refused = set_realtime_priority(args.realtime_priority)
+        if refused is not None:
+            log.warning("realtime_priority_refused", priority=args.realtime_priority,
+                        reason=refused, note="running with normal scheduling")
+        else:
+            log.info("realtime_priority", policy=current_policy())
     try:
         return asyncio.run(run(args, log))
     except BoardLostError as e:

@@ -242,6 +242,8 @@ def _child_main(sock: socket.socket, settings: MqttSettings, commands: bool,
                 debug: bool) -> None:
     """The bridge process's entry point."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon stops us, after "offline"
+    with contextlib.suppress(OSError, AttributeError):  # normal scheduling, lower priority,
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # whatever the daemon's
     with contextlib.suppress(OSError):
         os.nice(BRIDGE_NICE)
     with contextlib.suppress(KeyboardInterrupt):

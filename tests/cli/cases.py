@@ -120,6 +120,8 @@ CASES: list[Case] = [
       files={"c.toml": "[board]\nwatchdog_timeout_ms = 0\n"}),
     C(D, "--rate nan", "aecom-daemon --rate-hz", "--rate", issue=True),
     C(D, "--rate 5000", "aecom-daemon --rate-hz", "1..1000 Hz", issue=True),
+    C(D, "--realtime-priority 100", "aecom-daemon --realtime-priority", "0..99"),
+    C(D, "--realtime-priority fifo", "aecom-daemon --realtime-priority", "not an integer"),
     C(D, "--mqtt http://broker:1883", "aecom-daemon --mqtt", "mqtt://", issue=True),
     C(B, "--fault corrupt:p=2", "aecom-board --fault", "p=2", issue=True),
     C(B, "--fault drop:p=-1", "aecom-board --fault", "p=-1", issue=True),
