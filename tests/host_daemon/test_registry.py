@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from host_daemon import cli, controllers
+from host_daemon import cli, controllers, lockstep
 from host_daemon.commands import (
     CONTROLLER_SCHEMA,
     ControllerCommand,
@@ -138,7 +138,11 @@ def _fake_link(daemon: Daemon) -> list[bytes]:
     return sent
 
 
-async def test_wait_for_waits_in_board_time_when_telemetry_driven(log: Any) -> None:
+async def test_wait_for_waits_in_board_time_when_telemetry_driven(
+        log: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the feeder below never lets the loop go idle, so every frame waits out OrderedInbox's
+    # spin cap: a smaller cap runs the same path (the handler after the cap) 150x faster
+    monkeypatch.setattr(lockstep, "MAX_SPINS", 64)
     daemon = Daemon("/dev/null", load_config(), logger=log)
     _fake_link(daemon)
     board_us = 1_000_000
