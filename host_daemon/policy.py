@@ -29,6 +29,7 @@ from host_daemon.session import BoardSession, NackError
 from host_daemon.stats import CycleStats
 from host_daemon.util import enum_name
 from protocol import messages as m
+from protocol.base import Message
 
 U32 = 0xFFFF_FFFF
 RUN_MODES = tuple(str(x) for x in RunMode)
@@ -57,6 +58,7 @@ class RunModePolicy:
     _resume_sent_s: float
     _check_after_reconnect: bool
     _gate: WriteGate
+    _telemetry_driven: bool
 
     def emit(self, name: str, payload: dict[str, Any]) -> None:
         raise NotImplementedError
@@ -297,21 +299,43 @@ class RunModePolicy:
     def _resume_if_held(self, board_mode: int | None = None) -> None:
         """Resumes from a watchdog HOLD while running. The board says HOLD once with
         FAULT_EVENT WATCHDOG, but a stall or a lossy link eats that frame as easily as the
-        commands whose absence caused it, so telemetry showing HOLD resumes too: one SET_MODE
-        in flight at a time, and not again within 50 ms of board time (the telemetry already
-        on its way still shows HOLD)."""
+        commands whose absence caused it, so telemetry showing HOLD resumes too: not again
+        within 50 ms of board time (the telemetry already on its way still shows HOLD), and
+        on a wall clock one SET_MODE in flight at a time.
+
+        Telemetry-driven (lockstep) the SET_MODE is written at once, so the write gate puts it
+        in front of the answer to the telemetry being handled (the board handles it at that
+        tick), and no wall-clock ACK timeout holds back the next one: a lockstep board's time
+        runs at whatever pace both processes get, so a wait in wall time would last a
+        different board time on a loaded host (a lost SET_MODE made a HOLD last up to 0.5 s
+        of wall time, whatever that was in board time)."""
         mode = self.state.mode if board_mode is None else board_mode
         if mode != m.Mode.HOLD or self.run_mode not in DRIVING:
             return  # only out of a watchdog HOLD, never out of a latch
-        if self._resuming is not None and not self._resuming.done():
+        lockstep = self._telemetry_driven
+        if not lockstep and self._resuming is not None and not self._resuming.done():
             return
         if 0.0 <= self.state.time_s - self._resume_sent_s < 0.05:
             return  # (a board clock that went back, a reset, does not wait)
+        if lockstep and self.state.mode in LATCHED_MODES:
+            return
         self._resume_sent_s = self.state.time_s
-        task = asyncio.ensure_future(self._resume_after_hold(mode))
+        if lockstep:
+            ack = self.session.send_request(m.SetMode(mode=self.controller.board_mode))
+            task = asyncio.ensure_future(self._resume_answered(ack))
+        else:
+            task = asyncio.ensure_future(self._resume_after_hold(mode))
         self._resuming = task
         self._tasks.append(task)
         task.add_done_callback(self._forget_task)
+
+    async def _resume_answered(self, ack: asyncio.Future[Message]) -> None:
+        """The lockstep resume's ACK: only for the event (nothing waits on it)."""
+        with contextlib.suppress(TimeoutError, ConnectionError):
+            reply = await asyncio.wait_for(ack, 0.5)
+            if isinstance(reply, m.Ack):
+                self.emit("resumed_after_hold",
+                          {"mode": m.Mode(self.controller.board_mode).name})
 
     async def _resume_after_hold(self, seen_mode: int) -> None:
         await asyncio.sleep(0)

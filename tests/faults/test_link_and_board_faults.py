@@ -102,12 +102,12 @@ async def test_byte_damage_keeps_tracking_and_every_loss_is_counted(
     assert host_lost(res) > 0 and board_lost(res) > 0, (res.host, res.board)
     # the host hears every damaged telemetry frame as lost, within resync slack
     assert res.host["frames_lost"] > 0 and res.host["sequence_gaps"] > 0
-    # HOLDs (at 5 %) are resumed: never stuck in HOLD. The bound was 1.0 s of board time; since
-    # the lockstep daemon holds its commands for the next answer (host_daemon/lockstep.py), one
-    # resume under 5 % corruption has been seen to take longer on a loaded 2-core host (passes
-    # alone). 2.0 s until that path is made load-independent (issue 13 notes); still "not stuck".
+    # HOLDs (at 5 %) are resumed within 1 s of board time: never stuck in HOLD. (The lockstep
+    # daemon's resume no longer waits out a wall-clock ACK timeout, which had made a HOLD's
+    # board-time length depend on the host's load: host_daemon/policy.py _resume_if_held;
+    # longest measured 0.45-0.5 s, before 0.6-0.74 s.)
     holds = hold_intervals(res.truth, FAULT_AT_S, res.case.end_s)
-    assert all(b - a < 2.0 for a, b in holds), holds
+    assert all(b - a < 1.0 for a, b in holds), holds
     assert res.mode_at_end() in (m.Mode.TORQUE, m.Mode.HOLD)
     if level != "5 %":
         assert not holds and res.watchdog_holds == 0

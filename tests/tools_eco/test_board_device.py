@@ -20,11 +20,15 @@ from protocol.framing import FrameEncoder, StreamDecoder
 from protocol.handshake import own_hello
 
 
-def _frames_until(fd: int, want: type[m.Message], timeout_s: float) -> list[m.Message]:
+def _frames_until(fd: int, want: type[m.Message], timeout_s: float,
+                  also: type[m.Message] | None = None) -> list[m.Message]:
+    """Frames read until one of type `want` (and one of type `also`) came, or the timeout."""
     dec = StreamDecoder()
     got: list[m.Message] = []
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not any(isinstance(x, want) for x in got):
+    wanted = (want,) if also is None else (want, also)
+    while time.monotonic() < deadline and \
+            not all(any(isinstance(x, w) for x in got) for w in wanted):
         ready, _, _ = select.select([fd], [], [], 0.2)
         if ready:
             got += [msg for _, msg in dec.feed(os.read(fd, 4096))]
@@ -39,7 +43,8 @@ def test_the_board_answers_hello_on_an_existing_device() -> None:
     with launch_board("--device", path, "--clock", "realtime") as board:
         assert board.url == path  # what it prints first: the device itself
         os.write(master, FrameEncoder().encode(own_hello()))
-        got = _frames_until(master, m.BoardInfo, 30)
+        # (the ACK and BOARD_INFO may come in separate reads, in either order)
+        got = _frames_until(master, m.BoardInfo, 30, also=m.Ack)
         assert any(isinstance(x, m.BoardInfo) and x.schema_hash == m.SCHEMA_HASH for x in got)
         assert any(isinstance(x, m.Ack) and x.command_id == m.Hello.MSG_ID for x in got)
     os.close(master)
