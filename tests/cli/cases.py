@@ -15,7 +15,6 @@ from aecom import (
     dump,
     qemu_board,
     replay,
-    results_aerial,
     results_table,
 )
 from aecom import cli as aecom_cli
@@ -30,7 +29,6 @@ MAINS: dict[str, Callable[[list[str]], int]] = {
     "aecom-conformance": conformance.main,
     "python -m aecom.replay": replay.main,
     "aecom-dump": dump.main,
-    "python -m aecom.results_aerial": results_aerial.main,
     "python -m aecom.results_table": results_table.main,
     "python -m aecom.qemu_board": qemu_board.main,
 }
@@ -42,7 +40,6 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
     "aecom-conformance": conformance.build_parser,
     "python -m aecom.replay": replay.build_parser,
     "aecom-dump": dump.build_parser,
-    "python -m aecom.results_aerial": results_aerial.build_parser,
     "python -m aecom.results_table": results_table.build_parser,
     "python -m aecom.qemu_board": qemu_board.build_parser,
 }
@@ -50,7 +47,6 @@ PARSERS: dict[str, Callable[[], argparse.ArgumentParser]] = {
 MODULES = {"aecom-daemon": "host_daemon.cli", "aecom-board": "sim_board.cli",
            "aecom": "aecom.cli", "aecom-conformance": "aecom.conformance",
            "python -m aecom.replay": "aecom.replay", "aecom-dump": "aecom.dump",
-           "python -m aecom.results_aerial": "aecom.results_aerial",
            "python -m aecom.results_table": "aecom.results_table",
            "python -m aecom.qemu_board": "aecom.qemu_board"}
 #: prepended to every case's argv: what the CLI requires, and for the board a short run in
@@ -62,7 +58,6 @@ BASE: dict[str, list[str]] = {
     "aecom-conformance": ["--port", "/dev/nope"],
     "python -m aecom.replay": [],
     "aecom-dump": [],
-    "python -m aecom.results_aerial": [],
     "python -m aecom.results_table": [],
     "python -m aecom.qemu_board": ["--duration", "0.01"],
 }
@@ -271,10 +266,6 @@ CASES: list[Case] = [
       "no such file"),
     C("python -m aecom.replay", "{tmp}/r.mcap --out {tmp}/missing/figs",
       "python -m aecom.replay --out", "does not exist", files={"r.mcap": ""}),
-    C("python -m aecom.results_aerial", "{tmp}/none", "python -m aecom.results_aerial out",
-      "no such file"),
-    C("python -m aecom.results_aerial", "{tmp} --doc {tmp}/missing/r.md",
-      "python -m aecom.results_aerial --doc", "does not exist"),
     C("python -m aecom.results_table", "{tmp}/none", "python -m aecom.results_table out",
       "no such file"),
     C("python -m aecom.results_table", "{tmp} --readme {tmp}/none.md",
