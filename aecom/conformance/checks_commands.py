@@ -30,7 +30,6 @@ CLAMP_PEAK_TOLERANCE = m.OVER_TENSION_MARGIN // 2   # 0.025 N*m, half way to the
 CLAMP_MEAN_TOLERANCE = 100                           # 0.01 N*m, settled
 CLAMP_HOLD_S = 0.5                   # the setpoint beyond the ceiling, held this long
 CLAMP_SETTLED_US = 100_000           # the last 100 ms: settled
-CLAMP_FLAG_START_US = 10_000    # the first setpoint's frame may precede its effect
 
 
 def frames_without(tel: list[m.Telemetry], flag: int) -> int:
@@ -95,12 +94,15 @@ def check_out_of_range(ctx: Context) -> CheckResult:
     else:
         fault_mark = len(link.frames)
 
+        sent: set[int] = set()
+
         def hold(torques: list[int], duration: float) -> tuple[list[m.Telemetry], list[Rx]]:
             mark = len(link.frames)
+            sent.clear()
             end = time.monotonic() + duration
             while time.monotonic() < end:
                 last = link.last_telemetry.seq if link.last_telemetry else 0
-                link.send(m.TorqueSetpoint(telemetry_seq=last, tendon_torque=torques))
+                sent.add(link.send(m.TorqueSetpoint(telemetry_seq=last, tendon_torque=torques)))
                 link.run_for(0.01)
             frames = link.since(mark)
             return [t for _, t in telemetry_of(frames)], [
@@ -140,13 +142,17 @@ def check_out_of_range(ctx: Context) -> CheckResult:
                f"peak <= {(ceiling + CLAMP_PEAK_TOLERANCE) * 1e-4:.3f}, settled <= "
                f"{(ceiling + CLAMP_MEAN_TOLERANCE) * 1e-4:.3f} N*m (ceiling "
                f"{ceiling * 1e-4:.3f} N*m)")
-        # BRD-TEL-4: per tick on the setpoint in force, so every frame shows it (the frames
-        # of the first CLAMP_FLAG_START_US aside: the first setpoint may not be in force yet)
-        judged = [t for t in tel_out if (t.board_time_us - tel_out[0].board_time_us) & U32
-                  >= CLAMP_FLAG_START_US] if tel_out else []
+        # BRD-TEL-4: per tick on the setpoint in force, so every frame shows it. The setpoint
+        # in force is the board's own report: a frame whose last_command_seq (BRD-TEL-5: the
+        # last frame that fed the watchdog, here only these setpoints) names one of the
+        # setpoints beyond the ceiling; frames sent before the first of them arrived (a slow
+        # receive path: qemu's USART takes a byte per main-loop round trip) are not judged
+        judged = [t for t in tel_out if t.last_command_seq in sent]
         without = sum(not t.status_flags & m.StatusFlag.TORQUE_CLAMPED for t in judged)
         r.item("TORQUE_CLAMPED beyond the ceiling", bool(judged) and without == 0,
-               f"missing in {without} of {len(judged)} frames",
+               f"missing in {without} of {len(judged)} frames" if judged else
+               f"no frame names one of the setpoints beyond the ceiling (last_command_seq) in "
+               f"{len(tel_out)} frames",
                "set in every frame (per tick on the setpoint in force, BRD-TEL-4)")
         r.data["clamp_peak_torque_nm"] = peak * 1e-4
     ctx.set_mode(int(Mode.IDLE))

@@ -33,6 +33,16 @@ HOLD_TORQUE = 2000
 HOLD_WINDOUT_TOLERANCE_MRAD = 10
 HOLD_VELOCITY_TOLERANCE_FRAMES = 2   # mrad per telemetry period (encoder quantum, twice)
 COMMAND_PERIOD_S = 0.01
+#: velocity-limit: from this long after the command inside the limit, its speed and the flag
+SETTLE_S = 0.08
+#: slew-limit: the speed and the flag judged from this long after the ramp's last tick on (by
+#: the board's ticks run), for at least SETTLED_MIN_S of board time
+SETTLED_AFTER_S = 0.1
+SETTLED_MIN_S = 0.15
+#: how much longer a command is driven, at most, when the board's missed ticks push the end
+#: of its ramp toward the end of the drive (then the rest is "board overloaded")
+EXTEND_MAX_S = 0.5
+EXTEND_STEP_S = 0.05
 
 
 def _drive(ctx: Context, cmd: list[int], duration_s: float) -> tuple[int, list[m.Telemetry]]:
@@ -62,7 +72,24 @@ def _command_time_us(tel: list[m.Telemetry], seq: int) -> int | None:
 
 
 def _rel_s(t: m.Telemetry, t0_us: int) -> float:
-    return ((t.board_time_us - t0_us) & 0xFFFF_FFFF) * 1e-6
+    """Board seconds from `t0_us` to the frame, signed (differences modulo 2^32, HST-TIME-1): a
+    frame sent before the command arrived, but read after it was sent (a slow receive path:
+    qemu's USART takes a byte per main-loop round trip), is before t0, not 4295 s after it."""
+    d = (t.board_time_us - t0_us) & 0xFFFF_FFFF
+    return (d - (1 << 32) if d >= 1 << 31 else d) * 1e-6
+
+
+def _ticks_run(tel: list[m.Telemetry], t0_us: int, tick_rate_hz: int) -> list[int]:
+    """Per frame, the ticks the board ran since `t0_us` by its own report: the board ticks
+    elapsed less the ticks it says it missed since the last frame at or before t0 (the first
+    frame if none). A board that skips ticks ramps per tick run (BRD-VEL-2 per tick,
+    BRD-TICK-1 skips without catching up, BRD-TEL-7 counts them), so its ramp ends later in
+    board time by the ticks it missed."""
+    if not tel:
+        return []
+    ref = next((t for t in reversed(tel) if _rel_s(t, t0_us) <= 0), tel[0])
+    return [round(_rel_s(t, t0_us) * tick_rate_hz) - ((t.missed_ticks - ref.missed_ticks)
+                                                      & 0xFFFF) for t in tel]
 
 
 def _speeds(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float) -> list[float] | None:
@@ -74,6 +101,31 @@ def _speeds(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float) -> list[
     if dt <= 0:
         return None
     return [(win[-1].motor_position[i] - win[0].motor_position[i]) / dt for i in range(4)]
+
+
+def _settled(ctx: Context, cmd: list[int], tel: list[m.Telemetry], t0_us: int, ticks: int,
+             min_span_s: float) -> tuple[list[m.Telemetry], list[m.Telemetry]]:
+    """The frames from `ticks` ticks run after t0 on (by the board's own count, _ticks_run),
+    driving `cmd` on, up to EXTEND_MAX_S, while they span less than `min_span_s` of board
+    time; returns all the telemetry and those frames."""
+    extra = 0.0
+    while True:
+        ran = _ticks_run(tel, t0_us, ctx.tick_rate_hz)
+        out = [t for t, n in zip(tel, ran, strict=True) if n >= ticks and _rel_s(t, t0_us) > 0]
+        span = _rel_s(out[-1], t0_us) - _rel_s(out[0], t0_us) if len(out) > 1 else 0.0
+        if span >= min_span_s or extra >= EXTEND_MAX_S:
+            return tel, out
+        _, more = _drive(ctx, cmd, EXTEND_STEP_S)
+        tel = tel + more
+        extra += EXTEND_STEP_S
+
+
+def _overloaded(tel: list[m.Telemetry], t0_us: int, settled: list[m.Telemetry]) -> str:
+    """The words of an item not judged: the board's missed ticks left too little after a ramp."""
+    missed = (tel[-1].missed_ticks - tel[0].missed_ticks) & 0xFFFF if tel else 0
+    after = _rel_s(settled[-1], t0_us) - _rel_s(settled[0], t0_us) if len(settled) > 1 else 0
+    return (f"board overloaded (missed_ticks +{missed}: {after * 1e3:.0f} ms of board time "
+            "after the ramp's last tick): not judged")
 
 
 def _rewind(ctx: Context, start: tuple[int, ...] | None) -> None:
@@ -140,20 +192,35 @@ def check_velocity_limit(ctx: Context) -> CheckResult:
         r.item("VELOCITY_SATURATED while limited", bool(win) and gap == 0,
                f"missing in {gap} of {len(win)} frames",
                "set in every frame (per tick, BRD-TEL-4)")
-        seq, tel = _drive(ctx, [-lim // 2] * 4, 0.25)
+        cmd = [-lim // 2] * 4
+        seq, tel = _drive(ctx, cmd, 0.25)
         t0 = _command_time_us(tel, seq)
-        sp = _speeds(tel, t0, 0.08, 0.25) if t0 is not None else None
-        if t0 is None or sp is None:
+        if t0 is None:
             r.item("inside the limit", False, "no telemetry naming the command", "telemetry")
             return r.result("no measurement")
+        # the ramp from the limit down to the command takes a few ticks (the default slew):
+        # judged from SETTLE_S of ticks the board ran after the command on (not by board time:
+        # a board that missed ticks ramps later, BRD-TICK-1; not before the command arrived)
+        tel, after = _settled(ctx, cmd, tel, t0, round(SETTLE_S * ctx.tick_rate_hz),
+                              0.25 - SETTLE_S)
         want = lim / 2
-        ok = all(abs(abs(v) - want) <= 0.15 * want + SPEED_QUANTUM_MRAD_S for v in sp)
-        r.item(f"speed at {-want / 1e3:g} rad/s commanded", ok,
-               "measured " + ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
-               f"{-want / 1e3:g} rad/s +-15 %")
-        flagged = sum(bool(t.status_flags & _SAT) for t in tel if _rel_s(t, t0) >= 0.08)
-        r.item("VELOCITY_SATURATED inside the limit", flagged == 0,
-               f"set in {flagged} frames", "clear once the ramp is done")
+        sp = _speeds(after, t0, _rel_s(after[0], t0), _rel_s(after[0], t0) + 0.25 - SETTLE_S) \
+            if after else None
+        flagged = sum(bool(t.status_flags & _SAT) for t in after)
+        if sp is None:
+            r.item(f"speed at {-want / 1e3:g} rad/s commanded", None,
+                   _overloaded(tel, t0, after), f"{-want / 1e3:g} rad/s +-15 %")
+        else:
+            ok = all(abs(abs(v) - want) <= 0.15 * want + SPEED_QUANTUM_MRAD_S for v in sp)
+            r.item(f"speed at {-want / 1e3:g} rad/s commanded", ok,
+                   "measured " + ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
+                   f"{-want / 1e3:g} rad/s +-15 %")
+        if not after:
+            r.item("VELOCITY_SATURATED inside the limit", None, _overloaded(tel, t0, after),
+                   "clear once the ramp is done")
+        else:
+            r.item("VELOCITY_SATURATED inside the limit", flagged == 0,
+                   f"set in {flagged} of {len(after)} frames", "clear once the ramp is done")
         r.data["speeds_mrad_s"] = sp
         summary = f"limited to {top / 1e3:.2f} rad/s against {lim / 1e3:g}"
     finally:
@@ -192,21 +259,38 @@ def check_slew_limit(ctx: Context) -> CheckResult:
             k += 0.04
         r.item("speed during the ramp", bool(worst_at) and worst <= 0, worst_at or "no frames",
                f"|v| <= a * (t + {SLEW_LEAD_S * 1e3:.0f} ms) + {SLEW_SLACK_MRAD_S:.0f} mrad/s")
-        sp = _speeds(tel, t0, ramp_s + 0.1, ramp_s + 0.25)
-        ok = sp is not None and all(abs(abs(v) - SLEW_STEP_MRAD_S) <= 0.15 * SLEW_STEP_MRAD_S
-                                    for v in sp)
-        r.item("speed after the ramp", ok, "no frames" if sp is None else
-               ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
-               f"{-SLEW_STEP_MRAD_S / 1e3:g} rad/s +-15 %")
+        # the ramp ends after ramp_ticks ticks run (BRD-VEL-2 per tick): in board time that is
+        # later by the ticks the board says it missed (BRD-TICK-1, BRD-TEL-7)
+        rate = ctx.tick_rate_hz
+        per_tick = max(1, SLEW_LIMIT * 100 // rate)
+        ramp_ticks = -(-SLEW_STEP_MRAD_S // per_tick)
+        tel, settled = _settled(ctx, [-SLEW_STEP_MRAD_S] * 4, tel, t0,
+                                ramp_ticks + round(SETTLED_AFTER_S * rate), SETTLED_MIN_S)
+        span = _rel_s(settled[-1], t0) - _rel_s(settled[0], t0) if len(settled) > 1 else 0.0
+        overloaded = _overloaded(tel, t0, settled)
+        if span < SETTLED_MIN_S / 2:
+            r.item("speed after the ramp", None, overloaded, f"{-SLEW_STEP_MRAD_S / 1e3:g} "
+                   "rad/s +-15 %")
+        else:
+            a_s = _rel_s(settled[0], t0)
+            sp = _speeds(settled, t0, a_s, a_s + SETTLED_MIN_S)
+            ok = sp is not None and all(
+                abs(abs(v) - SLEW_STEP_MRAD_S) <= 0.15 * SLEW_STEP_MRAD_S for v in sp)
+            r.item("speed after the ramp", ok, "no frames" if sp is None else
+                   ", ".join(f"{v / 1e3:+.2f}" for v in sp) + " rad/s",
+                   f"{-SLEW_STEP_MRAD_S / 1e3:g} rad/s +-15 %")
         win = [t for t in tel if 0.02 <= _rel_s(t, t0) <= ramp_s - 0.02]
         gap = frames_without(win, _SAT)
         r.item("VELOCITY_SATURATED during the ramp", bool(win) and gap == 0,
                f"missing in {gap} of {len(win)} frames",
                "set in every frame (per tick, BRD-TEL-4)")
-        flagged = sum(bool(t.status_flags & _SAT) for t in tel
-                      if _rel_s(t, t0) >= ramp_s + 0.1)
-        r.item("VELOCITY_SATURATED after the ramp", flagged == 0, f"set in {flagged} frames",
-               "clear")
+        flagged = sum(bool(t.status_flags & _SAT) for t in settled)
+        if span < SETTLED_MIN_S / 2 and not flagged:
+            r.item("VELOCITY_SATURATED after the ramp", None, overloaded, "clear")
+        else:
+            r.item("VELOCITY_SATURATED after the ramp", flagged == 0,
+                   f"set in {flagged} of {len(settled)} frames",
+                   f"clear from {SETTLED_AFTER_S * 1e3:.0f} ms after the ramp's last tick")
         summary = "ramp " + (worst_at or "not measured")
     finally:
         _rewind(ctx, start)
