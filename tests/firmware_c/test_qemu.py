@@ -43,14 +43,13 @@ QEMU_CANNOT = {
 #: the deviation; a rate beyond 80 % of the line at BAUD
 OVERLOADED = "board overloaded"
 BEYOND_LINE = "the line carries"
-#: checks that failed on qemu and are not yet diagnosed (docs/firmware.md, "The qemu board"):
-#: VELOCITY_SATURATED still set in 2-4 frames after the ramp is done (the checker's commands
-#: reach the board one qemu main-loop round trip per byte, so a late command may restart a
-#: ramp; unconfirmed). Left out of the run until diagnosed, not accepted as passes.
-QEMU_UNDIAGNOSED = {
-    "velocity-limit": "VELOCITY_SATURATED in 1-2 frames after the ramp",
-    "slew-limit": "VELOCITY_SATURATED in 4 frames after the ramp",
-}
+#: checks that failed on qemu and are not yet diagnosed (docs/firmware.md, "The qemu board"),
+#: left out of the run until diagnosed, not accepted as passes. Empty: velocity-limit,
+#: slew-limit and out-of-range's TORQUE_CLAMPED were the checker judging by host timing what
+#: the spec defines per tick and per command in force (a frame sent before a late command
+#: arrived counted 4295 s after it; a ramp lengthened by the board's missed ticks; frames
+#: before the first clamped setpoint arrived); they now judge by the board's own report.
+QEMU_UNDIAGNOSED: dict[str, str] = {}
 #: host-side timeouts doubled: a reply waits for its command's bytes, which qemu delivers
 #: one main-loop round trip apart
 TIMEOUT_SCALE = 2.0
