@@ -285,6 +285,12 @@ def check_slew_limit(ctx: Context) -> CheckResult:
                f"missing in {gap} of {len(win)} frames",
                "set in every frame (per tick, BRD-TEL-4)")
         flagged = sum(bool(t.status_flags & _SAT) for t in settled)
+        if flagged:  # for the report: when, by which count, in which mode, naming what
+            ran = dict(zip(map(id, tel), _ticks_run(tel, t0, rate), strict=True))
+            r.data["flagged_after_ramp"] = [
+                {"t_ms": round(_rel_s(t, t0) * 1e3, 1), "ticks_run": ran[id(t)],
+                 "mode": t.mode, "last_command_seq": t.last_command_seq,
+                 "missed_ticks": t.missed_ticks} for t in settled if t.status_flags & _SAT]
         if span < SETTLED_MIN_S / 2 and not flagged:
             r.item("VELOCITY_SATURATED after the ramp", None, overloaded, "clear")
         else:

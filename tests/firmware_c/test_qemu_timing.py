@@ -11,7 +11,7 @@ the ceiling."""
 from __future__ import annotations
 
 import random
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import pytest
 
@@ -19,7 +19,7 @@ from aecom.conformance.checks_motion import _ticks_run
 from protocol import messages as m
 from protocol.base import Message
 from protocol.framing import StreamDecoder
-from tests.firmware_c.harness import CBoard, Pair, need
+from tests.firmware_c.harness import CBoard, Pair, TickInput, need
 from tests.firmware_c.sessions import PERIOD_US, Session
 from tests.firmware_c.test_differential import _describe, last_velocity
 
@@ -46,7 +46,7 @@ class QemuTimedHost:
         self.backlog += self.session.frame(msg)
         return seq
 
-    def inputs(self, motor: list[int]) -> object:
+    def inputs(self, motor: list[int]) -> TickInput:
         inp = self.session.inputs(motor)  # the plant, the sensors (noisy), no host frames
         r = self.rng
         n = r.choice((0, 1, 1, 2, 2, 3))
@@ -58,13 +58,25 @@ class QemuTimedHost:
                        rx_early=b"")
 
 
-def _run(cboard: CBoard) -> tuple[list[m.Telemetry], dict[str, object]]:
+@dataclass
+class Replay:
+    """What the run showed: the telemetry, (board time, motor command) per tick, the seqs of
+    the step commands and of the setpoints inside and beyond the ceiling, the bytes left."""
+
+    tel: list[m.Telemetry]
+    ramp: list[tuple[int, list[int]]]
+    steps: list[int]
+    inside: list[int]
+    beyond: list[int]
+    backlog: int
+
+
+def _run(cboard: CBoard) -> Replay:
     host = QemuTimedHost(seed=16)
     pair = Pair(cboard, board_uid=0x0E405F4D)
     dec = StreamDecoder()
     tel: list[m.Telemetry] = []
     motor = [0, 0, 0, 0]
-    marks: dict[str, object] = {}
     d = dict(m.PARAMETER_DEFAULTS)
     script: dict[int, list[Message]] = {
         5: [m.Hello(protocol_major=m.PROTOCOL_VERSION_MAJOR,
@@ -87,28 +99,27 @@ def _run(cboard: CBoard) -> tuple[list[m.Telemetry], dict[str, object]]:
         if t == 1040:  # TORQUE fed by the setpoints from tick 1050 on (the watchdog)
             host.send(m.SetMode(mode=int(m.Mode.TORQUE)))
         if 1050 <= t < 1350 and t % 20 == 0:
-            inside.append(host.send(m.TorqueSetpoint(telemetry_seq=0,
-                                                     tendon_torque=[d["pretension_floor"] + 500] * 4)))
+            inside.append(host.send(m.TorqueSetpoint(
+                telemetry_seq=0, tendon_torque=[d["pretension_floor"] + 500] * 4)))
         if 1350 <= t < 2350 and t % 20 == 0:
             beyond.append(host.send(m.TorqueSetpoint(telemetry_seq=0, tendon_torque=[32767] * 4)))
         inp = host.inputs(motor)
-        py, c = pair.step(inp)  # type: ignore[arg-type]
+        py, c = pair.step(inp)
         if py != c:
             raise AssertionError(_describe(t, py, c))
         motor = last_velocity(py.motors, motor)
-        ramp.append((inp.now_us, motor))  # type: ignore[attr-defined]
+        ramp.append((inp.now_us, motor))
         tel += [x for _, x in dec.feed(py.tx) if isinstance(x, m.Telemetry)]
-    marks.update(ramp=ramp, steps=steps, inside=inside, beyond=beyond, backlog=len(host.backlog))
-    return tel, marks
+    return Replay(tel, ramp, steps, inside, beyond, len(host.backlog))
 
 
 @pytest.mark.parametrize("target", ["host", "unicorn"])
 def test_qemu_timing_is_bit_identical_and_as_the_spec_says(target: str) -> None:
-    tel, marks = _run(CBoard(need(target), board_uid=0))
-    steps, inside, beyond = (set(marks[k]) for k in ("steps", "inside", "beyond"))  # type: ignore[call-overload]
-    assert marks["backlog"] == 0
+    run = _run(CBoard(need(target), board_uid=0))
+    tel, inside, beyond = run.tel, set(run.inside), set(run.beyond)
+    assert run.backlog == 0
     # the step: t0 = the board time the first command arrived (its own report)
-    first = min(marks["steps"])  # type: ignore[type-var]
+    first = run.steps[0]
     named = [t for t in tel if t.last_command_seq == first and t.last_command_age_us < 65535]
     assert named, "no frame names the first step command"
     t0 = named[0].board_time_us - named[0].last_command_age_us
@@ -120,8 +131,7 @@ def test_qemu_timing_is_bit_identical_and_as_the_spec_says(target: str) -> None:
     last, last_ran = sat[-1]
     # the ramp: one step of the slew per tick run, RAMP_TICKS ticks, whatever the ticks
     # missed meanwhile (BRD-VEL-2 per tick, BRD-TICK-1), so later in board time
-    moving = [(now, v) for now, v in marks["ramp"][:950]  # type: ignore[index]
-              if v[0] < 0]
+    moving = [(now, v) for now, v in run.ramp[:950] if v[0] < 0]
     changed = [now for (now, v), (_, prev) in zip(moving[1:], moving, strict=False)
                if v != prev]
     assert moving[0][1] == [-10] * 4 and len(changed) == RAMP_TICKS - 1
