@@ -79,17 +79,24 @@ def _rel_s(t: m.Telemetry, t0_us: int) -> float:
     return (d - (1 << 32) if d >= 1 << 31 else d) * 1e-6
 
 
-def _ticks_run(tel: list[m.Telemetry], t0_us: int, tick_rate_hz: int) -> list[int]:
-    """Per frame, the ticks the board ran since `t0_us` by its own report: the board ticks
-    elapsed less the ticks it says it missed since the last frame at or before t0 (the first
-    frame if none). A board that skips ticks ramps per tick run (BRD-VEL-2 per tick,
-    BRD-TICK-1 skips without catching up, BRD-TEL-7 counts them), so its ramp ends later in
-    board time by the ticks it missed."""
+def _ticks_run(tel: list[m.Telemetry], t0_us: int, divider: int) -> list[int]:
+    """Per frame, at least how many ticks the board ran since `t0_us`, by its own report: a
+    board ramps per tick run (BRD-VEL-2 per tick; BRD-TICK-1 skips without catching up), so a
+    board that skips ticks, or starts them 1-2 periods apart (not a skip), ramps later in
+    board time. Its telemetry goes out once per `divider` ticks of its tick count, so two
+    consecutive frames with `missed_ticks` unchanged (BRD-TEL-7) are `divider` ticks run
+    apart, and any two at least one; counted from the last frame at or before t0 (the first
+    frame if none), less the grid's alignment. A lower bound: it never takes a frame as
+    after a ramp the board may still be running."""
     if not tel:
         return []
-    ref = next((t for t in reversed(tel) if _rel_s(t, t0_us) <= 0), tel[0])
-    return [round(_rel_s(t, t0_us) * tick_rate_hz) - ((t.missed_ticks - ref.missed_ticks)
-                                                      & 0xFFFF) for t in tel]
+    ref = max((k for k, t in enumerate(tel) if _rel_s(t, t0_us) <= 0), default=0)
+    out = [0] * len(tel)
+    ran = 1 - divider
+    for k in range(ref + 1, len(tel)):
+        ran += divider if tel[k].missed_ticks == tel[k - 1].missed_ticks else 1
+        out[k] = ran
+    return out
 
 
 def _speeds(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float) -> list[float] | None:
@@ -103,6 +110,11 @@ def _speeds(tel: list[m.Telemetry], t0_us: int, a_s: float, b_s: float) -> list[
     return [(win[-1].motor_position[i] - win[0].motor_position[i]) / dt for i in range(4)]
 
 
+def _divider(ctx: Context) -> int:
+    """Ticks per telemetry frame at the documented default rate (the motion checks' rate)."""
+    return -(-ctx.tick_rate_hz // DOCUMENTED_DEFAULTS.telemetry_rate_hz)
+
+
 def _settled(ctx: Context, cmd: list[int], tel: list[m.Telemetry], t0_us: int, ticks: int,
              min_span_s: float) -> tuple[list[m.Telemetry], list[m.Telemetry]]:
     """The frames from `ticks` ticks run after t0 on (by the board's own count, _ticks_run),
@@ -110,7 +122,7 @@ def _settled(ctx: Context, cmd: list[int], tel: list[m.Telemetry], t0_us: int, t
     time; returns all the telemetry and those frames."""
     extra = 0.0
     while True:
-        ran = _ticks_run(tel, t0_us, ctx.tick_rate_hz)
+        ran = _ticks_run(tel, t0_us, _divider(ctx))
         out = [t for t, n in zip(tel, ran, strict=True) if n >= ticks and _rel_s(t, t0_us) > 0]
         span = _rel_s(out[-1], t0_us) - _rel_s(out[0], t0_us) if len(out) > 1 else 0.0
         if span >= min_span_s or extra >= EXTEND_MAX_S:
@@ -286,7 +298,7 @@ def check_slew_limit(ctx: Context) -> CheckResult:
                "set in every frame (per tick, BRD-TEL-4)")
         flagged = sum(bool(t.status_flags & _SAT) for t in settled)
         if flagged:  # for the report: when, by which count, in which mode, naming what
-            ran = dict(zip(map(id, tel), _ticks_run(tel, t0, rate), strict=True))
+            ran = dict(zip(map(id, tel), _ticks_run(tel, t0, _divider(ctx)), strict=True))
             r.data["flagged_after_ramp"] = [
                 {"t_ms": round(_rel_s(t, t0) * 1e3, 1), "ticks_run": ran[id(t)],
                  "mode": t.mode, "last_command_seq": t.last_command_seq,

@@ -1,7 +1,7 @@
 """The motion checks' board-time arithmetic (aecom/conformance/checks_motion.py), on synthetic
 telemetry: a frame sent before the command arrived is before t0 (signed, modulo 2^32), and the
-ticks a board ran are its board ticks less the ticks it says it missed (u16, wrapping). Both
-were wrong or missing when qemu's slow receive path and missed ticks made velocity-limit and
+ticks a board ran are bounded below by its telemetry grid and its missed ticks. Both were
+wrong or missing when qemu's slow receive path and missed ticks made velocity-limit and
 slew-limit fail (docs/firmware.md, "The qemu board")."""
 
 from __future__ import annotations
@@ -29,12 +29,14 @@ def test_a_frame_before_t0_is_before_it_across_the_wrap() -> None:
     assert _rel_s(tel(t0 - 0x100), t0) == -0x100 * 1e-6
 
 
-def test_ticks_run_subtract_the_missed_ticks_since_the_last_frame_before_t0() -> None:
+def test_ticks_run_is_a_lower_bound_from_the_telemetry_grid() -> None:
+    """divider ticks between two frames with missed_ticks unchanged, at least one otherwise
+    (a skip, or a tick that overran), counted from the last frame at or before t0, less the
+    grid's alignment (divider - 1)."""
     t0 = 1_000_000
-    frames = [tel(t0 - 3_000, 65_530), tel(t0 + 100_000, 65_530),
-              tel(t0 + 200_000, 65_530 + 40), tel(t0 + 300_000, 65_530 + 124)]
-    # the reference is the frame before t0; missed_ticks wraps at 2^16
-    assert _ticks_run(frames, t0, 1000) == [-3, 100, 160, 176]
+    frames = [tel(t0 - 3_000, 65_535), tel(t0 + 1_000, 65_535), tel(t0 + 5_000, 65_535),
+              tel(t0 + 30_000, 0), tel(t0 + 34_000, 0), tel(t0 + 38_000, 2)]
+    assert _ticks_run(frames, t0, 4) == [0, 1, 5, 6, 10, 11]  # missed_ticks wraps at 2^16
     # without a frame before t0 the first frame is the reference
-    assert _ticks_run(frames[1:], t0, 1000) == [100, 160, 176]
-    assert _ticks_run([], t0, 1000) == []
+    assert _ticks_run(frames[1:], t0, 4) == [0, 1, 2, 6, 7]
+    assert _ticks_run([], t0, 4) == []
