@@ -49,6 +49,8 @@ BEYOND_LINE = "the line carries"
 #: the spec defines per tick and per command in force (a frame sent before a late command
 #: arrived counted 4295 s after it; a ramp lengthened by the board's missed ticks; frames
 #: before the first clamped setpoint arrived); they now judge by the board's own report.
+#: One slew-limit FAIL after that fix stays unexplained (docs/firmware.md): the check records
+#: its flagged frames in the report's data (flagged_after_ramp) for the next one.
 QEMU_UNDIAGNOSED: dict[str, str] = {}
 #: host-side timeouts doubled: a reply waits for its command's bytes, which qemu delivers
 #: one main-loop round trip apart
