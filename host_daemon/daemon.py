@@ -550,8 +550,7 @@ class Daemon(RunModePolicy):
     def set_uav_pose(self, position_m: tuple[float, float, float],
                      quat_wxyz: tuple[float, float, float, float]) -> None:
         """The UAV's pose in W (eq. 1-2; from VICON, the flight controller or MQTT)."""
-        self.uav_position_m = position_m
-        self.uav_quat_wxyz = quat_wxyz
+        self.uav_position_m, self.uav_quat_wxyz = position_m, quat_wxyz
 
     def set_base_attitude(self, quat_wxyz: tuple[float, float, float, float]) -> None:
         """The base attitude R_W^V from the flight controller (`--fc`) into the estimator."""
