@@ -17,6 +17,7 @@ import pytest
 
 from aecom import boardproc
 from aecom.boardproc import launch_board
+from aecom.conformance.registry import CHECKS as DEFAULT_CHECKS
 from protocol import messages as m
 from protocol.framing import FrameEncoder, StreamDecoder
 from sim_board import firmware_c
@@ -138,17 +139,21 @@ def test_aecom_run_with_firmware_c_gives_the_pythons_results(tmp_path: Path) -> 
     assert digests["c"] == digests["py"]
 
 
-def test_conformance_fast_subset_passes_on_the_elf() -> None:
-    """`aecom-conformance --only ...` (a fast subset; the full run is in docs/firmware.md)
-    against `aecom-board --firmware c` in real time."""
+def test_the_full_conformance_run_passes_on_the_elf(tmp_path: Path) -> None:
+    """`aecom-conformance` (every default check) against `aecom-board --firmware c` in real
+    time: every check passes; the one skip accepted is the checker's own "board overloaded"
+    verdict on a timing its missed ticks account for (unicorn costs more per tick than
+    firmware_py, so a loaded host shows it first), as for the qemu board."""
     need("unicorn")
+    report = tmp_path / "conformance.json"
     with launch_board("--firmware", "c", cwd=ROOT) as proc:
-        res = subprocess.run([sys.executable, "-m", "aecom.conformance", "--json", "-",
-                              "--port", proc.url, "--only",
-                              "ping,handshake,nacks,latch,reset,boot",
-                              "--timeout-scale", "3"],
-                             capture_output=True, text=True, timeout=120, cwd=ROOT)
-    report = json.loads(res.stdout)
-    want = {name: "PASS" for name in ("ping", "handshake", "nacks", "latch", "reset", "boot")}
-    assert {c["name"]: c["status"] for c in report["checks"]} == want, res.stderr
-    assert res.returncode == 0
+        res = subprocess.run([sys.executable, "-m", "aecom.conformance", "--json", str(report),
+                              "--port", proc.url, "--timeout-scale", "3"],
+                             capture_output=True, text=True, timeout=300, cwd=ROOT)
+    checks = json.loads(report.read_text())["checks"]
+    assert [c["name"] for c in checks] == list(DEFAULT_CHECKS), res.stdout
+    bad = [f"{c['name']} {c['status']}: {c['measured']}" for c in checks
+           if not (c["status"] == "PASS" or (c["status"] == "SKIP" and all(
+               i["status"] != "SKIP" or "board overloaded" in i["measured"]
+               for i in c["items"])))]
+    assert not bad, "\n".join(bad) + res.stderr
