@@ -55,7 +55,7 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink: MAVLink 2 framing (read at
 
 from pymavlink import mavutil
 
-from protocol.argtypes import validator
+from protocol.argtypes import MAVLINK_NET_SCHEMES, check_mavlink_url, validator
 from protocol.frames import (
     enu_yaw_to_ned,
     frd_to_flu,
@@ -69,7 +69,7 @@ Quat = tuple[float, float, float, float]
 #: the conversions, from protocol.frames (one copy for both ends of the link)
 __all__ = ["FcLink", "attach_fc", "check_fc_url", "enu_yaw_to_ned", "fc_url", "frd_to_flu",
            "ned_to_enu", "open_connection", "quat_enu_flu_to_base", "quat_ned_frd_to_enu_flu"]
-NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+NET_SCHEMES = MAVLINK_NET_SCHEMES
 MAV_TYPE_GCS = 6
 MAV_FRAME_LOCAL_NED = 1
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: use position, velocity, yaw (ignore accel, rate)
@@ -80,22 +80,9 @@ MASK_POS_VEL_YAW = 0b111000000 | (1 << 11)
 # the URL
 # ------------------------------------------------------------------------------------------
 def check_fc_url(text: str) -> str | None:
-    """Why `text` is not a pymavlink connection string, or None."""
-    scheme, sep, rest = text.partition(":")
-    if sep and scheme in NET_SCHEMES:
-        host, sep2, port = rest.rpartition(":")
-        if not sep2 or not port.isdigit() or not 0 < int(port) < 65536:
-            return f"{text!r}: {scheme}: needs HOST:PORT with a port 1..65535"
-        if scheme not in ("udp", "udpin", "tcpin") and not host:
-            return f"{text!r}: {scheme}: needs a host"
-        return None
-    if text.startswith("/"):
-        baud = text.partition(",")[2]
-        if baud and not (baud.isdigit() and int(baud) > 0):
-            return f"{text!r}: the baud after ',' must be a positive integer"
-        return None
-    schemes = ", ".join(s + ":HOST:PORT" for s in NET_SCHEMES)
-    return f"{text!r} is not a MAVLink URL: one of {schemes} or a serial device /dev/...[,BAUD]"
+    """Why `text` is not a connection string for `--fc` (which may listen: udp, udpin and
+    tcpin without a host), or None."""
+    return check_mavlink_url(text, hostless=("udp", "udpin", "tcpin"))
 
 
 @validator("a pymavlink connection string: udp|udpin|udpout|tcp|tcpin:HOST:PORT or "

@@ -322,3 +322,29 @@ def unvalidated(parser: argparse.ArgumentParser) -> list[str]:
 def describe(parser: argparse.ArgumentParser) -> dict[str, Any]:
     """`prog flag` -> what validates it, for every action (docs and reports)."""
     return {f"{prog} {action_name(a)}": action_validator(a) for prog, a in walk_actions(parser)}
+
+
+#: pymavlink's network connection-string schemes (`mavutil.mavlink_connection`)
+MAVLINK_NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+
+
+def check_mavlink_url(text: str, hostless: tuple[str, ...] = ("udp", "tcpin")) -> str | None:
+    """Why `text` is not a pymavlink connection string, or None; `hostless`: the schemes that
+    may leave the host empty (they listen: the daemon's `--fc` also takes `udpin::PORT`, the
+    board's `--fc-url` does not). One checker for the daemon's `--fc` and the emulated
+    board's `--fc-url`."""
+    scheme, sep, rest = text.partition(":")
+    if sep and scheme in MAVLINK_NET_SCHEMES:
+        host, sep2, port = rest.rpartition(":")
+        if not sep2 or not port.isdigit() or not 0 < int(port) < 65536:
+            return f"{text!r}: {scheme}: needs HOST:PORT with a port 1..65535"
+        if scheme not in hostless and not host:
+            return f"{text!r}: {scheme}: needs a host"
+        return None
+    if text.startswith("/"):
+        baud = text.partition(",")[2]
+        if baud and not (baud.isdigit() and int(baud) > 0):
+            return f"{text!r}: the baud after ',' must be a positive integer"
+        return None
+    schemes = ", ".join(s + ":HOST:PORT" for s in MAVLINK_NET_SCHEMES)
+    return f"{text!r} is not a MAVLink URL: one of {schemes} or a serial device /dev/...[,BAUD]"

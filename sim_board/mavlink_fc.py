@@ -34,35 +34,16 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink: MAVLink 2 framing (read at
 
 from pymavlink import mavutil
 
-from protocol.argtypes import validator
+from protocol.argtypes import MAVLINK_NET_SCHEMES, check_mavlink_url, validator
 from sim_board.flight_controller import Setpoint
 from sim_board.flying_base import FlyingBase
 from sim_board.uav_params import LinkParams
 
-NET_SCHEMES = ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+NET_SCHEMES = MAVLINK_NET_SCHEMES
 MAV_FRAME_LOCAL_NED = 1
 IGNORE_POS, IGNORE_VEL, IGNORE_ACC, IGNORE_YAW = 0b111, 0b111000, 0b111000000, 1 << 10
 #: PX4 custom_mode (main mode << 16 | sub mode << 24): OFFBOARD, AUTO.LOITER (hold)
 PX4_MODE = {"offboard": 6 << 16, "path": 6 << 16, "hold": (4 << 16) | (3 << 24)}
-
-
-def check_mavlink_url(text: str) -> str | None:
-    """Why `text` is not a pymavlink connection string, or None."""
-    scheme, sep, rest = text.partition(":")
-    if sep and scheme in NET_SCHEMES:
-        host, sep2, port = rest.rpartition(":")
-        if not sep2 or not port.isdigit() or not 0 < int(port) < 65536:
-            return f"{text!r}: {scheme}: needs HOST:PORT with a port 1..65535"
-        if scheme != "udp" and scheme != "tcpin" and not host:
-            return f"{text!r}: {scheme}: needs a host"
-        return None
-    if text.startswith("/"):
-        baud = text.partition(",")[2]
-        if baud and not (baud.isdigit() and int(baud) > 0):
-            return f"{text!r}: the baud after ',' must be a positive integer"
-        return None
-    schemes = ", ".join(s + ":HOST:PORT" for s in NET_SCHEMES)
-    return f"{text!r} is not a MAVLink URL: one of {schemes} or a serial device /dev/...[,BAUD]"
 
 
 @validator("a pymavlink connection string: udp|udpin|udpout|tcp|tcpin:HOST:PORT or "
