@@ -75,6 +75,10 @@ async def measure(frames: list[bytes]) -> tuple[list[int], Daemon, list[bytes]]:
     daemon.set_target(Hold(math.radians(30), 0.0))
     await asyncio.sleep(0.01)
     first = len(board.frames)
+    # lockstep's OrderedInbox defers a frame until the event loop is idle (the board's reader
+    # here keeps it busy); the compute is what is timed, so each frame is handled at once
+    inbox: Any = daemon._inbox
+    inbox.put = lambda handler, *args: handler(*args)
     feed = daemon.session._on_bytes
     samples = []
     for k, f in enumerate(frames):
@@ -96,7 +100,9 @@ def main() -> None:
     samples = sorted(samples[200:])
     p50 = samples[len(samples) // 2] / 1000
     p99 = samples[int(len(samples) * 0.99)] / 1000
-    assert len(sent) >= len(frames) - 1
+    if len(sent) < len(frames) - 1:
+        raise SystemExit(f"bench_host_cycle: the daemon answered {len(sent)} of {len(frames)} "
+                         "frames, so the figure would not be a cycle's")
     est = sorted(daemon.stats.estimate_us)[len(daemon.stats.estimate_us) // 2]
     ctl = sorted(daemon.stats.compute_us)[len(daemon.stats.compute_us) // 2]
     print("== host cycle (python bench/bench_host_cycle.py) ==")
