@@ -130,6 +130,7 @@ class ArmPlant(PlantReadout):
         self._blk_rows = np.array([r for r, _ in blk])
         self._blk_cols = np.array([c for _, c in blk])
         self._q0 = np.zeros(n2)
+        self._q0_list = [0.0] * n2
         self._since_lin_s = 0.0
         self._check_count = 0
         self._lin_stale = False
@@ -326,6 +327,7 @@ class ArmPlant(PlantReadout):
         tau_lim, k_lim = m.joint_limit(q)
 
         self._q0 = q
+        self._q0_list = q.tolist()
         self._j_l = tg.jacobian
         self._a_t = a_t
         self._l_lin = tg.length_m
@@ -465,15 +467,20 @@ class ArmPlant(PlantReadout):
         """
         if base is not None and base is not self._base:
             self._apply_base(base)
-        cmd = (
-            motor_velocity_cmd_rad_s.tolist()
-            if isinstance(motor_velocity_cmd_rad_s, np.ndarray)
-            else [float(c) for c in motor_velocity_cmd_rad_s]
-        )
-        if len(cmd) != N_TENDONS:
+        # unrolled for the 4 motors (two list comprehensions cost more than the clamp itself)
+        if len(motor_velocity_cmd_rad_s) != N_TENDONS:
             raise ValueError("motor_velocity_cmd_rad_s must have 4 entries")
+        if isinstance(motor_velocity_cmd_rad_s, np.ndarray):
+            c0, c1, c2, c3 = motor_velocity_cmd_rad_s.tolist()
+        else:
+            c0, c1, c2, c3 = motor_velocity_cmd_rad_s
+            c0, c1, c2, c3 = float(c0), float(c1), float(c2), float(c3)
         w0 = self._w0
-        self._cmd = [w0 if c > w0 else (-w0 if c < -w0 else c) for c in cmd]
+        nw0 = -w0
+        self._cmd = [w0 if c0 > w0 else (nw0 if c0 < nw0 else c0),
+                     w0 if c1 > w0 else (nw0 if c1 < nw0 else c1),
+                     w0 if c2 > w0 else (nw0 if c2 < nw0 else c2),
+                     w0 if c3 > w0 else (nw0 if c3 < nw0 else c3)]
         if dt_s == self._last_dt:
             n_sub, h = self._last_split
         else:
@@ -561,9 +568,20 @@ class ArmPlant(PlantReadout):
             if (
                 self._lin_stale
                 or self._since_lin_s >= self._lin_max_interval
-                or float(np.abs(z[: self._n2] - self._q0).max()) > self._lin_threshold
+                or self._moved(z)
             ):
                 self._relinearize()
+
+    def _moved(self, z: FloatArray) -> bool:
+        """``max |q - q0| > relinearize_threshold_rad``: a scalar scan (cheaper than three numpy
+        calls for 10 joints); on a hit numpy's own answer decides (the same with a NaN)."""
+        thr = self._lin_threshold
+        nthr = -thr
+        for a, b in zip(z[: self._n2].tolist(), self._q0_list):
+            d = a - b
+            if d > thr or d < nthr:
+                return float(np.abs(z[: self._n2] - self._q0).max()) > thr
+        return False
 
     # ================================================================== helpers for tests
     def set_joint_state(

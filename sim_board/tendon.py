@@ -280,13 +280,16 @@ class TendonRoute:
         """Advance the creep of every tendon by dt_s (called every few sub-steps)."""
         jp, tau, rate, ref, nexp = (self.j_primary, self.tau_primary, self.creep_rate,
                                     self.creep_ref, self.creep_n)
+        t_arm, cp, cs, md = self.t_arm, self.creep_p, self.creep_s, self.md
+        primary = tau > 0.0
+        k = dt_s / tau if primary else 0.0  # the same quotient as per tendon before
         for i in range(N):
-            t = self.t_arm[i]
-            dp = (jp * t - self.creep_p[i]) * (dt_s / tau) if tau > 0.0 else 0.0
+            t = t_arm[i]
+            dp = (jp * t - cp[i]) * k if primary else 0.0
             ds = rate * (t / ref) ** nexp * dt_s if rate > 0.0 and t > 0.0 else 0.0
-            self.creep_p[i] += dp
-            self.creep_s[i] += ds
-            self.md[i] += dp + ds
+            cp[i] += dp
+            cs[i] += ds
+            md[i] += dp + ds
 
     def settle(self, i: int, extra_wound_m: float, length_m: float) -> None:
         """Wind in ``extra_wound_m`` at once and share the stretch without friction (test and
