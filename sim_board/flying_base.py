@@ -90,8 +90,7 @@ class FlyingBase:
             q = z[: model.ndof].tolist()
             payload = float(model.payload_kg)
             key = self._arm_key
-            if key is not None and key[1] == payload and \
-                    max([abs(a - b) for a, b in zip(q, key[0], strict=True)]) < 1e-3:
+            if key is not None and key[1] == payload and self._still(q, key[0]):
                 return
             self._arm_key = (q, payload)
             arm = arm_mass_of_model(model, q)
@@ -99,6 +98,18 @@ class FlyingBase:
             arm = arm_mass_of_plant(plant)
         self.quad.set_arm(arm)
         self.fc.arm = arm
+
+    @staticmethod
+    def _still(q: list[float], q_read: list[float]) -> bool:
+        """``max |q - q_read| < 1 mrad``, scanned without building the list (a NaN: the max as
+        before decides)."""
+        for a, b in zip(q, q_read, strict=True):
+            d = abs(a - b)
+            if not d < 1e-3:
+                if d != d:
+                    return max([abs(a - b) for a, b in zip(q, q_read, strict=True)]) < 1e-3
+                return False
+        return True
 
     def step(self, dt_s: float, plant: Any) -> BaseState | None:
         """One plant step of the base; returns the arm's BaseState on the steps that feed it

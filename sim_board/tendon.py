@@ -198,6 +198,7 @@ class TendonRoute:
         t_arm, sp_l, md_l, kd_l, dirn, state_l = (self.t_arm, self.sp, self.md, self.kd,
                                                   self.dirn, self.state)
         wound, slipped = self.wound_m, self.spool_slip_m
+        slips = slip > 0.0
         code = 0
         for i in range(N):
             w_old = omega[i]
@@ -213,7 +214,7 @@ class TendonRoute:
                 d = 0.5 * (w_old + w_new) * h
                 theta[i] = th_old + d
                 dl = (rp + gl * (th_old + 0.5 * d)) * d
-                if d > 0.0 and slip > 0.0:
+                if slips and d > 0.0:
                     lost = slip * tension[i]
                     lost = dl * (lost if lost < 1.0 else 1.0)
                     dl -= lost
@@ -222,7 +223,7 @@ class TendonRoute:
                 sp_l[i] += dl
             omega[i] = w_new
             if snapped[i]:
-                state_l[i] = SLACK
+                state_l[i] = 0  # SLACK
                 t_arm[i] = tension[i] = 0.0
                 taut[i] = False
                 code |= dirn[i] << (4 * i + 2)
@@ -235,7 +236,6 @@ class TendonRoute:
             sd = length - md_l[i]
             tm = kp * sp if sp > 0.0 else 0.0
             ta = kd * sd if sd > 0.0 else 0.0
-            st = STICK
             if tm > rho * ta + f0:  # slides toward the spool
                 if di:
                     di = dirn[i] = 0
@@ -247,7 +247,7 @@ class TendonRoute:
                 else:
                     sd = (kp * s_tot - f0) / (kp + rho * kd)
                     sp = s_tot - sd
-                st = SLIP_IN
+                st = 2  # SLIP_IN
             elif ta > rho * tm + f0:  # slides toward the tip
                 if not di:
                     di = dirn[i] = 1
@@ -259,20 +259,29 @@ class TendonRoute:
                 else:
                     sp = (kd * s_tot - f0) / (kd + rho * kp)
                     sd = s_tot - sp
-                st = SLIP_OUT
-            if st != STICK:
+                st = 3  # SLIP_OUT
+            else:
+                st = 1  # STICK
+            if st != 1:
                 sp_l[i] = sp
                 md_l[i] = length - sd
                 tm = kp * sp if sp > 0.0 else 0.0
-            if sd > 0.0:
-                ta = kd * sd + ct * (aux[10 + i] + (rp * w_new if st != STICK else 0.0))
-                t_arm[i] = ta if ta > 0.0 else 0.0
+                if sd > 0.0:
+                    ta = kd * sd + ct * (aux[10 + i] + rp * w_new)
+                    ta = ta if ta > 0.0 else 0.0
+                else:
+                    ta = 0.0
+                    st = 0  # SLACK
+            elif sd > 0.0:
+                ta = kd * sd + ct * (aux[10 + i] + 0.0)  # (+ 0.0: as before, -0.0 -> 0.0)
+                ta = ta if ta > 0.0 else 0.0
             else:
-                t_arm[i] = 0.0
-                st = SLACK
+                ta = 0.0
+                st = 0
+            t_arm[i] = ta
             state_l[i] = st
             tension[i] = tm
-            taut[i] = tm > 0.0 and t_arm[i] > 0.0
+            taut[i] = tm > 0.0 and ta > 0.0
             code |= (st | di << 2) << (4 * i)
         return code
 
