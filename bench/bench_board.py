@@ -7,7 +7,9 @@ alone, and a lockstep run of the whole board (firmware + plant + protocol) at th
 rates (1 kHz tick, 250 Hz telemetry) with a host answering every telemetry frame in-process,
 as the lockstep clock lets it. The real-time factor counts the board's work (firmware, plant,
 its UART queues), as in a run where the daemon is another process; the figure with the
-scripted host's work included is printed beside it. Target: real-time factor >= 20.
+scripted host's work included is printed beside it, in wall time (as always) and in CPU time of
+this process (the same run; on a shared machine other load inflates it less). Target: real-time
+factor >= 20 (docs/simulator.md, "The integrator": the whole board at 1 kHz).
 """
 
 from __future__ import annotations
@@ -45,13 +47,16 @@ def plant_step_us(params: PlantParams | None, n: int = 3000) -> float:
     return statistics.median(samples) / 1000
 
 
-def lockstep_run(params: PlantParams | None) -> tuple[float, float, int]:
-    """Board work (s), wall time with the scripted host (s) and ticks of a lockstep run."""
+def lockstep_run(params: PlantParams | None) -> tuple[float, float, int, float]:
+    """Board work (s), wall time with the scripted host (s), ticks, and the CPU time of the
+    whole loop with the scripted host (s, process_time: what other load on a shared machine
+    inflates least) of a lockstep run."""
     board = EmulatedBoard(params, seed=1, lockstep=True)
     enc, dec = FrameEncoder(), StreamDecoder()
     session(board, enc)
     ticks = round(SIM_SECONDS * board.tick_rate_hz)
     board_ns = 0
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for _ in range(ticks):
         t1 = time.perf_counter_ns()
@@ -66,7 +71,8 @@ def lockstep_run(params: PlantParams | None) -> tuple[float, float, int]:
                 t1 = time.perf_counter_ns()
                 board.feed_rx(reply)
                 board_ns += time.perf_counter_ns() - t1
-    return board_ns * 1e-9, time.perf_counter() - t0, ticks
+    wall = time.perf_counter() - t0
+    return board_ns * 1e-9, wall, ticks, time.process_time() - c0
 
 
 def main() -> None:
@@ -87,8 +93,8 @@ def main() -> None:
 
     lumped = load_plant_params(tendon_route_model=0)  # the first plant's tendon law
     plant_us, plant_lumped_us = plant_step_us(None), plant_step_us(lumped)
-    board_s, wall, ticks = lockstep_run(None)
-    board_lumped_s, _, _ = lockstep_run(lumped)
+    board_s, wall, ticks, cpu = lockstep_run(None)
+    board_lumped_s, _, _, _ = lockstep_run(lumped)
     rtf = SIM_SECONDS / board_s
 
     print("== emulated board (python bench/bench_board.py) ==")
@@ -100,7 +106,8 @@ def main() -> None:
           f"work, real-time factor {rtf:.1f} (target >= 20), {board_s / ticks * 1e6:.1f} us "
           f"per tick (lumped tendon law: real-time factor {SIM_SECONDS / board_lumped_s:.1f})")
     print(f"  with the scripted host in the same process: {wall * 1e3:.0f} ms wall, "
-          f"real-time factor {SIM_SECONDS / wall:.1f}")
+          f"real-time factor {SIM_SECONDS / wall:.1f}; in CPU time (process_time) "
+          f"{cpu * 1e3:.0f} ms, real-time factor {SIM_SECONDS / cpu:.1f}")
 
 
 if __name__ == "__main__":

@@ -1,20 +1,19 @@
 """Plant physics of the emulated AeCoM board: arm, tendons, motors, sensors, faults, truth.
 
-Model (see ``docs/simulator.md``): a 5-gimbal pseudo-rigid-body chain (10 DOF,
-``Rx(alpha) @ Ry(beta)`` per joint, springs and dampers per axis), gravity and the
-base's inertial forces on every segment and on the payload, four elastic tendons
-whose exact 3-D path lengths give the joint torques by virtual work
-(``tau = -J_l^T T``, attenuated by capstan friction in the disk holes), four
-velocity-commanded servos with a first-order response and a linear torque-speed
+Model (see ``docs/simulator.md``): a 5-gimbal pseudo-rigid-body chain (10 DOF, ``Rx(alpha) @
+Ry(beta)`` per joint, springs and dampers per axis), gravity and the base's inertial forces on
+every segment and on the payload, four elastic tendons whose exact 3-D path lengths give the
+joint torques by virtual work (``tau = -J_l^T T``, attenuated by capstan friction in the disk
+holes), four velocity-commanded servos with a first-order response and a linear torque-speed
 limit, torque sensors on a 12-bit ADC and two IMUs following eq. 4.
 
 Integrator: a linearised theta-method (``integrator_theta``; 0.5 = trapezoidal)
 
     (M + th*h*C + th^2*h^2*K) dv = h*f(q, v, u) - th*h^2*K v,   dq = h*(v + th*dv)
 
-with the mass matrix M, Jacobians, gravity Hessian and tendon geometric stiffness
-frozen at a linearisation point that is refreshed whenever a joint has moved
-more than ``relinearize_threshold_rad`` (or after ``relinearize_max_interval_s``).
+with the mass matrix M, Jacobians, gravity Hessian and tendon geometric stiffness frozen at a
+linearisation point that is refreshed whenever a joint has moved more than
+``relinearize_threshold_rad`` (or after ``relinearize_max_interval_s``).
 The sensors and the ground truth are in ``sim_board.plant_readout`` (a mixin of the same
 object). Between refreshes the whole step is one affine map, precomputed as a matrix, so
 a 1 ms step is a single 43x41 mat-vec plus ~40 lines of scalar Python for the
@@ -129,8 +128,7 @@ class ArmPlant(PlantReadout):
         blk = [(2 * k + a, 2 * k + b) for k in range(self.model.n) for a in (0, 1) for b in (0, 1)]
         self._blk_rows = np.array([r for r, _ in blk])
         self._blk_cols = np.array([c for _, c in blk])
-        self._q0 = np.zeros(n2)
-        self._q0_list = [0.0] * n2
+        self._q0, self._q0_list = np.zeros(n2), [0.0] * n2
         self._since_lin_s = 0.0
         self._check_count = 0
         self._lin_stale = False
@@ -467,16 +465,11 @@ class ArmPlant(PlantReadout):
         """
         if base is not None and base is not self._base:
             self._apply_base(base)
-        # unrolled for the 4 motors (two list comprehensions cost more than the clamp itself)
-        if len(motor_velocity_cmd_rad_s) != N_TENDONS:
+        c = motor_velocity_cmd_rad_s  # unrolled for the 4 motors: no list comprehensions
+        if len(c) != N_TENDONS:
             raise ValueError("motor_velocity_cmd_rad_s must have 4 entries")
-        if isinstance(motor_velocity_cmd_rad_s, np.ndarray):
-            c0, c1, c2, c3 = motor_velocity_cmd_rad_s.tolist()
-        else:
-            c0, c1, c2, c3 = motor_velocity_cmd_rad_s
-            c0, c1, c2, c3 = float(c0), float(c1), float(c2), float(c3)
-        w0 = self._w0
-        nw0 = -w0
+        c0, c1, c2, c3 = c.tolist() if isinstance(c, np.ndarray) else map(float, c)
+        w0, nw0 = self._w0, -self._w0
         self._cmd = [w0 if c0 > w0 else (nw0 if c0 < nw0 else c0),
                      w0 if c1 > w0 else (nw0 if c1 < nw0 else c1),
                      w0 if c2 > w0 else (nw0 if c2 < nw0 else c2),
@@ -565,21 +558,15 @@ class ArmPlant(PlantReadout):
             self._since_lin_s += 4 * h
             if self._route is not None:
                 self._route.creep(4 * h)
-            if (
-                self._lin_stale
-                or self._since_lin_s >= self._lin_max_interval
-                or self._moved(z)
-            ):
+            if self._lin_stale or self._since_lin_s >= self._lin_max_interval or self._moved(z):
                 self._relinearize()
 
     def _moved(self, z: FloatArray) -> bool:
-        """``max |q - q0| > relinearize_threshold_rad``: a scalar scan (cheaper than three numpy
-        calls for 10 joints); on a hit numpy's own answer decides (the same with a NaN)."""
-        thr = self._lin_threshold
-        nthr = -thr
-        for a, b in zip(z[: self._n2].tolist(), self._q0_list):
-            d = a - b
-            if d > thr or d < nthr:
+        """max |q - q0| > threshold, scanned in scalars (cheaper than 3 numpy calls); on a hit
+        numpy's own max decides, so a NaN gives the same answer as before."""
+        thr, nthr = self._lin_threshold, -self._lin_threshold
+        for a, b in zip(z[: self._n2].tolist(), self._q0_list, strict=True):
+            if (d := a - b) > thr or d < nthr:
                 return float(np.abs(z[: self._n2] - self._q0).max()) > thr
         return False
 
