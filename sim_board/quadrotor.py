@@ -324,8 +324,9 @@ class Quadrotor:
             self._alpha = 1.0 - math.exp(-h / self._tau_m)
         al, kf = self._alpha, self._kf
         wmax, wmin = self._wmax, self._wmin
+        wr = self.rotor_w
         c1, c2, c3, c4 = self.rotor_cmd
-        w1, w2, w3, w4 = self.rotor_w
+        w1, w2, w3, w4 = wr
         c1 = wmax if c1 > wmax else (wmin if c1 < wmin else c1)
         c2 = wmax if c2 > wmax else (wmin if c2 < wmin else c2)
         c3 = wmax if c3 > wmax else (wmin if c3 < wmin else c3)
@@ -334,10 +335,10 @@ class Quadrotor:
         w2 = w2 + (c2 - w2) * al
         w3 = w3 + (c3 - w3) * al
         w4 = w4 + (c4 - w4) * al
-        # new lists rather than stores into the old ones (fewer bytecodes; nobody keeps them)
-        self.rotor_w = [w1, w2, w3, w4]
+        wr[0], wr[1], wr[2], wr[3] = w1, w2, w3, w4
         t1, t2, t3, t4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
-        self.thrust_n = [t1, t2, t3, t4]
+        thr = self.thrust_n
+        thr[0], thr[1], thr[2], thr[3] = t1, t2, t3, t4
         a = self._a
         ft = t1 + t2 + t3 + t4
         cx, cy, cz = self.c_b
@@ -414,11 +415,13 @@ class Quadrotor:
             # (+ 0.0: a zero stays +0.0, as with a zero push added)
             ax, ay, az = k * r02 + 0.0, k * r12 + 0.0, k * r22 + self.g
         self.a_c = [ax, ay, az]
-        v0, v1, v2 = self.v_c
-        vx, vy, vz = v0 + ax * h, v1 + ay * h, v2 + az * h
-        self.v_c = [vx, vy, vz]
-        p0, p1, p2 = self.p_c
-        self.p_c = [p0 + vx * h, p1 + vy * h, p2 + vz * h]
+        v = self.v_c
+        vx, vy, vz = v[0] + ax * h, v[1] + ay * h, v[2] + az * h
+        v[0], v[1], v[2] = vx, vy, vz
+        pc = self.p_c
+        pc[0] += vx * h
+        pc[1] += vy * h
+        pc[2] += vz * h
         self.time_s += h
 
     def _wdot(self, w: list[float], mx: float, my: float, mz: float) -> list[float]:
