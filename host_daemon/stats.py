@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, SupportsIndex, overload
+
+import numpy as np
 
 from host_daemon.control import SLACK_MASK
 from protocol import messages as m
@@ -15,21 +16,76 @@ from protocol import messages as m
 STATS_WINDOW = 60_000
 
 
-class Ring(deque[Any]):
-    """A bounded ring of samples (collections.deque with maxlen) that also slices."""
+class Ring:
+    """A bounded ring of float samples, preallocated: one float64 array of `maxlen` allocated
+    at construction (8 B a sample), so the process's memory does not grow as it fills and the
+    garbage collector has no per-sample objects to traverse (a deque of Python floats costs
+    ~32 B a sample, allocated as it fills). Iterates and indexes oldest first; a slice is a list.
+    `total` counts every sample appended, also those overwritten since."""
 
-    def __init__(self, maxlen: int = STATS_WINDOW, items: Iterable[Any] = ()) -> None:
-        super().__init__(items, maxlen)
+    __slots__ = ("_buf", "_next", "_len", "maxlen", "total")
+
+    def __init__(self, maxlen: int = STATS_WINDOW, items: Iterable[float] = ()) -> None:
+        if maxlen < 1:
+            raise ValueError("maxlen must be >= 1")
+        self.maxlen = maxlen
+        self._buf = np.empty(maxlen, dtype=np.float64)
+        self._buf.fill(0.0)  # touched now: its pages are resident from the start
+        self._next = 0
+        self._len = 0
+        self.total = 0
+        for x in items:
+            self.append(x)
+
+    def append(self, x: float) -> None:
+        self._buf[self._next] = x
+        self._next = self._next + 1 if self._next + 1 < self.maxlen else 0
+        if self._len < self.maxlen:
+            self._len += 1
+        self.total += 1
+
+    def clear(self) -> None:
+        self._next = self._len = 0
+
+    def __len__(self) -> int:
+        return self._len
+
+    def __bool__(self) -> bool:
+        return self._len > 0
+
+    def values(self) -> np.ndarray[Any, np.dtype[np.float64]]:
+        """The samples, oldest first (a new array)."""
+        if self._len < self.maxlen:
+            return self._buf[:self._len].copy()
+        return np.concatenate((self._buf[self._next:], self._buf[:self._next]))
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self.values().tolist())
 
     @overload
-    def __getitem__(self, i: SupportsIndex) -> Any: ...
+    def __getitem__(self, i: SupportsIndex) -> float: ...
     @overload
-    def __getitem__(self, i: slice) -> list[Any]: ...
+    def __getitem__(self, i: slice) -> list[float]: ...
 
-    def __getitem__(self, i: SupportsIndex | slice) -> Any:
+    def __getitem__(self, i: SupportsIndex | slice) -> float | list[float]:
         if isinstance(i, slice):
-            return list(self)[i]
-        return super().__getitem__(i)
+            return list(self.values()[i].tolist())
+        k = i.__index__()
+        if k < 0:
+            k += self._len
+        if not 0 <= k < self._len:
+            raise IndexError("Ring index out of range")
+        return float(self._buf[(self._next - self._len + k) % self.maxlen])
+
+    def percentile(self, q: float) -> float | None:
+        """The sample at rank int(q * n) of the n held (sorted), or None when empty."""
+        if not self._len:
+            return None
+        k = min(self._len - 1, int(q * self._len))
+        return float(np.partition(self._buf[:self._len], k)[k])
+
+    def __repr__(self) -> str:
+        return f"Ring(maxlen={self.maxlen}, len={self._len}, total={self.total})"
 
 
 def _ring() -> Ring:
@@ -85,10 +141,7 @@ class CycleStats:
 
     def summary(self) -> dict[str, Any]:
         def pct(xs: Ring, q: float) -> float | None:
-            if not xs:
-                return None
-            ys = sorted(xs)
-            return float(ys[min(len(ys) - 1, int(q * len(ys)))])
+            return xs.percentile(q)
 
         return {
             "cycles": self.cycles, "sent": self.sent, "arrival_cycles": self.arrival_cycles,
