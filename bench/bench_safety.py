@@ -33,6 +33,7 @@ import contextlib
 import math
 import os
 import socket
+import sys
 import tempfile
 import time
 from collections.abc import Awaitable, Callable
@@ -58,9 +59,20 @@ from aecom.campaign_safety_mqtt import estop_trial
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
-from host_daemon.realtime import set_realtime_priority
+from host_daemon.realtime import LOOP_SLICE_S, set_fair_slice, set_realtime_priority
 from host_daemon.trajectory import Hold
 from protocol import argtypes
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from safety_windows import (  # bench/ is not a package: its own directory on the path
+    LEVEL,
+    Probe,
+    bootstrap_band,
+    cpu_s,
+    poisson_band,
+    rate_ratio,
+    verdict,
+)
 
 #: --pin: the daemon (this process, its bridge and the broker: the onboard PC) on this CPU, the
 #: emulated board and the flooding client (hardware and an attacker elsewhere) on the other
@@ -76,12 +88,14 @@ class PinnedFlooder(campaign_safety_mqtt.Flooder):
         super().__init__(*args, **kw)
         if self.pin:
             os.sched_setaffinity(self.proc.pid, {OTHERS_CPU})
+        set_fair_slice(0, self.proc.pid)  # not the daemon's short slice, if it has one
 
 
 #: --isolation -> the bridge placements measured, in order
 ISOLATIONS: dict[str, tuple[str, ...]] = {
     "process": ("process",), "thread": ("thread",), "fifo": ("process+fifo",),
-    "both": ("process", "thread"), "all": ("process", "process+fifo", "thread")}
+    "slice": ("process+slice",), "both": ("process", "thread"),
+    "all": ("process", "process+slice", "process+fifo", "thread")}
 #: the daemon's --realtime-priority in the "+fifo" variant (ros2_control's default is 50)
 FIFO_PRIORITY = 50
 
@@ -119,8 +133,9 @@ async def with_mqtt(d: Daemon, broker: Mosquitto, body: Callable[[Commander], Aw
             await task
 
 
-async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: float,
-                          **settings: Any) -> dict[str, Any]:
+async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, pairs: int,
+                          window_s: float, short_slice: bool = False, **settings: Any
+                          ) -> dict[str, Any]:
     """(a) and (b) on one board and one daemon."""
     board = Board(tmp / "board", "--seed", "21")
     if PinnedFlooder.pin:
@@ -133,6 +148,9 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
         assert timer is not None
 
         async def body(op: Any) -> None:
+            if short_slice:  # the loop thread alone: the board and the bridge are started
+                refused = set_fair_slice()
+                out["slice_refused"] = refused
             c0, t0 = timer.cycles, time.monotonic()
             idle = [await estop_trial(d, op, False) for _ in range(trials)]
             flood = [await estop_trial(d, op, True) for _ in range(trials)]
@@ -143,22 +161,67 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, window_s: f
             out["still_estop"] = all(t["still_estop"] for t in idle + flood)
             d.set_target(Hold(math.radians(30), 0.0))
             await asyncio.sleep(1.0)
-            for label, flooded in (("quiet", False), ("flood", True)):
-                m0, c0 = timer.missed, timer.cycles
-                f = PinnedFlooder(op.port, op.base, FLOOD_PER_S, window_s) if flooded else None
-                await asyncio.sleep(window_s)
-                out[f"missed_{label}"] = timer.missed - m0
-                out[f"cycles_{label}"] = timer.cycles - c0
-                if f is not None:
-                    out["window_flooded"] = await f.wait()
+            out["windows"] = await ab_windows(d, op, board, broker, pairs, window_s)
             bridge = d.mqtt_bridge.stats
             out["rate_limited"] = bridge.commands_rate_limited
             out["dropped"] = bridge.commands_dropped
 
-        await with_mqtt(d, broker, body, 120.0 + 15.0 * trials + 4 * window_s, **settings)
+        await with_mqtt(d, broker, body,
+                        120.0 + 15.0 * trials + 2 * pairs * (window_s + 3 * LEAD_S), **settings)
     finally:
+        if short_slice:
+            set_fair_slice(0)
         await d.stop()
         board.stop()
+    return out
+
+
+#: before each window: the flooder's start-up (a Python process connecting to the broker), or
+#: the same pause before a quiet window
+LEAD_S = 0.8
+
+
+async def ab_windows(d: Daemon, op: Any, board: Board, broker: Mosquitto, pairs: int,
+                     window_s: float) -> list[dict[str, Any]]:
+    """(b): `pairs` pairs of a quiet and a flooded window of `window_s` each, interleaved in
+    the order Q F, F Q, Q F, ... (a trend of the machine's load falls on both alike); per
+    window the timer's misses and cycles, the probe's stalls and GC pauses, the CPU seconds of
+    the daemon, its bridge, the broker and the board, the cycles run at a deadline for want of
+    telemetry (the board late), the commands that reached the daemon."""
+    timer = d.timer_stats()
+    assert timer is not None
+    probe = Probe(d._timer.period_s if d._timer is not None else 0.004)
+    probe.install(d)
+    bridge_pid = getattr(d.mqtt_bridge, "pid", None)
+    pids = {"daemon": os.getpid(), "bridge": bridge_pid,
+            "broker": broker.proc.pid if broker.proc is not None else None,
+            "board": board.proc.pid}
+    out: list[dict[str, Any]] = []
+    try:
+        for i in range(pairs):
+            for flooded in ((False, True) if i % 2 == 0 else (True, False)):
+                f = (PinnedFlooder(op.port, op.base, FLOOD_PER_S, window_s + LEAD_S)
+                     if flooded else None)
+                await asyncio.sleep(LEAD_S)
+                bs0 = d.mqtt_bridge.stats
+                cpu0 = {k: cpu_s(p) for k, p in pids.items()}
+                m0, c0, dl0, n0 = timer.missed, timer.cycles, d.stats.deadline_cycles, \
+                    probe.bridge_messages
+                t0 = time.monotonic()
+                await asyncio.sleep(window_s)
+                t1 = time.monotonic()
+                w = {"pair": i, "flooded": flooded, "missed": timer.missed - m0,
+                     "cycles": timer.cycles - c0, "deadline_cycles": d.stats.deadline_cycles - dl0,
+                     "bridge_messages": probe.bridge_messages - n0,
+                     "cpu_s": {k: cpu_s(p) - cpu0[k] for k, p in pids.items()},
+                     **probe.between(t0, t1)}
+                bs1 = d.mqtt_bridge.stats
+                w["commands_to_daemon"] = (bs1.commands_accepted - bs0.commands_accepted)
+                w["rate_limited"] = bs1.commands_rate_limited - bs0.commands_rate_limited
+                w["sent"] = await f.wait() if f is not None else 0
+                out.append(w)
+    finally:
+        probe.uninstall()
     return out
 
 
@@ -242,7 +305,8 @@ async def main_async(args: argparse.Namespace) -> int:
             broker.start()
             try:
                 for variant in ISOLATIONS[args.isolation]:
-                    isolation, _, fifo = variant.partition("+")
+                    isolation, _, how = variant.partition("+")
+                    fifo = how == "fifo"
                     (tmp / variant).mkdir()
                     if fifo:
                         refused = set_realtime_priority(FIFO_PRIORITY)
@@ -251,7 +315,9 @@ async def main_async(args: argparse.Namespace) -> int:
                             continue
                     try:
                         r = await estop_and_flood(tmp / variant, broker, args.trials,
-                                                  args.window, isolation=isolation, **settings)
+                                                  args.pairs, args.window,
+                                                  short_slice=how == "slice",
+                                                  isolation=isolation, **settings)
                     finally:
                         if fifo:
                             set_realtime_priority(0)
@@ -267,10 +333,13 @@ async def main_async(args: argparse.Namespace) -> int:
 
 def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> None:
     """Prints (a) and (b) of one run."""
-    bridge, _, fifo = isolation.partition("+")
+    bridge, _, how = isolation.partition("+")
     print(f"the MQTT bridge in its own {bridge}"
-          + (f", the control loop SCHED_FIFO {FIFO_PRIORITY} (--realtime-priority)" if fifo
-             else "") + ":")
+          + (f", the control loop SCHED_FIFO {FIFO_PRIORITY} (--realtime-priority)"
+             if how == "fifo" else "")
+          + (f", the control loop's EEVDF slice {LOOP_SLICE_S * 1e3:g} ms"
+             + (f" (refused: {r['slice_refused']})" if r.get("slice_refused") else "")
+             if how == "slice" else "") + ":")
     period = r["period_s"]
     target = period + ESTOP_MARGIN_S
     print(f"(a) estop latency, publish -> the daemon's first telemetry in ESTOP, "
@@ -285,12 +354,69 @@ def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> No
     print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
           f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
           f"ESTOP until clear_fault every time: {r['still_estop']}")
-    ratio = (r["missed_flood"] + 1) / (r["missed_quiet"] + 1)
-    print(f"(b) missed cycles over {args.window:g} s: quiet {r['missed_quiet']} of "
-          f"{r['cycles_quiet']}, under {r.get('window_flooded', 0)} flood commands "
-          f"{r['missed_flood']} of {r['cycles_flood']}; ratio (n+1) {ratio:.2f} "
-          f"(target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'}); the bridge "
-          f"rate-limited {r['rate_limited']}, dropped {r['dropped']}")
+    report_windows(args, r["windows"], r)
+
+
+#: (b)'s target: misses per cycle under the flood at most this times the quiet windows'
+MISSED_RATIO_TARGET = 1.5
+
+
+def report_windows(args: argparse.Namespace, ws: list[dict[str, Any]], r: dict[str, Any]
+                   ) -> None:
+    """Prints (b): the windows, the ratios with their bands, where the stalls went."""
+    print(f"(b) missed cycles in {args.pairs} pairs of {args.window:g} s windows, quiet and "
+          f"flooded ({FLOOD_PER_S}/s) interleaved Q F, F Q, ...; per window: missed of cycles "
+          f"[stalls, largest]")
+    q = [w for w in ws if not w["flooded"]]
+    f = [w for w in ws if w["flooded"]]
+
+    def cell(w: dict[str, Any]) -> str:
+        return f"{w['missed']:4d} of {w['cycles']:5d} [{w['stalls']:3d}, {w['largest']:2d}]"
+
+    for i in range(args.pairs):
+        wq = next(w for w in q if w["pair"] == i)
+        wf = next(w for w in f if w["pair"] == i)
+        print(f"  pair {i}  quiet {cell(wq)}   flooded {cell(wf)} ({wf['sent']} sent)")
+    pairs = [(wq["missed"], wq["cycles"], wf["missed"], wf["cycles"])
+             for wq, wf in zip(sorted(q, key=lambda w: w["pair"]),
+                               sorted(f, key=lambda w: w["pair"]), strict=True)]
+    spairs = [(wq["stalls"], wq["cycles"], wf["stalls"], wf["cycles"])
+              for wq, wf in zip(sorted(q, key=lambda w: w["pair"]),
+                                sorted(f, key=lambda w: w["pair"]), strict=True)]
+    for label, ps in (("missed cycles", pairs), ("stalls", spairs)):
+        xq, cq = sum(p[0] for p in ps), sum(p[1] for p in ps)
+        xf, cf = sum(p[2] for p in ps), sum(p[3] for p in ps)
+        ratio = rate_ratio(xf, cf, xq, cq)
+        plo, phi = poisson_band(xf, cf, xq, cq)
+        blo, bhi = bootstrap_band(ps)
+        line = (f"  {label}: quiet {xq} of {cq}, flooded {xf} of {cf}; ratio of rates "
+                f"{ratio:.2f}, {LEVEL:.0%} band: bootstrap over pairs [{blo:.2f}, {bhi:.2f}], "
+                f"Poisson [{plo:.2f}, {phi:.2f}]")
+        if label == "missed cycles":
+            line += (f"; target <= {MISSED_RATIO_TARGET:g} (on the bootstrap band): "
+                     f"{verdict(blo, bhi, MISSED_RATIO_TARGET)}")
+        print(line)
+
+    def tot(ws_: list[dict[str, Any]], key: str) -> float:
+        return float(sum(w[key] for w in ws_))
+
+    for label, ws_ in (("quiet", q), ("flooded", f)):
+        span = max(1e-9, args.window * len(ws_))
+        gcs = [sum(w["gc"][k] for w in ws_) for k in range(3)]
+        cpu = {k: sum(w["cpu_s"][k] for w in ws_) / span for k in ws_[0]["cpu_s"]}
+        print(f"  {label:7s} stalls' time: ran {tot(ws_, 'stall_ran_s') * 1e3:.0f} ms, waited "
+              f"for the CPU {tot(ws_, 'stall_waited_s') * 1e3:.0f} ms, of "
+              f"{tot(ws_, 'stall_wall_s') * 1e3:.0f} ms ({tot(ws_, 'by_waiting'):.0f} stalls "
+              f"mostly waiting, {tot(ws_, 'by_running'):.0f} mostly running; in GC "
+              f"{tot(ws_, 'stall_gc_s') * 1e3:.1f} ms); GC gen0/1/2 {gcs[0]}/{gcs[1]}/{gcs[2]}, "
+              f"largest pause {max(w['gc_max_ms'] for w in ws_):.1f} ms")
+        print(f"  {'':7s} CPU (share of one core): "
+              + ", ".join(f"{k} {v:.0%}" for k, v in cpu.items())
+              + f"; bridge -> daemon messages {tot(ws_, 'bridge_messages') / span:.0f}/s, "
+              f"commands run by the daemon {tot(ws_, 'commands_to_daemon') / span:.0f}/s; "
+              f"cycles at a deadline (telemetry late) {tot(ws_, 'deadline_cycles'):.0f}")
+    print(f"  the bridge rate-limited {r['rate_limited']} commands in all, dropped "
+          f"{r['dropped']}")
 
 
 async def ping_part(tmp: Path, args: argparse.Namespace) -> None:
@@ -316,8 +442,10 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=argtypes.int_range(1, 1000), default=20,
                     help="estops idle and under the flood, each (default 20)")
-    ap.add_argument("--window", type=argtypes.finite_float(0.5, 600, unit="s"), default=5.0,
-                    help="the missed-cycles window, quiet and flooded (default 5 s)")
+    ap.add_argument("--window", type=argtypes.finite_float(0.5, 600, unit="s"), default=10.0,
+                    help="(b): each window's length, quiet and flooded (default 10 s)")
+    ap.add_argument("--pairs", type=argtypes.int_range(1, 1000), default=6,
+                    help="(b): pairs of a quiet and a flooded window, interleaved (default 6)")
     ap.add_argument("--ping-s", type=argtypes.finite_float(0.5, 600, unit="s"), default=5.0,
                     help="the PING flood's length (default 5 s)")
     ap.add_argument("--soak-s", type=argtypes.finite_float(1, 86400, unit="s"), default=60.0,

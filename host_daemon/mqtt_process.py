@@ -55,7 +55,7 @@ from host_daemon.mqtt import (
     MqttStats,
 )
 
-__all__ = ["PARENT_BUFFER_LIMIT", "BridgeProcess"]
+__all__ = ["BRIDGE_NICE", "PARENT_BUFFER_LIMIT", "BridgeProcess", "bridge_nice"]
 
 _HEADER: Final = struct.Struct("!I")
 #: the largest message either side accepts (a state is about 2 KiB)
@@ -65,8 +65,18 @@ PARENT_BUFFER_LIMIT: Final = 256 * 1024
 STATS_PERIOD_S: Final = 0.02
 LOG_RATE_PER_S: Final = 100.0
 #: the bridge process's niceness above the daemon's: on a loaded host the control loop gets
-#: the CPU first (raising it needs no privilege; an estop still crosses within milliseconds)
+#: the CPU first (raising it needs no privilege; an estop still crosses within milliseconds).
+#: Not when the loop is real-time (SCHED_FIFO/RR, --realtime-priority): it runs ahead of every
+#: normal process anyway, and a niced bridge would only fall behind the broker it reads, so
+#: that an estop under a flood waits in its socket (43.8 ms once in 20 trials, docs/safety.md)
 BRIDGE_NICE: Final = 5
+
+
+def bridge_nice(parent_policy: int) -> int:
+    """The niceness the bridge adds to its own, given the daemon's loop thread's policy."""
+    policy = parent_policy & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+    realtime = {getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1)}
+    return 0 if policy in realtime else BRIDGE_NICE
 #: how long a stop waits for the bridge to publish "offline" and end before killing it
 STOP_TIMEOUT_S: Final = 5.0
 #: seconds a stop waits for the bridge's run() to obey one cancellation before repeating it
@@ -239,13 +249,14 @@ def _no_estop() -> None:  # pragma: no cover - never called: _deliver_estop is o
 
 
 def _child_main(sock: socket.socket, settings: MqttSettings, commands: bool,
-                debug: bool) -> None:
+                debug: bool, nice: int = BRIDGE_NICE) -> None:
     """The bridge process's entry point."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon stops us, after "offline"
     with contextlib.suppress(OSError, AttributeError):  # normal scheduling, lower priority,
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # whatever the daemon's
-    with contextlib.suppress(OSError):
-        os.nice(BRIDGE_NICE)
+    if nice:
+        with contextlib.suppress(OSError):
+            os.nice(nice)
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(_child_async(sock, settings, commands, debug))
 
@@ -358,8 +369,11 @@ class BridgeProcess:
         ours, theirs = socket.socketpair()
         debug = bool(getattr(self._log, "is_enabled_for", lambda _lvl: False)(logging.DEBUG))
         ctx = multiprocessing.get_context("forkserver")
+        nice = bridge_nice(os.sched_getscheduler(0)) if hasattr(os, "sched_getscheduler") \
+            else BRIDGE_NICE
         proc = ctx.Process(target=_child_main, name="aecom-mqtt-bridge", daemon=True,
-                           args=(theirs, self.settings, self._on_command is not None, debug))
+                           args=(theirs, self.settings, self._on_command is not None, debug,
+                                 nice))
         try:
             # the first start launches the fork server (a fraction of a second): off the loop
             await loop.run_in_executor(None, proc.start)

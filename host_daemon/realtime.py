@@ -14,7 +14,9 @@ a runaway loop from locking the machine.
 
 from __future__ import annotations
 
+import ctypes
 import os
+from typing import Any
 
 #: the highest priority the flag accepts (Linux: 1..99)
 MAX_PRIORITY = 99
@@ -44,3 +46,73 @@ def current_policy() -> str:
     name = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO",
             os.SCHED_RR: "SCHED_RR"}.get(policy, str(policy))
     return f"{name} {os.sched_getparam(0).sched_priority}"
+
+
+# ------------------------------------------------------------------------------------------
+# a short EEVDF slice: no privilege, normal scheduling
+# ------------------------------------------------------------------------------------------
+
+#: the loop thread's requested slice under normal scheduling (Linux >= 6.12's EEVDF takes a
+#: fair task's `sched_attr.sched_runtime` as its slice): shorter than the default (0.75 ms x
+#: (1 + log2 CPUs)), so its wake-up gets an earlier virtual deadline and preempts the task
+#: running on its core (PREEMPT_SHORT) instead of waiting for that task's slice to end
+LOOP_SLICE_S = 0.0002
+#: the kernel's bounds of a custom slice (0.1 ms .. 100 ms)
+MIN_SLICE_S, MAX_SLICE_S = 0.0001, 0.1
+#: sched_setattr / sched_getattr by machine (glibc has no wrapper)
+_SYSCALLS = {"x86_64": (314, 315), "aarch64": (274, 275), "armv7l": (380, 381),
+             "armv6l": (380, 381), "i686": (351, 352)}
+
+
+class _SchedAttr(ctypes.Structure):
+    _fields_ = [("size", ctypes.c_uint32), ("policy", ctypes.c_uint32),
+                ("flags", ctypes.c_uint64), ("nice", ctypes.c_int32),
+                ("priority", ctypes.c_uint32), ("runtime_ns", ctypes.c_uint64),
+                ("deadline_ns", ctypes.c_uint64), ("period_ns", ctypes.c_uint64),
+                ("util_min", ctypes.c_uint32), ("util_max", ctypes.c_uint32)]
+
+
+def _sched_attr(pid: int = 0) -> tuple[Any, tuple[int, int], _SchedAttr] | str:
+    numbers = _SYSCALLS.get(os.uname().machine) if hasattr(os, "uname") else None
+    if numbers is None:
+        return "no sched_setattr on this machine"
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+    except OSError as e:
+        return f"no libc: {e}"
+    attr = _SchedAttr()
+    if libc.syscall(numbers[1], pid, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
+        return f"sched_getattr: {os.strerror(ctypes.get_errno())}"
+    return libc, numbers, attr
+
+
+def fair_slice_s(pid: int = 0) -> float | None:
+    """The slice of the calling thread (or thread `pid`) under normal scheduling (its
+    sched_runtime: 0 is the kernel's default), or None when it cannot be read."""
+    got = _sched_attr(pid)
+    return None if isinstance(got, str) else got[2].runtime_ns * 1e-9
+
+
+def set_fair_slice(slice_s: float = LOOP_SLICE_S, pid: int = 0) -> str | None:
+    """Asks for an EEVDF slice of `slice_s` (0: the kernel's default) for the calling thread
+    (or thread `pid`) when it is under normal scheduling (SCHED_OTHER; its nice and policy
+    unchanged; no privilege needed for one's own); returns None when done, else why not (an
+    older kernel, another policy): the thread is unchanged. Inherited by fork."""
+    if slice_s != 0 and not MIN_SLICE_S <= slice_s <= MAX_SLICE_S:
+        raise ValueError(f"slice must be {MIN_SLICE_S * 1e3:g}..{MAX_SLICE_S * 1e3:g} ms, "
+                         f"not {slice_s * 1e3:g} ms")
+    got = _sched_attr(pid)
+    if isinstance(got, str):
+        return got
+    libc, numbers, attr = got
+    if attr.policy != os.SCHED_OTHER:
+        return f"the thread is not under normal scheduling (policy {attr.policy})"
+    attr.size = ctypes.sizeof(attr)
+    attr.flags = 0  # the nice value read back is kept: sched_setattr sets it too
+    attr.runtime_ns = round(slice_s * 1e9)
+    if libc.syscall(numbers[0], pid, ctypes.byref(attr), 0) != 0:
+        return f"sched_setattr: {os.strerror(ctypes.get_errno())}"
+    after = fair_slice_s(pid)
+    if slice_s and (after is None or abs(after - slice_s) > 1e-6):
+        return "the kernel ignored the slice (EEVDF custom slices need Linux >= 6.12)"
+    return None

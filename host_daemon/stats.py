@@ -23,7 +23,7 @@ class Ring:
     ~32 B a sample, allocated as it fills). Iterates and indexes oldest first; a slice is a list.
     `total` counts every sample appended, also those overwritten since."""
 
-    __slots__ = ("_buf", "_next", "_len", "maxlen", "total")
+    __slots__ = ("_buf", "_len", "_next", "maxlen", "total")
 
     def __init__(self, maxlen: int = STATS_WINDOW, items: Iterable[float] = ()) -> None:
         if maxlen < 1:
@@ -65,9 +65,9 @@ class Ring:
     @overload
     def __getitem__(self, i: SupportsIndex) -> float: ...
     @overload
-    def __getitem__(self, i: slice) -> list[float]: ...
+    def __getitem__(self, i: slice) -> list[Any]: ...  # floats (Any: callers' int lists)
 
-    def __getitem__(self, i: SupportsIndex | slice) -> float | list[float]:
+    def __getitem__(self, i: SupportsIndex | slice) -> float | list[Any]:
         if isinstance(i, slice):
             return list(self.values()[i].tolist())
         k = i.__index__()

@@ -8,12 +8,14 @@ import asyncio
 import contextlib
 import json
 import os
+from pathlib import Path
 
 import pytest
 
 from host_daemon.commands import Command, CommandError
 from host_daemon.mqtt import MqttSettings
-from host_daemon.mqtt_process import BridgeProcess
+from host_daemon.mqtt_process import BRIDGE_NICE, BridgeProcess, bridge_nice
+from host_daemon.realtime import set_realtime_priority
 
 from .conftest import Broker
 from .helpers import Observer, RecordingLogger, wait_until
@@ -120,3 +122,32 @@ async def test_the_bridge_ends_when_the_daemons_end_vanishes(broker: Broker) -> 
         await asyncio.wait_for(task, 15)
         await obs.wait_for(lambda ms: ms[-1].payload == b"offline", 10)
     assert gone(bridge.pid)
+
+
+def _nice_of(pid: int) -> int:
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat[stat.rindex(")") + 2:].split()[16])
+
+
+def test_the_bridge_is_niced_below_a_normal_loop_and_not_below_a_realtime_one() -> None:
+    assert bridge_nice(os.SCHED_OTHER) == BRIDGE_NICE > 0
+    assert bridge_nice(os.SCHED_FIFO) == 0 and bridge_nice(os.SCHED_RR) == 0
+    assert bridge_nice(os.SCHED_FIFO | os.SCHED_RESET_ON_FORK) == 0
+
+
+@pytest.mark.parametrize("fifo", [False, True])
+async def test_the_bridge_process_takes_the_niceness_its_loop_calls_for(
+        broker: Broker, fifo: bool) -> None:
+    if fifo and set_realtime_priority(10) is not None:
+        pytest.skip("SCHED_FIFO refused here")
+    try:
+        bridge = BridgeProcess(settings(broker), RecordingLogger(), on_estop=lambda: None)
+        task = asyncio.create_task(bridge.serve())
+        await wait_until(lambda: bridge.connected, 10, "bridge connected")
+        assert bridge.pid is not None
+        # the fork server's niceness is the daemon's (it started with the same)
+        assert _nice_of(bridge.pid) == min(19, os.nice(0) + (0 if fifo else BRIDGE_NICE))
+        await stop(task)
+    finally:
+        if fifo:
+            set_realtime_priority(0)
