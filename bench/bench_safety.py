@@ -95,7 +95,7 @@ class PinnedFlooder(campaign_safety_mqtt.Flooder):
 ISOLATIONS: dict[str, tuple[str, ...]] = {
     "process": ("process",), "thread": ("thread",), "fifo": ("process+fifo",),
     "slice": ("process+slice",), "both": ("process", "thread"),
-    "all": ("process", "process+slice", "process+fifo", "thread")}
+    "all": ("process", "process+fifo", "thread")}
 #: the daemon's --realtime-priority in the "+fifo" variant (ros2_control's default is 50)
 FIFO_PRIORITY = 50
 
@@ -152,8 +152,11 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, pairs: int,
                 refused = set_fair_slice()
                 out["slice_refused"] = refused
             c0, t0 = timer.cycles, time.monotonic()
+            pubs, calls = watch_estops(d, op)
             idle = [await estop_trial(d, op, False) for _ in range(trials)]
+            out["split_idle"] = split_estops(pubs, calls, idle)
             flood = [await estop_trial(d, op, True) for _ in range(trials)]
+            out["split_flood"] = split_estops(pubs, calls, flood)
             out["period_s"] = (time.monotonic() - t0) / max(1, timer.cycles - c0)
             out["idle"] = [t["latency_s"] for t in idle]
             out["flood"] = [t["latency_s"] for t in flood]
@@ -173,6 +176,39 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, pairs: int,
             set_fair_slice(0)
         await d.stop()
         board.stop()
+    return out
+
+
+def watch_estops(d: Daemon, op: Any) -> tuple[list[float], list[float]]:
+    """The times of the operator's estop publishes and of the daemon's estop_now calls (the
+    estop reaching the daemon's loop, which writes it to the board at once)."""
+    pubs: list[float] = []
+    calls: list[float] = []
+    publish, estop_now = op.publish, d.estop_now
+
+    async def timed_publish(kind: str, payload: Any, **kw: Any) -> Any:
+        if kind == "mode" and payload.get("mode") == "estop":
+            pubs.append(time.monotonic())
+        return await publish(kind, payload, **kw)
+
+    def timed_estop_now(*a: Any, **kw: Any) -> Any:
+        calls.append(time.monotonic())
+        return estop_now(*a, **kw)
+
+    op.publish = timed_publish
+    d.estop_now = timed_estop_now  # type: ignore[method-assign]
+    return pubs, calls
+
+
+def split_estops(pubs: list[float], calls: list[float], trials: list[dict[str, Any]]
+                 ) -> list[tuple[float, float]]:
+    """Per trial (the last len(trials) publishes): (publish -> the daemon's estop_now: broker
+    and bridge; estop_now -> the telemetry showing ESTOP: the line and the board)."""
+    out: list[tuple[float, float]] = []
+    for t_pub, trial in zip(pubs[-len(trials):], trials, strict=True):
+        t_call = next((c for c in calls if c >= t_pub), math.nan)
+        lat = trial["latency_s"]
+        out.append((t_call - t_pub, math.nan if lat is None else t_pub + lat - t_call))
     return out
 
 
@@ -351,6 +387,13 @@ def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> No
         print(f"  {label:5s}  p50 {ms(pct(xs, 0.5))}  p99 {ms(pct(xs, 0.99))}  max "
               f"{ms(max(xs) if xs else math.nan)}  ({lost} not seen)  target "
               f"{'met' if xs and pct(xs, 0.99) <= target else 'NOT met'}")
+    for label in ("idle", "flood"):
+        bridge_s = [b for b, _ in r[f"split_{label}"] if not math.isnan(b)]
+        board_s = [x for _, x in r[f"split_{label}"] if not math.isnan(x)]
+        print(f"  {label:5s}  of which publish -> the daemon's estop_now (broker, bridge): p50 "
+              f"{ms(pct(bridge_s, 0.5))} max {ms(max(bridge_s, default=math.nan))}; estop_now "
+              f"-> telemetry in ESTOP (line, board): p50 {ms(pct(board_s, 0.5))} max "
+              f"{ms(max(board_s, default=math.nan))}")
     print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
           f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
           f"ESTOP until clear_fault every time: {r['still_estop']}")
@@ -470,7 +513,16 @@ def main(argv: list[str] | None = None) -> int:
         campaign_safety_mqtt.Flooder = PinnedFlooder  # type: ignore[misc]  # estop_trial's
         print(f"pinned: the daemon, its MQTT bridge and mosquitto on CPU {DAEMON_CPU}; the "
               f"emulated board and the flooding client on CPU {OTHERS_CPU} (--pin off: none)")
-    return asyncio.run(main_async(args))
+    print(f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}, {os.cpu_count()} CPUs, "
+          f"load average {load()}; bench_safety.py {' '.join(argv or sys.argv[1:])}")
+    try:
+        return asyncio.run(main_async(args))
+    finally:
+        print(f"done {time.strftime('%H:%M:%S UTC', time.gmtime())}, load average {load()}")
+
+
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":
