@@ -1,6 +1,7 @@
 """Issue 10's measured figures, each beside its peer measured in the same run (never asserted).
 
     make bench            (or: .venv/bin/python bench/bench_safety.py [--trials 20] [--soak]
+                           [--pairs 6] [--window 10] [--isolation all|process|fifo|slice...]
                            [--only ab|c|d ...] [--estop-connection])
 
 The emulated board in real time (a process, 1 kHz tick, 921600 baud, pty), the real daemon
@@ -14,10 +15,19 @@ client in its own process:
     telemetry comes every 4 ms, so this includes up to one telemetry period after the board's
     mode change), `--trials` times idle and `--trials` times under a flood of 1000 commands/s
     (valid and invalid, one client), against the loop period measured in the same run (the
-    daemon timer's cycles over the wall time). Target: p99 <= one loop period + 20 ms.
-(b) the loop's missed cycles (the daemon's timer) over `--window` seconds under the flood,
-    as a ratio to the same window without it (counts + 1, so a clean run is 1.0).
-    Target: <= 1.5.
+    daemon timer's cycles over the wall time). Target: p99 <= one loop period + 20 ms. Each
+    estop is split into publish -> the daemon's `estop_now` (broker and bridge) and the rest
+    (the ESTOP frame over the line, the board, its next telemetry).
+(b) the loop's missed cycles (deadlines of the daemon's timer that passed without their cycle)
+    in `--pairs` pairs of a quiet and a flooded window of `--window` seconds, interleaved
+    (Q F, F Q, ...: the machine's load that minute falls on both): the ratio of the flooded
+    windows' misses per cycle to the quiet ones', with a 90 % band (a bootstrap over the
+    pairs, and the exact Poisson-ratio band, which assumes independent misses); target
+    <= 1.5: "met" when the whole bootstrap band is at or below it, "NOT met" when it is all
+    above, else "undecided" (run longer). Per placement it also prints where the stalls' time
+    went (the loop thread running, or runnable and waiting for the CPU: schedstat), the GC
+    pauses, the CPU share of the daemon, its bridge, the broker and the board, and the IPC
+    messages and commands that reached the daemon (bench/safety_windows.py).
 (c) telemetry delivered to the daemon under a PING flood at line rate (a relay on the line
     injects them): target >= 95 %.
 (d) the soak: daemon and board RSS over `--soak-s` seconds (default 60; `--soak`: 600) at a
@@ -162,6 +172,9 @@ async def estop_and_flood(tmp: Path, broker: Mosquitto, trials: int, pairs: int,
             out["flood"] = [t["latency_s"] for t in flood]
             out["flooded"] = [t["flooded"] for t in flood]
             out["still_estop"] = all(t["still_estop"] for t in idle + flood)
+            out["not_still"] = [(label, k, t["latency_s"]) for label, ts in
+                                (("idle", idle), ("flood", flood))
+                                for k, t in enumerate(ts) if not t["still_estop"]]
             d.set_target(Hold(math.radians(30), 0.0))
             await asyncio.sleep(1.0)
             out["windows"] = await ab_windows(d, op, board, broker, pairs, window_s)
@@ -396,12 +409,17 @@ def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> No
               f"{ms(max(board_s, default=math.nan))}")
     print(f"  flood: {sum(r['flooded']) / max(1, len(r['flooded'])):.0f} commands "
           f"per trial (about 1.8 s each at {FLOOD_PER_S}/s); the board stayed in "
-          f"ESTOP until clear_fault every time: {r['still_estop']}")
+          f"ESTOP until clear_fault every time: {r['still_estop']}"
+          + "".join(f"; NOT in ESTOP 0.2 s after the {label} trial {k}'s estop was seen "
+                    f"({'-' if lat is None else ms(lat).strip()} after its publish)"
+                    for label, k, lat in r["not_still"]))
     report_windows(args, r["windows"], r)
 
 
 #: (b)'s target: misses per cycle under the flood at most this times the quiet windows'
 MISSED_RATIO_TARGET = 1.5
+#: fewer pairs than this give no verdict
+MIN_PAIRS = 3
 
 
 def report_windows(args: argparse.Namespace, ws: list[dict[str, Any]], r: dict[str, Any]
@@ -436,8 +454,10 @@ def report_windows(args: argparse.Namespace, ws: list[dict[str, Any]], r: dict[s
                 f"{ratio:.2f}, {LEVEL:.0%} band: bootstrap over pairs [{blo:.2f}, {bhi:.2f}], "
                 f"Poisson [{plo:.2f}, {phi:.2f}]")
         if label == "missed cycles":
-            line += (f"; target <= {MISSED_RATIO_TARGET:g} (on the bootstrap band): "
-                     f"{verdict(blo, bhi, MISSED_RATIO_TARGET)}")
+            # on both bands at once (the bootstrap is blind with few misses or few pairs)
+            said = (verdict(min(blo, plo), max(bhi, phi), MISSED_RATIO_TARGET)
+                    if len(ps) >= MIN_PAIRS else f"undecided (fewer than {MIN_PAIRS} pairs)")
+            line += f"; target <= {MISSED_RATIO_TARGET:g} (on both bands): {said}"
         print(line)
 
     def tot(ws_: list[dict[str, Any]], key: str) -> float:
@@ -454,7 +474,8 @@ def report_windows(args: argparse.Namespace, ws: list[dict[str, Any]], r: dict[s
               f"{tot(ws_, 'stall_gc_s') * 1e3:.1f} ms); GC gen0/1/2 {gcs[0]}/{gcs[1]}/{gcs[2]}, "
               f"largest pause {max(w['gc_max_ms'] for w in ws_):.1f} ms")
         print(f"  {'':7s} CPU (share of one core): "
-              + ", ".join(f"{k} {v:.0%}" for k, v in cpu.items())
+              + ", ".join(f"{k} {v:.0%}" if not math.isnan(v) else f"{k} (in the daemon)"
+                          for k, v in cpu.items())
               + f"; bridge -> daemon messages {tot(ws_, 'bridge_messages') / span:.0f}/s, "
               f"commands run by the daemon {tot(ws_, 'commands_to_daemon') / span:.0f}/s; "
               f"cycles at a deadline (telemetry late) {tot(ws_, 'deadline_cycles'):.0f}")
@@ -498,9 +519,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only these parts (repeatable; default all)")
     ap.add_argument("--isolation", choices=tuple(ISOLATIONS), default="all",
                     help="(a), (b): the bridge in its own process (the daemon's default), "
-                         "that and the control loop SCHED_FIFO (fifo), the bridge in its own "
-                         "thread, both of the first and the last, or all three one after the "
-                         "other (default)")
+                         "that and the control loop SCHED_FIFO (fifo), that and the loop's "
+                         "EEVDF slice 0.2 ms (slice; not in all: no gain measured), the bridge "
+                         "in its own thread, both of the first and the last, or process, fifo "
+                         "and thread one after the other (all, the default)")
     ap.add_argument("--pin", choices=("auto", "on", "off"), default="auto",
                     help="(a), (b): pin the daemon's side and the rest to different CPUs "
                          "(auto: when there are two)")
