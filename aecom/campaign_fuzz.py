@@ -217,7 +217,10 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
     accepted: list[tuple[int, Message]] = []
 
     class _Checking(StreamDecoder):
+        feeds = 0
+
         def feed(self, data: bytes | bytearray | memoryview) -> list[tuple[int, Message]]:
+            self.feeds += 1
             out = super().feed(data)
             accepted.extend(out)
             return out
@@ -286,11 +289,15 @@ async def run_daemon_fuzz(frames: int = FULL_FRAMES, *, seed: int = 2,
         "fault_events": daemon.session.stats.fault_events,
         "accepted_not_intact": not_intact, "crc_trials": trials, "crc_bound": round(bound, 2),
         "max_chunk_s": round(max_chunk, 6), "decoder": dec.stats.as_dict(),
+        # the work bound (at most one scan step per byte received plus one per feed; see
+        # protocol.framing.StreamDecoder): a count, independent of the machine's load
+        "scan_steps": dec.scan_steps, "feeds": dec.feeds,
+        "scan_linear": dec.scan_steps <= dec.stats.bytes_in + dec.feeds,
         "last_state": {"theta_deg": math.degrees(daemon.state.theta_rad),
                        "phi_deg": math.degrees(daemon.state.phi_rad)},
     }
     report["ok"] = (exceptions == 0 and non_finite_est == 0 and non_finite_cmd == 0
-                    and not_intact <= bound)
+                    and not_intact <= bound and report["scan_linear"])
     return report
 
 

@@ -143,14 +143,23 @@ class StreamDecoder:
     Speed (same results): a good frame followed by at least _RUN_MIN more whole frames is checked
     together with those of them that repeat its magic, length and id back to back (strided
     slices, a CRC per frame in one map) and unpacked by one `iter_unpack`.
+
+    Work: `scan_steps` counts the scan loop's iterations (not a DecoderStats counter: those are
+    the C codec's too). Each iteration examines one frame start (reading at most one
+    MAX_FRAME_SIZE frame, or a run of whole frames it then consumes) and either consumes at
+    least one byte or ends the feed, so `scan_steps <= bytes consumed + feeds <= bytes_in +
+    feeds` whatever the input: linear time. A decoder that re-reads bytes it has already
+    passed (the quadratic resync bug) exceeds it.
     """
 
-    __slots__ = ("_buf", "_expected_seq", "stats")
+    __slots__ = ("_buf", "_expected_seq", "scan_steps", "stats")
 
     def __init__(self) -> None:
         self._buf = bytearray()
         self._expected_seq: int | None = None
         self.stats = DecoderStats()
+        #: iterations of the scan loop over all feeds (see the class docstring)
+        self.scan_steps = 0
 
     def reset(self) -> None:
         """Forgets buffered bytes and the sequence history (e.g. after a reconnect)."""
@@ -175,8 +184,10 @@ class StreamDecoder:
         magic = MAGIC
         max_payload = MAX_PAYLOAD_SIZE
         ok = garbage = bad_crc = bad_length = unknown_id = oversize = gaps = lost = 0
+        steps = 0
         i = 0
         while True:
+            steps += 1
             if i < n and buf[i] == magic:
                 j = i
             else:
@@ -247,6 +258,7 @@ class StreamDecoder:
         if i:
             del buf[:i]
         self._expected_seq = expected
+        self.scan_steps += steps
         stats.frames_ok += ok
         stats.garbage_bytes += garbage
         if bad_crc or bad_length or unknown_id or oversize or gaps:

@@ -12,8 +12,11 @@ RESET with the right magic, SET_MODE to real modes) so the fuzz reaches the deep
 
 What is checked (and returned in the report):
 
-- no exception, and every chunk (frames fed, one firmware tick + plant step) is handled within
-  a bounded wall time (``max_chunk_s``);
+- no exception, and the decoder's work is linear in the bytes received: its scan loop ran at
+  most once per byte consumed plus once per feed (``scan_steps <= bytes_in + feeds``, the bound
+  of ``protocol.framing.StreamDecoder``: each iteration reads at most one frame and consumes a
+  byte or ends the feed), a count that does not depend on the machine's load; the longest
+  chunk's wall time (``max_chunk_s``) is reported, not judged;
 - the board keeps ticking and answers PING: every ``ping_every`` chunks and at the end;
 - integrity: every frame the firmware's decoder accepts is compared with the frames sent
   intact; one that was not sent intact got through the CRC. The allowed count is the Poisson
@@ -204,11 +207,19 @@ class _CheckingDecoder(StreamDecoder):
     def __init__(self, accepted: list[tuple[int, Message]]) -> None:
         super().__init__()
         self.accepted = accepted
+        self.feeds = 0
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[tuple[int, Message]]:
+        self.feeds += 1
         out = super().feed(data)
         self.accepted.extend(out)
         return out
+
+
+def scan_is_linear(scan_steps: int, bytes_in: int, feeds: int) -> bool:
+    """The decoder's work bound: at most one scan-loop iteration per byte received plus one per
+    feed (protocol.framing.StreamDecoder's docstring says why a linear decoder meets it)."""
+    return scan_steps <= bytes_in + feeds
 
 
 @dataclass
@@ -232,19 +243,27 @@ class BoardFuzzReport:
     resets: int
     modes_seen: list[str]
     velocity_limit_violations: int
+    #: the decoders' scan-loop iterations and feed calls (the work bound: scan_is_linear)
+    scan_steps: int
+    feeds: int
     #: the first false accepts (hex), for the record
     false_accepts: list[str]
     decoder: dict[str, int]
     stream: dict[str, Any]
 
     @property
+    def scan_linear(self) -> bool:
+        return scan_is_linear(self.scan_steps, self.decoder["bytes_in"], self.feeds)
+
+    @property
     def ok(self) -> bool:
         return (self.exceptions == 0 and self.final_pong and self.pongs_ok == self.pings_sent
                 and self.accepted_not_intact <= self.crc_bound
-                and self.velocity_limit_violations == 0)
+                and self.velocity_limit_violations == 0 and self.scan_linear)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        d["scan_linear"] = self.scan_linear
         d["ok"] = self.ok
         return d
 
@@ -371,7 +390,8 @@ def run_board_fuzz(frames: int = 1_000_000, *, seed: int = 1, chunk: int = 20,
         pongs_ok=pongs, final_pong=final, resets=board.resets,
         modes_seen=sorted(m.Mode(x).name if x in m.Mode._value2member_map_ else str(x)
                           for x in modes),
-        velocity_limit_violations=vviol, false_accepts=false_accepts, decoder=dict(dec_stats),
+        velocity_limit_violations=vviol, scan_steps=sum(d.scan_steps for d in decoders),
+        feeds=sum(d.feeds for d in decoders), false_accepts=false_accepts, decoder=dict(dec_stats),
         stream=stream)
 
 

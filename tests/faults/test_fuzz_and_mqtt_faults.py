@@ -7,9 +7,15 @@ Bounds used:
   `bad_crc` count plus the false accepts) we allow the Poisson tail lambda + 6 sqrt(lambda) + 3
   with lambda = crc_trials / 2^16 (as tests/protocol/test_decoder_fuzz.py does; seeded, so
   repeatable);
-- counts: 10^6 fuzz frames at the board (~30 s, ~30k frames/s) and 10^6 at the daemon (~45 s,
-  ~22k frames/s), as the campaign (`aecom.campaign_fuzz.fuzz_rows(quick=False)`) does; lower
-  FUZZ_FRAMES to 10^5 (the campaign's quick count) if the suite must be faster.
+- work: the decoder's scan loop runs at most once per byte received plus once per feed
+  (`sim_board.fuzz.scan_is_linear`; protocol.framing.StreamDecoder says why a linear decoder
+  meets it whatever the input): a count, so it cannot flake on a loaded machine, and a decoder
+  that re-reads what it has passed breaks it (test_the_work_bound_fails_a_quadratic_decoder);
+  it replaces a wall-clock bound per chunk;
+- counts: 10^5 fuzz frames at the board and at the daemon (the campaign's quick count, ~3 s
+  each on the idle machine), seeded: every message id, the deep modes and resets are reached
+  (asserted). The 10^6 of each side is the full campaign's (`make bench`: `aecom campaign`,
+  `aecom.campaign_fuzz.fuzz_rows(quick=False)`), with the same checks in its report's `ok`.
 """
 
 from __future__ import annotations
@@ -33,8 +39,9 @@ from host_daemon.urlhandlers.peer import ScriptedBoard
 from host_daemon.urlhandlers.protocol_mem import fresh_url
 from protocol import messages as m
 from protocol.base import Message
-from protocol.framing import encode_frame
+from protocol.framing import StreamDecoder, encode_frame
 from protocol.handshake import own_hello
+from sim_board import fuzz
 from sim_board.fuzz import run_board_fuzz
 from tests.firmware.fakehal import FakeHal
 from tests.host_mqtt import conftest as mqtt_conftest
@@ -42,7 +49,7 @@ from tests.host_mqtt.conftest import MOSQUITTO_PASSWD, USERS, Broker
 from tests.host_mqtt.helpers import RecordingLogger
 
 M = m.Mode
-FUZZ_FRAMES = 1_000_000
+FUZZ_FRAMES = cf.QUICK_FRAMES
 
 
 @pytest.fixture
@@ -67,8 +74,9 @@ def auth_broker(tmp_path: Path) -> Iterator[Broker]:
 def test_board_survives_fuzzed_frames() -> None:
     r = run_board_fuzz(FUZZ_FRAMES, seed=11)
     assert r.exceptions == 0, r.first_exception
-    # bounded time per chunk (20 frames + one tick + one plant step): far below a second
-    assert r.max_chunk_s < 0.5
+    # the decoder's work is linear in the bytes received (a count, not a wall-clock time)
+    assert r.scan_linear, (r.scan_steps, r.decoder["bytes_in"], r.feeds)
+    assert r.feeds >= r.chunks and r.decoder["bytes_in"] > 10 * FUZZ_FRAMES
     assert r.pings_sent > 0 and r.pongs_ok == r.pings_sent and r.final_pong
     assert r.ticks >= r.chunks  # it kept ticking
     assert r.accepted_not_intact <= r.crc_bound, r.false_accepts
@@ -216,7 +224,45 @@ async def test_daemon_survives_fuzzed_board_frames() -> None:
     assert r["telemetry_frames"] > 0.1 * FUZZ_FRAMES
     assert r["cycles"] > 0 and r["setpoints_sent"] > 0
     assert r["accepted_not_intact"] <= r["crc_bound"]
-    assert r["max_chunk_s"] < 0.5
+    # the decoder's work is linear in the bytes received (a count, not a wall-clock time)
+    assert r["feeds"] >= FUZZ_FRAMES // 20 and r["decoder"]["bytes_in"] > 10 * FUZZ_FRAMES
+    assert r["scan_linear"], (r["scan_steps"], r["decoder"]["bytes_in"], r["feeds"])
+    assert r["scan_steps"] <= r["decoder"]["bytes_in"] + r["feeds"]
+
+
+class _QuadraticDecoder(fuzz._CheckingDecoder):
+    """A deliberately quadratic decoder: it keeps every byte received and, at every feed,
+    scans them all again from the first (the same frames come out, each once)."""
+
+    def __init__(self, accepted: list[tuple[int, Message]]) -> None:
+        super().__init__(accepted)
+        self.history = bytearray()
+        self.returned = 0
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[tuple[int, Message]]:
+        self.feeds += 1
+        self.history += data
+        self.stats.bytes_in += len(data)
+        scratch = StreamDecoder()
+        out = scratch.feed(self.history)
+        self.scan_steps += scratch.scan_steps
+        new = out[self.returned:]
+        self.returned = len(out)
+        self.accepted.extend(new)
+        return new
+
+
+def test_the_work_bound_fails_a_quadratic_decoder(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bound of the two fuzz tests can fail: the board fuzz with a decoder that re-scans
+    everything it was sent at every feed (a hang in the making) is not linear, while the real
+    decoder on the same stream is, with room to spare (under 0.1 steps per byte)."""
+    good = run_board_fuzz(2000, seed=11)
+    assert good.scan_linear and good.scan_steps < 0.1 * good.decoder["bytes_in"], good
+    monkeypatch.setattr(fuzz, "_CheckingDecoder", _QuadraticDecoder)
+    bad = run_board_fuzz(2000, seed=11)
+    assert bad.exceptions == 0 and bad.final_pong  # it still decodes what it is sent
+    assert not bad.scan_linear and not bad.ok
+    assert bad.scan_steps > 2 * (bad.decoder["bytes_in"] + bad.feeds), bad.scan_steps
 
 
 @pytest.mark.parametrize("msg", [

@@ -41,6 +41,8 @@ def test_random_bytes_never_raise(data: bytes, chunks: list[int]) -> None:
             assert isinstance(msg, Message)
         pos += c
     assert len(dec._buf) < MAX_FRAME_SIZE
+    # linear work: at most one scan step per byte received plus one per feed
+    assert dec.scan_steps <= dec.stats.bytes_in + len(chunks) + 1
 
 
 def test_random_garbage_yields_no_false_frames() -> None:
@@ -133,8 +135,15 @@ def test_worst_case_magic_bytes_everywhere() -> None:
     msg = m.TorqueSetpoint(telemetry_seq=0xA5, tendon_torque=[-0x5A5B] * 4)
     assert encode_frame(msg, 0)[4:-2] == MAGIC * 9
     stream = b"".join(MAGIC * 50 + enc.encode(msg) for _ in range(100))
-    got = StreamDecoder().feed(stream)
+    dec = StreamDecoder()
+    got = dec.feed(stream)
     assert [x for _, x in got] == [msg] * 100
+    # the worst case of the work bound: a step per rejected magic byte, all within the bound
+    assert dec.stats.rejected >= 100 * 50 and dec.scan_steps <= len(stream) + 1
+    bytewise = StreamDecoder()
+    for k in range(len(stream)):
+        bytewise.feed(stream[k:k + 1])
+    assert bytewise.scan_steps <= len(stream) + len(stream)
 
 
 def test_fatigue_stream_with_corruption_stays_within_crc_bound() -> None:
