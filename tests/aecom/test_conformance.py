@@ -1,6 +1,7 @@
 """`aecom-conformance` against the emulated board (a separate process behind a pty or TCP, in
-real time): it passes on the reference board, fails the right check on each defective board of
-`sim_board.defects`, and exits 2 on a port that is not a board."""
+real time): it passes on the reference board, speaks TCP too, and exits 2 on a port that is
+not a board. The defective boards of `sim_board.defects` failing the right check (and only that
+one, for four of them) is test_conformance_defects.py's matrix."""
 
 from __future__ import annotations
 
@@ -95,36 +96,6 @@ def test_the_reference_board_passes_every_check() -> None:
     assert 0.100 <= wd["100_ms"]["board_s"] <= 0.110
     assert 0.050 <= wd["50_ms"]["board_s"] <= 0.060
     assert checks["sequence"]["data"]["wraps"] >= 1
-
-
-@pytest.mark.parametrize(("defect", "only", "failing"), [
-    ("no-watchdog", "watchdog", {"watchdog"}),
-    ("bad-seq", "sequence,integrity", {"sequence"}),
-    ("bad-crc", "sequence,integrity", {"integrity"}),
-    ("no-nack", "out-of-range,handshake", {"out-of-range"}),
-])
-def test_a_defective_board_fails_the_right_check(defect: str, only: str,
-                                                 failing: set[str]) -> None:
-    with board("--defect", defect) as url:
-        code, report, err = conformance("--port", url, "--only", only)
-    assert report is not None, err
-    assert code == 1, err
-    got = statuses(report)
-    assert set(got) == set(only.split(","))
-    assert {name for name, s in got.items() if s == "FAIL"} == failing, err
-    assert re.search(rf"^FAIL {re.escape(next(iter(failing)))}\s", err, re.M), err
-
-
-def test_the_defect_failures_say_what_was_wrong() -> None:
-    with board("--defect", "no-nack") as url:
-        _, report, _ = conformance("--port", url, "--only", "out-of-range")
-    assert report is not None
-    items = {i["what"]: i for i in report["checks"][0]["items"]}
-    item = items["SET_PARAMETERS telemetry_rate_hz = 0"]
-    assert item["status"] == "FAIL"
-    assert item["measured"] == "ACK"
-    assert "NACK OUT_OF_RANGE (detail 5" in item["expected"]
-    assert items["SET_MODE 9"]["status"] == "FAIL"
 
 
 def test_it_speaks_to_a_board_on_a_tcp_socket() -> None:
