@@ -11,6 +11,7 @@ are that plus what the fault may cost, with margin over what was measured (docs/
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import errno
 import math
@@ -18,6 +19,7 @@ import os
 import select
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -87,11 +89,32 @@ LINK_LEVELS = [("corrupt", "0.1 %", 1.0), ("corrupt", "1 %", 1.0), ("corrupt", "
                ("drop", "0.1 %", 1.0), ("drop", "1 %", 1.0), ("drop", "5 %", 3.0)]
 
 
+#: lockstep runs at once (each is a board process and a daemon in a thread of its own): a
+#: lockstep run's result does not depend on the machine's load, and a board and its daemon
+#: take turns, so two runs keep the 2 cores busy where one leaves one idle
+LINK_JOBS = 2
+
+
+@pytest.fixture(scope="module")
+def link_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], RunResult]:
+    """The LINK_LEVELS runs (lockstep), LINK_JOBS at a time, each in its own event loop."""
+    root = tmp_path_factory.mktemp("link")
+
+    def one(fault: str, level: str) -> RunResult:
+        out = root / f"{fault}-{level.replace(' ', '').replace('%', 'pc')}"
+        return asyncio.run(run_case(case(fault, level, end_s=FAULT_AT_S + 4.0), out))
+
+    with ThreadPoolExecutor(max_workers=LINK_JOBS) as ex:
+        futures = {(f, lv): ex.submit(one, f, lv) for f, lv, _ in LINK_LEVELS}
+        return {key: fut.result() for key, fut in futures.items()}
+
+
 @pytest.mark.parametrize(("fault", "level", "bound_deg"), LINK_LEVELS,
                          ids=[f"{f}-{lv}" for f, lv, _ in LINK_LEVELS])
-async def test_byte_damage_keeps_tracking_and_every_loss_is_counted(
-        tmp_path: Path, fault: str, level: str, bound_deg: float) -> None:
-    res = await run_case(case(fault, level, end_s=FAULT_AT_S + 4.0), tmp_path)
+def test_byte_damage_keeps_tracking_and_every_loss_is_counted(
+        link_runs: dict[tuple[str, str], RunResult], fault: str, level: str,
+        bound_deg: float) -> None:
+    res = link_runs[(fault, level)]
     assert_clean(res)
     assert res.tracking_max_deg <= bound_deg, res.row()
     assert res.slack_after_init == 0
