@@ -24,15 +24,21 @@ Vec3 = tuple[float, float, float]
 
 
 class FlyingBase:
-    """The UAV under the arm, in the board's simulated time."""
+    """The UAV under the arm, in the board's simulated time (the Python reference; the compiled
+    one, `sim_board.base_c.CFlyingBase`, steps the same floats)."""
+
+    #: which implementation this is (`aecom-board --base-impl`)
+    impl = "py"
+    quad_class: type[Quadrotor] = Quadrotor
+    fc_class: type[GeometricController] = GeometricController
 
     def __init__(self, plant: Any, cfg: UavConfig | None = None, *,
                  path: FlightPath | None = None) -> None:
         self.cfg = cfg or load_uav_config()
         u = self.cfg.uav
-        self.quad = Quadrotor(u, arm_mass_of_plant(plant), (0.0, 0.0, -u.start_height_m))
+        self.quad = self.quad_class(u, arm_mass_of_plant(plant), (0.0, 0.0, -u.start_height_m))
         self.quad.hover_trim()
-        self.fc = GeometricController(self.cfg.fc, self.quad)
+        self.fc = self.fc_class(self.cfg.fc, self.quad)
         self.fc.arm = self.quad.arm
         self.path = path
         self.hold = Setpoint(self.quad.position_v_ned())
