@@ -28,7 +28,7 @@ import subprocess
 import sys
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sim_board import flight_controller as fcm
 from sim_board.base_motion import BaseState
@@ -101,7 +101,10 @@ class _Lib:
             f.argtypes, f.restype = args, ctypes.c_int
         lib.fb_base_state.argtypes, lib.fb_base_state.restype = (vp,), None
         self.lib = lib
-        self.step = lib.fb_step
+        #: fb_step without argtypes: called with the struct's ctypes array and an int (the
+        #: cheapest ctypes call: ~0.15 us against ~0.28 with the conversions)
+        self.step = lib["fb_step"]
+        self.step.restype = ctypes.c_int
         self.quad_step = lib.fb_quad_step
         self.fc_update = lib.fb_fc_update
         self.arm_update = lib.fb_arm_update
@@ -173,18 +176,18 @@ class CQuadrotor(Quadrotor):
     rotor_w = _field("rw0", 4)
     rotor_cmd = _field("rc0", 4)
     thrust_n = _field("t0", 4)
-    q = _field("qw", 4, tuple)  # type: ignore[assignment]
+    q = _field("qw", 4, tuple)
     w_b = _field("wx", 3)
     dw_b = _field("dwx", 3)
     v_c = _field("vx", 3)
     a_c = _field("ax", 3)
     p_c = _field("px", 3)
     time_s = _field("time_s")
-    ext_force_ned = _field("fex", 3, tuple)  # type: ignore[assignment]
+    ext_force_ned = _field("fex", 3, tuple)
     mass_kg = _field("mass")
-    c_b = _field("cx", 3, tuple)  # type: ignore[assignment]
-    _j6 = _field("j00", 6, tuple)  # type: ignore[assignment]
-    _i6 = _field("i00", 6, tuple)  # type: ignore[assignment]
+    c_b = _field("cx", 3, tuple)
+    _j6 = _field("j00", 6, tuple)
+    _i6 = _field("i00", 6, tuple)
 
     def __init__(self, p: QuadParams, arm: ArmMass | None = None,
                  position_ned_m: Vec3 = (0.0, 0.0, 0.0)) -> None:
@@ -201,7 +204,7 @@ class CQuadrotor(Quadrotor):
             self._mv[ix[name]] = v
 
     @property
-    def arm(self) -> ArmMass:  # type: ignore[override]
+    def arm(self) -> ArmMass:
         """The arm's mass distribution (built from the struct after a C update)."""
         if self._arm is None:
             v = self._mv[_idx("am_mt"):_idx("am_tz") + 1].tolist()
@@ -261,9 +264,9 @@ class CGeometricController(GeometricController):
     int_x = _field("ix0", 3)
     int_r = _field("ir0", 3)
     thrust_n = _field("fthrust")
-    moment_nm = _field("fm0", 3, tuple)  # type: ignore[assignment]
-    e_r = _field("er0", 3, tuple)  # type: ignore[assignment]
-    e_x = _field("ex0", 3, tuple)  # type: ignore[assignment]
+    moment_nm = _field("fm0", 3, tuple)
+    e_r = _field("er0", 3, tuple)
+    e_x = _field("ex0", 3, tuple)
     _yaw = _field("fc_yaw")
     _cy = _field("fc_cy")
     _sy = _field("fc_sy")
@@ -286,7 +289,7 @@ class CGeometricController(GeometricController):
     @property
     def j_fc(self) -> list[list[float]]:
         """The inertia the FC is tuned for (rows)."""
-        v = self._mv[_idx("fj00"):_idx("fj22") + 1].tolist()
+        v = cast(list[float], self._mv[_idx("fj00"):_idx("fj22") + 1].tolist())
         return [v[0:3], v[3:6], v[6:9]]
 
     @j_fc.setter
@@ -340,6 +343,7 @@ class CFlyingBase(FlyingBase):
         self._cfc = fc
         self._call = q._lib.step
         self._addr = q._addr
+        self._sbuf = q._buf
         self._bs = struct.Struct("16d").unpack_from
         self._bs_off = 8 * _idx("bq0")
         self._arm_buf: Any = None
@@ -391,7 +395,7 @@ class CFlyingBase(FlyingBase):
             flags = 1
         self._n = n + 1
         feed = n % self._feed_every == 0
-        rc = self._call(self._addr, flags | 2 if feed else flags)
+        rc = self._call(self._sbuf, flags | 2 if feed else flags)
         if rc:
             fail(rc)
         self.time_s += dt_s

@@ -24,6 +24,7 @@ import numpy as np
 from firmware_py.config import FirmwareConfig
 from firmware_py.firmware import Firmware
 from protocol import messages as m
+from sim_board.base_c import make_flying_base
 from sim_board.base_motion import BaseMotion, PushDisturbance
 from sim_board.firmware_c import FIRMWARES, CFirmware, Target, make_target
 from sim_board.flight_controller import FlightPath
@@ -299,11 +300,13 @@ class EmulatedBoard:
         self.hal.motor_velocity_mrad_s = [0, 0, 0, 0]
         self.firmware = self._boot()
 
-    def fly(self, cfg: UavConfig | None = None, path: FlightPath | None = None) -> FlyingBase:
+    def fly(self, cfg: UavConfig | None = None, path: FlightPath | None = None,
+            impl: str | None = None) -> FlyingBase:
         """Puts the arm under a flying base (`aecom-board --base flying`): from now on every
         plant step also steps the quadrotor and its flight controller, and the base's motion
-        feeds the arm (it replaces `base_motion`). Starts in hover (uav_params' start height)."""
-        self.flying_base = FlyingBase(self.plant, cfg, path=path)
+        feeds the arm (it replaces `base_motion`). Starts in hover (uav_params' start height).
+        `impl`: py, c or auto (`sim_board.base_c.make_flying_base`; None: $AECOM_BASE_IMPL)."""
+        self.flying_base = make_flying_base(self.plant, cfg, path=path, impl=impl)
         self.base_motion = None
         return self.flying_base
 

@@ -54,6 +54,8 @@ from protocol.argtypes import (
     validator,
 )
 from protocol.release import version_line
+from sim_board.base_c import ENV as BASE_ENV
+from sim_board.base_c import IMPLS, BaseCUnavailable
 from sim_board.board import FAULT_KINDS, parse_board_id
 from sim_board.defects import DEFECTS, make_board
 from sim_board.firmware_c import FIRMWARES
@@ -261,6 +263,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fc-url", type=_fc_url, metavar="URL",
                     help="--base flying: publish the flight controller over MAVLink 2 here "
                     "(pymavlink string; PX4 SITL's onboard link: udpout:127.0.0.1:14540)")
+    ap.add_argument("--base-impl", choices=IMPLS,
+                    help="--base flying: the base's implementation: c (compiled, built on "
+                    "first use), py (the Python reference, the same bits) or auto (c if a C "
+                    f"compiler is found, else py with a note; the default, or ${BASE_ENV})")
     ap.add_argument("--firmware", choices=FIRMWARES, default="py",
                     help="the firmware behind the HAL: py (firmware_py, the default), c (the "
                     "Cortex-M4 ELF of firmware_c under unicorn) or c-host (firmware_c's host "
@@ -296,7 +302,8 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(str(e))
     mavlink = None
     if args.base == "fixed":
-        for flag in ("uav_params", "flight_path", "flight_path_interpolation", "fc_url"):
+        for flag in ("uav_params", "flight_path", "flight_path_interpolation", "fc_url",
+                     "base_impl"):
             if getattr(args, flag) is not None:
                 ap.error(f"--{flag.replace('_', '-')} needs --base flying")
     else:
@@ -305,14 +312,14 @@ def main(argv: list[str] | None = None) -> int:
             path = FlightPath.load(args.flight_path,
                                    args.flight_path_interpolation or "linear") \
                 if args.flight_path else None
-            base = board.fly(uav, path)
+            base = board.fly(uav, path, args.base_impl)
             if args.fc_url:
                 from sim_board.mavlink_fc import MavlinkFc, open_mavlink
 
                 mavlink = MavlinkFc(base, open_mavlink(args.fc_url, uav.link.system_id,
                                                        uav.link.component_id),
                                     uav.link, seed=args.seed)
-        except (ValueError, OSError) as e:
+        except (ValueError, OSError, BaseCUnavailable) as e:
             ap.error(str(e))
     port: UartPort
     if args.device:

@@ -310,6 +310,8 @@ CASES: list[Case] = [
       "needs --base flying"),
     C(B, "--fc-url udp:127.0.0.1:notaport", "aecom-board --fc-url", "port 1..65535"),
     C(B, "--fc-url udpout:127.0.0.1:14540", "aecom-board --fc-url", "needs --base flying"),
+    C(B, "--base flying --base-impl rust", "aecom-board --base-impl", "invalid choice"),
+    C(B, "--base-impl c", "aecom-board --base-impl", "needs --base flying"),
     C(D, "--fc serial0", "aecom-daemon --fc", "not a MAVLink URL"),
     C(D, "--fc udpout::14540", "aecom-daemon --fc", "needs a host"),
 ]
