@@ -138,8 +138,8 @@ def bench_flying_base(n: int, rounds: int = 5) -> None:
     (firmware + plant, no host) in lockstep, fixed vs flying. CPU time of this process
     (time.process_time), so other load on a shared machine inflates it less than wall time;
     the best of interleaved rounds keeps the pair comparable."""
+    from sim_board.base_c import BaseCUnavailable, make_flying_base
     from sim_board.board import EmulatedBoard
-    from sim_board.flying_base import FlyingBase
 
     params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
 
@@ -147,9 +147,16 @@ def bench_flying_base(n: int, rounds: int = 5) -> None:
         s = 1.2 * math.sin(2 * math.pi * 0.25 * t)
         return [s, 0.0, -s, 0.0]
 
-    def run(cmd_fn, flying: bool) -> float:  # type: ignore[no-untyped-def]
+    try:
+        make_flying_base(ArmPlant(params, seed=0), impl="c")
+        impls = ["py", "c"]
+    except BaseCUnavailable as e:
+        print(f"\n(the compiled flying base is not measured: {e})")
+        impls = ["py"]
+
+    def run(cmd_fn, impl: str | None) -> float:  # type: ignore[no-untyped-def]
         plant = ArmPlant(params, seed=0)
-        fb = FlyingBase(plant) if flying else None
+        fb = make_flying_base(plant, impl=impl) if impl else None
         cmds = [cmd_fn(k * TICK_S) for k in range(n)]
         t0 = time.process_time()
         if fb is None:
@@ -171,17 +178,24 @@ def bench_flying_base(n: int, rounds: int = 5) -> None:
 
     print(f"\nflying base (issue 15; budget: the base adds <= 10 us per plant step), mean over "
           f"{n} ticks, best of {rounds} interleaved rounds")
-    print(f"  {'plant step':43s} {'fixed base':>11s} {'flying base':>12s} {'the base adds':>14s}")
+    print("  (the base's implementations, --base-impl: py the Python reference, c compiled, "
+          "the same bits)")
+    print(f"  {'plant step':35s} {'base':>4s} {'fixed base':>11s} {'flying base':>12s} "
+          f"{'the base adds':>14s}")
     for label, cmd_fn in (("arm at rest, hover", lambda t: [0.0] * 4),
                           ("arm swinging 0.5 rad/s, hover", swing_cmd)):
-        fixed = fly = math.inf
-        for _ in range(rounds):
-            fixed = min(fixed, run(cmd_fn, False))
-            fly = min(fly, run(cmd_fn, True))
-        print(f"    {label:41s} {fixed:8.1f} us {fly:9.1f} us {fly - fixed:11.1f} us")
+        fixed = math.inf
+        fly = dict.fromkeys(impls, math.inf)
+        for _ in range(rounds):  # fixed, py, c, fixed, py, c, ...
+            fixed = min(fixed, run(cmd_fn, None))
+            for impl in impls:
+                fly[impl] = min(fly[impl], run(cmd_fn, impl))
+        for impl in impls:
+            print(f"    {label:33s} {impl:>4s} {fixed:8.1f} us {fly[impl]:9.1f} us "
+                  f"{fly[impl] - fixed:11.1f} us")
     # the parts, per call and per plant step (at their rates)
     plant = ArmPlant(params, seed=0)
-    fb = FlyingBase(plant)
+    fb = make_flying_base(plant, impl="py")
     for k in range(500):
         plant.step(TICK_S, swing_cmd(k * TICK_S), fb.step(TICK_S, plant))
     q, sp, state = fb.quad, fb.setpoint(), fb.quad.base_state()
@@ -200,20 +214,23 @@ def bench_flying_base(n: int, rounds: int = 5) -> None:
              ("the plant takes the BaseState", best_us(lambda: plant._apply_base(state), 1000),
               feed_every),
              ("arm mass distribution (moving)", best_us(arm_full, 500), arm_every)]
-    print("  its parts (per call, then per plant step at their rates):")
+    print("  its parts in the Python reference (per call, then per plant step at their "
+          "rates):")
     for label, us, every in parts:
         print(f"    {label:32s} {us:6.2f} us / {every} -> {us / every:5.2f} us")
-    for flying in (False, True):
-        best = math.inf
-        for _ in range(rounds):
+    kinds: list[str | None] = [None, *impls]
+    board_best = dict.fromkeys(kinds, math.inf)
+    for _ in range(rounds):
+        for kind in kinds:
             board = EmulatedBoard(params, lockstep=True)
-            if flying:
-                board.fly()
+            if kind:
+                board.fly(impl=kind)
             t0 = time.process_time()
             board.step(n)
-            best = min(best, time.process_time() - t0)
-        kind = "flying" if flying else "fixed"
-        print(f"  board alone in lockstep ({kind} base, firmware idle): "
+            board_best[kind] = min(board_best[kind], time.process_time() - t0)
+    for kind, best in board_best.items():
+        what = f"flying base, {kind}" if kind else "fixed base"
+        print(f"  board alone in lockstep ({what}, firmware idle): "
               f"{best / n * 1e6:6.1f} us/tick -> RTF {n * TICK_S / best:5.1f}")
 
 

@@ -6,16 +6,20 @@ change that must not change results and diff the two outputs (on one machine: an
 round the step's mat-vec differently). Not a benchmark (`make bench` skips it).
 
     .venv/bin/python bench/plant_state_hash.py > before.txt    # change, run again, diff
+    .venv/bin/python bench/plant_state_hash.py --base-impl c   # the compiled flying base: the
+                                                               # same hashes as the default (py)
 """
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import math
 import struct
 from collections.abc import Callable
 from typing import Any
 
+from sim_board.base_c import IMPLS, make_flying_base
 from sim_board.base_motion import BaseMotion, BaseState
 from sim_board.flight_controller import Setpoint
 from sim_board.flying_base import FlyingBase
@@ -86,11 +90,12 @@ def run_fixed(params: PlantParams, cmd: Cmd, n: int, base: Callable[[int], BaseS
     return h.hexdigest()[:16], p.n_relinearizations
 
 
-def run_flying(params: PlantParams, cmd: Cmd, n: int = 3000) -> tuple[str, int]:
+def run_flying(params: PlantParams, cmd: Cmd, n: int = 3000,
+               impl: str = "py") -> tuple[str, int]:
     """The same with the flying base (a push at 0.5-0.9 s, an offboard set-point at 1.2 s)."""
     h = hashlib.sha256()
     p = ArmPlant(params, seed=5)
-    fb = FlyingBase(p)
+    fb = make_flying_base(p, impl=impl)
     for k in range(n):
         if k in (500, 900):
             fb.set_push((0.5, -0.3, 0.1) if k == 500 else (0.0, 0.0, 0.0))
@@ -102,6 +107,10 @@ def run_flying(params: PlantParams, cmd: Cmd, n: int = 3000) -> tuple[str, int]:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base-impl", choices=IMPLS[1:], default="py",
+                    help="the flying base's implementation (default: py, the reference)")
+    impl = ap.parse_args().base_impl
     params = load_plant_params(payload_kg=0.26, tendon_initial_stretch_m=[0.0015] * 4)
     hover = BaseMotion.hover(seed=1)
     hs = [hover.state(k * 0.01) for k in range(400)]
@@ -116,8 +125,8 @@ def main() -> None:
             "violent": run_fixed(pr, _violent, 2500, lambda k: None),
             "faults": run_fixed(pr, _swing, 2500, every(10), faults=True),
             "dt2ms": run_fixed(pr, _swing, 1000, every(5), dt_s=0.002),
-            "fly-rest": run_flying(pr, _rest),
-            "fly-swing": run_flying(pr, _swing),
+            "fly-rest": run_flying(pr, _rest, impl=impl),
+            "fly-swing": run_flying(pr, _swing, impl=impl),
         }
         for sc, (digest, relin) in runs.items():
             print(f"{name}/{sc:12s} {digest} ({relin} re-linearisations)")
