@@ -40,9 +40,11 @@ from sim_board.uav_params import FcGains, QuadParams, UavConfig
 
 SOURCE = Path(__file__).with_name("csrc") / "flying_base.c"
 #: IEEE doubles as Python computes them: no contraction into FMA, no fast-math, no -march, and
-#: no builtins (sin, cos, sqrt are libm's calls, as in CPython's math module)
+#: no builtins (sin, cos, sqrt are libm's calls, as in CPython's math module); -z now: the C
+#: API's symbols are resolved at load (a Python that does not export them fails there, and
+#: `auto` falls back, instead of dying at the first call)
 CFLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin", *STRICT_CFLAGS,
-          "-shared", "-fPIC")
+          "-shared", "-fPIC", "-Wl,-z,now")
 IMPLS = ("auto", "py", "c")
 ENV = "AECOM_BASE_IMPL"
 #: the C step's error codes -> what the Python raises at the same point
