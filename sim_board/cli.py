@@ -63,7 +63,7 @@ from sim_board.flight_controller import INTERPOLATIONS, FlightPath
 from sim_board.fwc_build import FirmwareCUnavailable
 from sim_board.plant_api import DEFAULT_PLANT, PLANTS, PlantFactory, load_plant_factory
 from sim_board.plant_params import load_plant_params
-from sim_board.runner import CLOCKS, BoardRunner
+from sim_board.runner import CLOCKS, BoardRunner, telemetry_divider
 from sim_board.sensors import ADC_MAX_COUNTS
 from sim_board.uart import DeviceUart, PtyUart, TcpUart, UartPort
 from sim_board.uav_params import load_uav_config
@@ -243,6 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lockstep-timeout", type=finite_float(0, 3600, lo_open=True, unit="s"),
                     default=1.0,
                     help="lockstep: advance anyway after this many wall seconds (default 1)")
+    ap.add_argument("--lockstep-answer-ticks", type=int_range(1, 100_000), metavar="N",
+                    help="lockstep: the answer to the telemetry of tick t is awaited before "
+                         "tick t+N, 1..ticks per telemetry period (default: the frame's and its "
+                         "answer's wire time at --baud plus 2 ms of USB frames, 1 + ceil(time * "
+                         "tick rate), capped at the telemetry period: 4 at the defaults; 2 = a "
+                         "bare UART at 921600 baud; 1 = at the next tick)")
     ap.add_argument("--truth", type=new_file, help="write ground truth as JSON lines here")
     ap.add_argument("--truth-rate", type=finite_float(0, 100_000, lo_open=True, unit="Hz"),
                     default=50.0, help="truth lines per board second (default 50)")
@@ -280,6 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.lockstep_answer_ticks is not None:
+        divider = telemetry_divider(args.tick_rate)
+        if args.clock != "lockstep":
+            ap.error("--lockstep-answer-ticks needs --clock lockstep")
+        if args.lockstep_answer_ticks > divider:
+            ap.error(f"--lockstep-answer-ticks {args.lockstep_answer_ticks}: must be 1..{divider}"
+                     f" (the ticks per telemetry period at --tick-rate {args.tick_rate})")
     try:
         params = load_plant_params(args.params) if args.params else None
         board = make_board(args.defect, params, seed=args.seed, tick_rate_hz=args.tick_rate,
@@ -351,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
         runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
                              lockstep_timeout_s=args.lockstep_timeout, truth_path=args.truth,
                              truth_rate_hz=args.truth_rate, scheduled_faults=args.fault,
-                             mavlink=mavlink)
+                             mavlink=mavlink, lockstep_answer_ticks=args.lockstep_answer_ticks)
     except OSError as e:
         port.close()
         ap.error(f"--truth {args.truth}: {e}")

@@ -6,15 +6,23 @@
   Bytes to the host are paced at the baud rate (8N1: 10 bits a byte), so a telemetry rate the
   line cannot carry fills the board's TX queue and shows as TX_OVERFLOW, as on a cable.
 - fast: ticks as fast as the machine allows, no pacing.
-- lockstep (as PX4 SITL does it): the board advances only once the host has answered the last
-  TELEMETRY frame (a command naming its sequence number), so a run with the real daemon is
-  deterministic for a seed and as fast as both sides allow. If no answer comes within
-  `lockstep_timeout_s` of wall time the board advances to its next telemetry anyway, so a
-  board without a host (or behind a lossy link that ate the telemetry or its answer) still
-  lives (slowly); it does not wait again until it has sent that next telemetry. Its clock
-  starts when a host first speaks (t = 0 is the host's first bytes, whenever it connects),
-  and host bytes are read only while the clock waits for an answer (or for that first host):
-  a command is handled at the tick of the next telemetry, whenever it was written.
+- lockstep (as PX4 SITL does it): the board advances past tick t + D only once the host has
+  answered the TELEMETRY frame sent at tick t (a command naming its sequence number), so a run
+  with the real daemon is deterministic for a seed and as fast as both sides allow. D (the
+  answer ticks, `lockstep_answer_ticks`) is when a real link could deliver the answer: the
+  72-byte frame and the 15-byte TORQUE_SETPOINT answering it take (72 + 15) * 10 bits / baud
+  on the wire (0.94 ms at 921 600 baud), and the real board's USB CDC-ACM port adds up to a
+  1 ms full-speed frame each way (`LINK_LATENCY_US`), so D = 1 + ceil((wire time + link
+  latency) * tick rate), capped at the ticks per telemetry period so an answer is applied
+  before the next telemetry leaves: 4 at the defaults (2 for a bare UART at 921 600 baud,
+  `--lockstep-answer-ticks 2`; 1, the answer at the very next tick, no cable can do). Ticks
+  t + 1 .. t + D - 1 run without reading host bytes; host bytes are read only while the clock
+  waits for an answer (or for the first host), so a command is handled at tick t + D,
+  whenever it was written. If no answer comes within `lockstep_timeout_s` of wall time the
+  board advances to its next telemetry anyway, so a board without a host (or behind a lossy
+  link that ate the telemetry or its answer) still lives (slowly); it does not wait again
+  until it has sent that next telemetry. Its clock starts when a host first speaks (t = 0 is
+  the host's first bytes, whenever it connects).
 
 The `unplug` fault (a pulled USB cable) is carried out here: the port (pty master and slave,
 or the TCP server and its connection) is closed, so the host's end hangs up and its reads
@@ -43,6 +51,34 @@ from sim_board.board import FIRMWARE_COUNTERS, EmulatedBoard
 from sim_board.uart import UartPort
 
 CLOCKS = ("realtime", "fast", "lockstep")
+#: the bytes a lockstep cycle puts on the wire: a TELEMETRY frame and the TORQUE_SETPOINT
+#: answering it
+LOCKSTEP_WIRE_BYTES = (m.Telemetry.PAYLOAD_SIZE + m.TorqueSetpoint.PAYLOAD_SIZE
+                       + 2 * m.FRAME_OVERHEAD)
+
+
+def telemetry_divider(tick_rate_hz: int, telemetry_rate_hz: int | None = None) -> int:
+    """Ticks per telemetry period, as the firmware computes it (ceil; at least 1)."""
+    rate = telemetry_rate_hz or m.PARAMETER_DEFAULTS["telemetry_rate_hz"]
+    return max(1, -(-tick_rate_hz // rate))
+
+
+#: the link's latency beyond the wire time, both directions together: the real board's
+#: /dev/ttyACM0 is USB CDC-ACM, whose full-speed bulk transfers move in 1 ms frames, so each
+#: direction waits up to one frame (an assumption for a typical host controller; a bare UART
+#: has none: `--lockstep-answer-ticks` sets D directly)
+LINK_LATENCY_US = 2 * 1000
+
+
+def wire_answer_ticks(tick_rate_hz: int, baud: int, divider: int,
+                      link_latency_us: int = LINK_LATENCY_US) -> int:
+    """Lockstep's default D: 1 + ceil((wire time + link latency) * tick rate), the wire time
+    being a TELEMETRY frame and its TORQUE_SETPOINT answer at 8N1 (10 bits a byte), the link
+    latency `LINK_LATENCY_US`; capped at `divider`. In integers: 4 at 1 kHz and 921 600 baud
+    (0.94 ms + 2 ms)."""
+    num = LOCKSTEP_WIRE_BYTES * 10 * tick_rate_hz * 1_000_000 \
+        + link_latency_us * tick_rate_hz * baud
+    return min(divider, 1 + -(-num // (baud * 1_000_000)))
 
 
 def truth_record(board: EmulatedBoard) -> TruthRecord:
@@ -73,11 +109,26 @@ class BoardRunner:
                  baud: int = 921600, lockstep_timeout_s: float = 1.0,
                  truth_path: Path | None = None, truth_rate_hz: float = 50.0,
                  scheduled_faults: list[tuple[float, str, dict[str, float]]] | None = None,
-                 mavlink: Any = None) -> None:
+                 mavlink: Any = None, lockstep_answer_ticks: int | None = None) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
         if baud <= 0:
             raise ValueError("baud must be > 0")
+        divider = int(getattr(board.firmware, "telemetry_divider", 0)) \
+            or telemetry_divider(board.tick_rate_hz)
+        if lockstep_answer_ticks is not None and not 1 <= lockstep_answer_ticks <= divider:
+            raise ValueError(f"lockstep_answer_ticks must be 1..{divider} (the ticks per "
+                             f"telemetry period), got {lockstep_answer_ticks}")
+        #: lockstep: the answer to the telemetry of tick t is awaited before tick t + D (D is
+        #: capped at the firmware's telemetry divider of the moment)
+        self.answer_ticks = lockstep_answer_ticks or wire_answer_ticks(board.tick_rate_hz, baud,
+                                                                       divider)
+        #: lockstep: the last telemetry seen sent, (firmware, its seq), the board's tick count
+        #: before the tick that sent it, and the ticks between the last two (a firmware without
+        #: a `telemetry_divider`, firmware_c, is capped at that)
+        self._telemetry_key: tuple[object, int | None] = (board.firmware, None)
+        self._telemetry_tick = 0
+        self._telemetry_period_ticks = divider
         self.board = board
         self.port = port
         self.clock = clock
@@ -168,6 +219,7 @@ class BoardRunner:
                 "port_dropped_tx_bytes": int(getattr(self.port, "dropped_tx_bytes", 0)),
                 "tcp_refused_clients": int(getattr(self.port, "refused_clients", 0)),
                 "mode": board.firmware.mode, "firmware_kind": board.firmware_kind,
+                "lockstep_answer_ticks": self.answer_ticks if self.clock == "lockstep" else None,
                 "firmware_fault": getattr(board.firmware, "fault_reason", None)}
 
     def _take_input(self) -> bool:
@@ -249,6 +301,21 @@ class BoardRunner:
             if self._take_input():
                 return
 
+    def _answer_due(self, fw: Any) -> bool:
+        """Lockstep: the tick about to run is the one the last telemetry's answer is awaited
+        before (or a later one)."""
+        divider = getattr(fw, "telemetry_divider", None) or self._telemetry_period_ticks
+        return self.board.ticks - self._telemetry_tick >= min(self.answer_ticks, divider)
+
+    def _note_telemetry(self, fw: Any, tick: int) -> None:
+        """Lockstep, after a tick: remembers when the firmware last sent telemetry."""
+        key = (fw, fw.last_telemetry_seq)
+        if key != self._telemetry_key and fw.reply_pending:
+            if key[0] is self._telemetry_key[0]:
+                self._telemetry_period_ticks = max(1, tick - self._telemetry_tick)
+            self._telemetry_key = key
+            self._telemetry_tick = tick
+
     def _run_unpaced(self, duration_s: float | None) -> None:
         board, port = self.board, self.port
         lockstep = self.clock == "lockstep"
@@ -262,7 +329,7 @@ class BoardRunner:
             if not lockstep:
                 self._take_input()
             elif fw.reply_pending and not self.unplugged \
-                    and self._abandoned != (fw, fw.last_telemetry_seq):
+                    and self._abandoned != (fw, fw.last_telemetry_seq) and self._answer_due(fw):
                 # lockstep: host bytes are taken only here, while the clock waits for the
                 # answer, so whenever they were written the board handles them at this tick
                 self._take_input()
@@ -282,6 +349,7 @@ class BoardRunner:
                     # no answer: advance to the next telemetry without waiting again
                     self._abandoned = (fw, fw.last_telemetry_seq)
             waited_since = None
+            tick = board.ticks
             if lockstep and self._link_clean():
                 # the telemetry leaves as soon as the firmware's half of the tick has queued it:
                 # the host works on it while the plant's half runs (the board reads the answer
@@ -293,6 +361,8 @@ class BoardRunner:
                 board.advance_plant()
             else:
                 board.step(1)
+            if lockstep:
+                self._note_telemetry(board.firmware, tick)
             self._after_tick(truth=not lockstep)
             out = board.take_tx()
             if out and not self.unplugged:

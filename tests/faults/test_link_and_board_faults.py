@@ -5,7 +5,7 @@ The runs are `aecom.campaign.run_case` (the same machinery as `aecom campaign`):
 the fault is about bytes or sensors (deterministic, faster than real time), real time where
 it is about time (a stall, an unplugged cable). Tracking errors are from the board's ground
 truth (the angle between the true and the desired EE normal). The reference run without a
-fault tracks within ~0.47 deg (the host's estimate against the truth), so the bounds below
+fault tracks within ~0.58 deg (the host's estimate against the truth), so the bounds below
 are that plus what the fault may cost, with margin over what was measured (docs/campaign.md).
 """
 
@@ -81,12 +81,15 @@ def board_lost(res: RunResult) -> int:
                                        "oversize"))
 
 
-# (fault, level, tracking bound in deg): measured maxima 0.47 / 0.49 / 0.86 (corrupt) and
-# 0.46 / 0.47 / 0.45 (drop); at 5 % per byte 97 % of the telemetry frames are damaged, the
-# watchdog drops the board to HOLD again and again (which holds the shape) and the daemon
-# resumes it each time, so the bound is looser
-LINK_LEVELS = [("corrupt", "0.1 %", 1.0), ("corrupt", "1 %", 1.0), ("corrupt", "5 %", 3.0),
-               ("drop", "0.1 %", 1.0), ("drop", "1 %", 1.0), ("drop", "5 %", 3.0)]
+# (fault, level, tracking bound in deg): measured maxima with the lockstep answer at tick t + 4
+# (the default, docs/results.md "Wire-time lockstep"; the reference without a fault 0.58):
+# 0.69 / 0.58 / 2.62 (corrupt) and 1.07 / 0.57 / 3.64 (drop), against 0.47 / 0.49 / 0.86 and
+# 0.46 / 0.47 / 0.45 with the answer at t + 1: the 3 ms later answer costs a lost frame more
+# (the bounds were 1.0 / 1.0 / 3.0 then). At 5 % per byte 97 % of the telemetry frames are
+# damaged, the watchdog drops the board to HOLD again and again (which holds the shape) and the
+# daemon resumes it each time, so the bound is looser
+LINK_LEVELS = [("corrupt", "0.1 %", 1.5), ("corrupt", "1 %", 1.5), ("corrupt", "5 %", 4.5),
+               ("drop", "0.1 %", 1.5), ("drop", "1 %", 1.5), ("drop", "5 %", 4.5)]
 
 
 #: lockstep runs at once (each is a board process and a daemon in a thread of its own): a
@@ -233,7 +236,9 @@ async def test_a_stuck_sensor_stops_the_motors_instead_of_winding_a_tendon(
     assert all(r["mode"] == m.Mode.FAULT for r in after)  # the daemon does not fight it
     reported = [e.payload for e in res.events_named("board_fault")]
     assert any(p["code"] == code.name and p["mode_after"] == "FAULT" for p in reported)
-    assert res.host["nacks"] == 0
+    # at most the setpoint in flight when the fault latched (wire-time lockstep: the answer
+    # to the telemetry of tick t lands at t + 2, after a fault raised at t + 1) is refused
+    assert res.host["nacks"] <= 1
     # motors stopped: the true tensions stop changing, stay below the ceiling, none slack
     tensions = [r["tension_n"] for r in rows_from(res, FAULT_AT_S - 1.0)]
     assert max(max(t) for t in tensions) < TENSION_LIMIT_N
