@@ -641,18 +641,25 @@ void fw_tick(fw_t *fw)
     int telemetry_tick, stopped = 0, i;
     uint8_t mode;
 
-    if (fw->started) {
-        uint32_t gap = now - fw->last_start_us;
-        if (gap >= 2u * period) {
-            uint32_t skipped = gap / period - 1u;
+    if (!fw->started) { /* the first tick starts the grid */
+        fw->started = 1;
+        fw->slot_us = now;
+    } else {
+        /* late by the time past this tick's slot on the grid (signed: one started before its
+         * slot is not late); a period or more late: the ticks in between never ran */
+        uint32_t slot = fw->slot_us + period;
+        uint32_t late = now - slot;
+        if (late < 0x80000000u && late >= period) {
+            uint32_t skipped = late / period;
             fw->missed_ticks += skipped;
+            /* the tick count follows the board clock, so telemetry stays on its time grid */
             fw->tick_count += skipped;
             elapsed_ticks += skipped;
             fw->events |= AECOM_STATUS_MISSED_TICK;
+            slot += skipped * period;
         }
+        fw->slot_us = slot;
     }
-    fw->started = 1;
-    fw->last_start_us = now;
     fw->tick_count++;
 
     /* 1. host input */

@@ -52,7 +52,7 @@ typedef struct {
     uint32_t max_tick_us;
     uint32_t last_tick_duration_us;
     uint8_t started;
-    uint32_t last_start_us;
+    uint32_t slot_us; /* the tick timer's grid: the slot of the last tick run */
     /* fault detection */
     int32_t adc_last[4];
     uint32_t adc_same[4];

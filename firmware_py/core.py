@@ -88,7 +88,8 @@ class FirmwareCore:
         self.missed_ticks = 0
         self._max_tick_us = 0
         self.last_tick_duration_us = 0
-        self._last_start_us: int | None = None
+        #: the tick timer's grid: the slot of the last tick run (None before the first tick)
+        self._slot_us: int | None = None
         # fault detection state
         self._adc_last = [-1] * 4
         self._adc_same = [0] * 4

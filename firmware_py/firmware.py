@@ -290,16 +290,23 @@ class Firmware(FirmwareCore):
         now = hal.now_us()
         period = self.period_us
         elapsed_ticks = 1
-        if self._last_start_us is not None:
-            gap = (now - self._last_start_us) & U32
-            if gap >= 2 * period:  # started late: the ticks in between never ran
-                skipped = div_trunc(gap, period) - 1
+        slot = self._slot_us
+        if slot is None:  # the first tick starts the grid
+            self._slot_us = now
+        else:
+            # late by the time past this tick's slot on the grid (signed: one started before
+            # its slot is not late); a period or more late: the ticks in between never ran
+            slot = (slot + period) & U32
+            late = (now - slot) & U32
+            if late < 0x8000_0000 and late >= period:
+                skipped = div_trunc(late, period)
                 self.missed_ticks += skipped
                 # the tick count follows the board clock, so telemetry stays on its time grid
                 self.tick_count += skipped
                 elapsed_ticks += skipped
                 self._events |= S.MISSED_TICK
-        self._last_start_us = now
+                slot = (slot + skipped * period) & U32
+            self._slot_us = slot
         self.tick_count += 1
 
         # 1. host input
