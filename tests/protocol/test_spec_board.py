@@ -143,12 +143,61 @@ def test_the_telemetry_divider_rounds_up() -> None:
 
 
 def test_skipped_ticks_are_counted_not_run() -> None:
-    """BRD-TICK-1: a tick 5 periods late counts 4 missed ticks and advances the tick count."""
+    """BRD-TICK-1: a tick 4 periods past its slot counts 4 missed ticks and advances the tick
+    count by 5."""
     fw, hal = session()
     before, count = fw.missed_ticks, fw.tick_count
     hal.t_us += 4 * hal.period_us
     fw.tick()
     assert fw.missed_ticks - before == 4 and fw.tick_count - count == 5
+
+
+def _ticks_at(fw: Firmware, hal: FakeHal, starts_us: list[int]) -> tuple[int, int]:
+    """Runs one tick at each board time; the missed ticks and the tick count they added."""
+    before, count = fw.missed_ticks, fw.tick_count
+    for t in starts_us:
+        hal.t_us = t
+        fw.tick()
+    return fw.missed_ticks - before, fw.tick_count - count
+
+
+def test_ticks_late_by_less_than_two_periods_each_count_on_the_grid() -> None:
+    """BRD-TICK-1: ticks at 0, 1.5 and 3.0 periods: the one due at 2 never ran (the previous
+    start's rule saw two gaps of 1.5 periods and counted nothing)."""
+    fw, hal = session()
+    t = hal.t_us  # the next slot
+    assert _ticks_at(fw, hal, [t, t + 1500, t + 3000]) == (1, 4)
+    assert fw.tick_count == hal.t_us // hal.period_us + 1  # the clock's (from its 0)
+
+
+def test_a_tick_started_before_its_slot_is_not_late() -> None:
+    """BRD-TICK-1: jitter: a tick 100 us before its slot, the next 950 us after its own:
+    none missed (the previous start's rule saw a gap of 2.05 periods and counted one)."""
+    fw, hal = session()
+    t = hal.t_us
+    assert _ticks_at(fw, hal, [t - 100, t + 1950, t + 2050]) == (0, 3)
+
+
+def test_sustained_overrun_keeps_the_tick_count_on_the_clock() -> None:
+    """BRD-TICK-1: ticks every 1.5 periods for 3 s: one in three never runs, and the tick
+    count (the telemetry grid) follows the board clock, not the ticks run."""
+    fw, hal = session()
+    t, count = hal.t_us, fw.tick_count
+    missed, advanced = _ticks_at(fw, hal, [t + 1500 * k for k in range(2001)])
+    assert (missed, advanced) == (1000, 3001)
+    assert fw.tick_count - count == (hal.t_us - t) // hal.period_us + 1
+
+
+def test_the_grid_crosses_the_timer_wrap() -> None:
+    """BRD-TICK-1 across 2^32 us: slots and lateness modulo 2^32; the first tick of a new
+    firmware (a reset) starts its grid wherever it runs and counts nothing."""
+    hal = FakeHal()
+    fw = Firmware(hal)
+    t = 2**32 - 2_500
+    assert _ticks_at(fw, hal, [t + 1500 * k for k in range(10)]) == (4, 14)
+    assert _ticks_at(fw, hal, [t + 14_000 - 40, t + 16_990]) == (1, 3)
+    fw = Firmware(hal)  # a power cycle: a new grid
+    assert _ticks_at(fw, hal, [t + 17_500, t + 19_000]) == (0, 2)
 
 
 def test_the_first_reply_measures_the_round_trip() -> None:
