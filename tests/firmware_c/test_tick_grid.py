@@ -5,6 +5,7 @@ grid crosses the timer's 2^32 us wrap. The counts are read from the boards' own 
 
 from __future__ import annotations
 
+import itertools
 import random
 from dataclasses import replace
 
@@ -72,7 +73,7 @@ def test_jitter_before_and_after_the_slot_counts_nothing(cboard: CBoard) -> None
         slot = 5_000 + PERIOD_US * k
         starts.append(r.choice([slot + j for j in (-100, -60, 0, 30, 900, 950)
                                 if slot + j >= starts[-1] + 50]))
-    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert sum(g >= 2 * PERIOD_US for g in gaps) > 10  # what the old rule counted
     tel, missed = _run(cboard, starts)
     assert missed == 0 and tel[-1].missed_ticks == 0
