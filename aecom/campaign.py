@@ -90,10 +90,11 @@ def all_cases() -> list[Case]:
     cases: list[Case] = [Case("none", "-", "none", (), bound_deg=1.0, quick=True,
                               notes="the reference: the same run without a fault")]
     # continuous byte damage, both directions, per byte. Bounds: measured maxima with margin
-    # (docs/campaign.md); at 5 % per byte 97 % of the 72-byte telemetry frames are damaged
+    # (docs/campaign.md; 0.1 %: 1.07 deg with wire-time lockstep's answer at t + 4, was 0.46
+    # at t + 1); at 5 % per byte 97 % of the 72-byte telemetry frames are damaged
     quick_levels = {("corrupt", 0.01), ("corrupt", 0.05), ("drop", 0.01)}
     for kind in ("corrupt", "drop"):
-        for p, bound in ((0.001, 1.0), (0.01, 2.0), (0.05, 5.0)):
+        for p, bound in ((0.001, 1.5), (0.01, 2.0), (0.05, 5.0)):
             cases.append(Case(kind, f"{p * 100:g} %", "link", (f"{kind}:p={p}@{f}",),
                               bound_deg=bound, quick=(kind, p) in quick_levels))
     # bursts: every byte crossing in a 4 ms window (one telemetry period) damaged. In lockstep

@@ -243,7 +243,10 @@ def _sensor(res: RunResult, fail: list[str], end: float) -> None:
                 or e.payload.get("code") == m.FaultCode(c.fault_code).name]
     if not reported:
         fail.append("the daemon reported no board_fault")
-    if res.host.get("nacks", 0):
+    # the setpoint in flight when the fault latched may be refused (in lockstep the answer to
+    # the telemetry of tick t lands at t + 4, after a fault raised at t + 1..t + 3; on a cable
+    # likewise): one NACK; more is the daemon driving a board it knows is in FAULT
+    if res.host.get("nacks", 0) > 1:
         fail.append(f"{res.host['nacks']} NACKs: the daemon sent commands the FAULT refused")
     if not math.isnan(res.max_tension_n):
         res.notes.append(f"max tension {res.max_tension_n:.1f} N "

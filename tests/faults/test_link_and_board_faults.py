@@ -237,7 +237,8 @@ async def test_a_stuck_sensor_stops_the_motors_instead_of_winding_a_tendon(
     reported = [e.payload for e in res.events_named("board_fault")]
     assert any(p["code"] == code.name and p["mode_after"] == "FAULT" for p in reported)
     # at most the setpoint in flight when the fault latched (wire-time lockstep: the answer
-    # to the telemetry of tick t lands at t + 2, after a fault raised at t + 1) is refused
+    # to the telemetry of tick t lands at t + 4, after a fault raised at t + 1..t + 3) is
+    # refused
     assert res.host["nacks"] <= 1
     # motors stopped: the true tensions stop changing, stay below the ceiling, none slack
     tensions = [r["tension_n"] for r in rows_from(res, FAULT_AT_S - 1.0)]
