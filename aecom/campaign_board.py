@@ -106,6 +106,8 @@ class Commander:
     def __init__(self, port: int, base: str) -> None:
         self.port, self.base = port, base
         self.results: list[dict[str, Any]] = []
+        #: the topic of each result (`<base>/command/<kind>/result`)
+        self.result_topics: list[str] = []
         self.client = aiomqtt.Client("127.0.0.1", port, timeout=5,
                                      protocol=aiomqtt.ProtocolVersion.V5)
         self._task: asyncio.Task[None] | None = None
@@ -128,6 +130,7 @@ class Commander:
             with contextlib.suppress(ValueError, TypeError):
                 payload = msg.payload if isinstance(msg.payload, bytes) else b"{}"
                 self.results.append(json.loads(payload or b"{}"))
+                self.result_topics.append(str(msg.topic))
 
     async def publish(self, kind: str, payload: dict[str, Any] | bytes, *, qos: int = 1,
                       retain: bool = False) -> None:
@@ -136,10 +139,21 @@ class Commander:
 
     async def send(self, kind: str, payload: dict[str, Any] | bytes, *,
                    retain: bool = False) -> dict[str, Any]:
+        """Publishes one command and returns the next result on its kind's result topic (the
+        replies carry no correlation id, docs/mqtt.md: a flood's refusals of other kinds, on
+        their own topics, are not taken for this command's answer)."""
         n = len(self.results)
+        topic = f"{self.base}/command/{kind}/result"
+
+        def reply() -> dict[str, Any] | None:
+            for i in range(n, len(self.results)):
+                if self.result_topics[i] == topic:
+                    return self.results[i]
+            return None
+
         await self.publish(kind, payload, retain=retain)
-        await wait_until(lambda: len(self.results) > n, 5.0)
-        return self.results[n] if len(self.results) > n else {"ok": None, "error": "no reply"}
+        await wait_until(lambda: reply() is not None, 5.0)
+        return reply() or {"ok": None, "error": "no reply"}
 
 
 async def with_mqtt(d: Daemon, broker: Mosquitto,
