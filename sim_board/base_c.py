@@ -33,7 +33,7 @@ from typing import Any, cast
 from sim_board import flight_controller as fcm
 from sim_board.base_motion import BaseState
 from sim_board.flight_controller import FlightPath, GeometricController, Setpoint
-from sim_board.flying_base import FlyingBase
+from sim_board.flying_base import FlyingBase, joint_model
 from sim_board.fwc_build import STRICT_CFLAGS, cache_root, run_cc
 from sim_board.quadrotor import ArmMass, Quadrotor, Vec3, quat_to_rot
 from sim_board.uav_params import FcGains, QuadParams, UavConfig
@@ -352,17 +352,14 @@ class CFlyingBase(FlyingBase):
 
     def _update_arm(self, plant: Any) -> None:
         """FlyingBase._update_arm with arm_mass_of_model and set_arm in one C call."""
-        z = getattr(plant, "_z", None)
-        model = getattr(plant, "model", None)
-        if z is None or model is None or not hasattr(model, "kinematics"):
+        model = joint_model(plant)
+        if model is None:
             super()._update_arm(plant)
             return
-        q = z[: model.ndof].tolist()
-        payload = float(model.payload_kg)
-        key = self._arm_key
-        if key is not None and key[1] == payload and self._still(q, key[0]):
+        q = self._moved_q(plant, model)
+        if q is None:
             return
-        self._arm_key = (q, payload)
+        payload = float(model.payload_kg)
         n = model.n
         uav = self.cfg.uav
         ju = uav.inertia_kg_m2

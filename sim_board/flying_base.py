@@ -23,6 +23,15 @@ from sim_board.uav_params import UavConfig, load_uav_config
 Vec3 = tuple[float, float, float]
 
 
+def joint_model(plant: Any) -> Any:
+    """The plant's joint model (the PRB arm with its state `_z`), or None for a plant without
+    one."""
+    model = getattr(plant, "model", None)
+    if getattr(plant, "_z", None) is None or model is None or not hasattr(model, "kinematics"):
+        return None
+    return model
+
+
 class FlyingBase:
     """The UAV under the arm, in the board's simulated time (the Python reference; the compiled
     one, `sim_board.base_c.CFlyingBase`, steps the same floats)."""
@@ -90,20 +99,27 @@ class FlyingBase:
     def _update_arm(self, plant: Any) -> None:
         """Reads the arm's mass distribution again if a joint moved more than 1 mrad (or the
         payload changed) since the last read (scalar: it runs every arm update period)."""
-        z = getattr(plant, "_z", None)
-        model = getattr(plant, "model", None)
-        if z is not None and model is not None and hasattr(model, "kinematics"):
-            q = z[: model.ndof].tolist()
-            payload = float(model.payload_kg)
-            key = self._arm_key
-            if key is not None and key[1] == payload and self._still(q, key[0]):
-                return
-            self._arm_key = (q, payload)
-            arm = arm_mass_of_model(model, q)
-        else:
+        model = joint_model(plant)
+        if model is None:
             arm = arm_mass_of_plant(plant)
+        else:
+            q = self._moved_q(plant, model)
+            if q is None:
+                return
+            arm = arm_mass_of_model(model, q)
         self.quad.set_arm(arm)
         self.fc.arm = arm
+
+    def _moved_q(self, plant: Any, model: Any) -> list[float] | None:
+        """The joint angles if one moved more than 1 mrad (or the payload changed) since the
+        last read (then recorded as read), else None."""
+        q: list[float] = plant._z[: model.ndof].tolist()
+        payload = float(model.payload_kg)
+        key = self._arm_key
+        if key is not None and key[1] == payload and self._still(q, key[0]):
+            return None
+        self._arm_key = (q, payload)
+        return q
 
     @staticmethod
     def _still(q: list[float], q_read: list[float]) -> bool:

@@ -101,14 +101,28 @@ static double clampw(double c, double wmax, double wmin) {
 }
 
 /* Quadrotor.step(h): alpha is the Python's (1 - exp(-h/tau), set when h changes) */
+/* Euler's equation, dw/dt = J^-1 (M - w x J w) (Quadrotor._wdot, the same operations in the
+ * same order) */
+static void wdot(const fb_state *s, double wx, double wy, double wz, double mx, double my,
+                 double mz, double *d0, double *d1, double *d2) {
+    double hx = s->j00 * wx + s->j01 * wy + s->j02 * wz;
+    double hy = s->j01 * wx + s->j11 * wy + s->j12 * wz;
+    double hz = s->j02 * wx + s->j12 * wy + s->j22 * wz;
+    double ex = mx - (wy * hz - wz * hy);
+    double ey = my - (wz * hx - wx * hz);
+    double ez = mz - (wx * hy - wy * hx);
+    *d0 = s->i00 * ex + s->i01 * ey + s->i02 * ez;
+    *d1 = s->i01 * ex + s->i11 * ey + s->i12 * ez;
+    *d2 = s->i02 * ex + s->i12 * ey + s->i22 * ez;
+}
+
 int fb_quad_step(fb_state *s) {
     double h = s->h, al = s->alpha, kf = s->kf, wmax = s->wmax, wmin = s->wmin;
     double c1 = clampw(s->rc0, wmax, wmin), c2 = clampw(s->rc1, wmax, wmin);
     double c3 = clampw(s->rc2, wmax, wmin), c4 = clampw(s->rc3, wmax, wmin);
     double w1 = s->rw0, w2 = s->rw1, w3 = s->rw2, w4 = s->rw3;
     double t1, t2, t3, t4, a, ft, cx, cy, cz, mx, my, mz, fe0, fe1, fe2;
-    double j00, j01, j02, j11, j12, j22, i00, i01, i02, i11, i12, i22;
-    double wx, wy, wz, hh, hx, hy, hz, ex, ey, ez, d0, d1, d2, ox, oy, oz, n;
+    double wx, wy, wz, hh, d0, d1, d2, ox, oy, oz, n;
     double w, x, y, z, r02, r12, r22, m, k, ax, ay, az, vx, vy, vz;
     int push;
     w1 = w1 + (c1 - w1) * al;
@@ -137,29 +151,11 @@ int fb_quad_step(fb_state *s) {
         my += lz * fb0 - lx * fb2;
         mz += lx * fb1 - ly * fb0;
     }
-    j00 = s->j00; j01 = s->j01; j02 = s->j02; j11 = s->j11; j12 = s->j12; j22 = s->j22;
-    i00 = s->i00; i01 = s->i01; i02 = s->i02; i11 = s->i11; i12 = s->i12; i22 = s->i22;
     wx = s->wx; wy = s->wy; wz = s->wz;
     hh = 0.5 * h;
-    hx = j00 * wx + j01 * wy + j02 * wz;
-    hy = j01 * wx + j11 * wy + j12 * wz;
-    hz = j02 * wx + j12 * wy + j22 * wz;
-    ex = mx - (wy * hz - wz * hy);
-    ey = my - (wz * hx - wx * hz);
-    ez = mz - (wx * hy - wy * hx);
-    d0 = i00 * ex + i01 * ey + i02 * ez;
-    d1 = i01 * ex + i11 * ey + i12 * ez;
-    d2 = i02 * ex + i12 * ey + i22 * ez;
+    wdot(s, wx, wy, wz, mx, my, mz, &d0, &d1, &d2);
     ox = wx + hh * d0; oy = wy + hh * d1; oz = wz + hh * d2;
-    hx = j00 * ox + j01 * oy + j02 * oz;
-    hy = j01 * ox + j11 * oy + j12 * oz;
-    hz = j02 * ox + j12 * oy + j22 * oz;
-    ex = mx - (oy * hz - oz * hy);
-    ey = my - (oz * hx - ox * hz);
-    ez = mz - (ox * hy - oy * hx);
-    d0 = i00 * ex + i01 * ey + i02 * ez;
-    d1 = i01 * ex + i11 * ey + i12 * ez;
-    d2 = i02 * ex + i12 * ey + i22 * ez;
+    wdot(s, ox, oy, oz, mx, my, mz, &d0, &d1, &d2);
     ox = wx + hh * d0; oy = wy + hh * d1; oz = wz + hh * d2;
     s->dwx = d0; s->dwy = d1; s->dwz = d2;
     s->wx = wx + h * d0; s->wy = wy + h * d1; s->wz = wz + h * d2;
