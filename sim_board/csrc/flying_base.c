@@ -374,14 +374,30 @@ int fb_set_arm(fb_state *s, double uav_mass, double jux, double juy, double juz)
     return 0;
 }
 
+/* the mass, first moments and inertia sums of point masses (arm_mass_from_points' loop) */
+typedef struct {
+    double mt, sx, sy, sz, ixx, iyy, izz, ixy, ixz, iyz;
+} point_sums;
+
+static void add_point(point_sums *a, double mi, double x, double y, double zz) {
+    a->mt += mi;
+    a->sx += mi * x; a->sy += mi * y; a->sz += mi * zz;
+    a->ixx += mi * (y * y + zz * zz);
+    a->iyy += mi * (x * x + zz * zz);
+    a->izz += mi * (x * x + y * y);
+    a->ixy -= mi * x * y;
+    a->ixz -= mi * x * zz;
+    a->iyz -= mi * y * zz;
+}
+
 /* arm_mass_of_model: n segments, q[2n], offs[n], masses[n] -> am_* */
 static int arm_mass(fb_state *s, int n, const double *q, const double *offs,
                     const double *masses, double seg, double d, double payload_off,
                     double payload_kg) {
     double r00 = 1.0, r01 = 0.0, r02 = 0.0, r10 = 0.0, r11 = 1.0, r12 = 0.0;
     double r20 = 0.0, r21 = 0.0, r22 = 1.0, px = 0.0, py = 0.0, pz = 0.5 * seg;
-    double mt = 0.0, sx = 0.0, sy = 0.0, sz = 0.0, ixx = 0.0, iyy = 0.0, izz = 0.0;
-    double ixy = 0.0, ixz = 0.0, iyz = 0.0, x, y, zz, mi, o, hs, tx, ty, tz;
+    point_sums acc = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    double x, y, zz, o, hs, tx, ty, tz;
     int k;
     for (k = 0; k < n; k++) {
         double a = q[2 * k], b = q[2 * k + 1], ca, sa, cb, sb, q10, q12, q20, q22, n0, n1, n2;
@@ -400,37 +416,19 @@ static int arm_mass(fb_state *s, int n, const double *q, const double *offs,
         n2 = r20 * sb + r21 * q12 + r22 * q22;
         r20 = n0; r21 = n1; r22 = n2;
         o = offs[k];
-        mi = masses[k];
         x = px + o * r02; y = py + o * r12; zz = pz + o * r22;
-        zz += d;
-        mt += mi;
-        sx += mi * x; sy += mi * y; sz += mi * zz;
-        ixx += mi * (y * y + zz * zz);
-        iyy += mi * (x * x + zz * zz);
-        izz += mi * (x * x + y * y);
-        ixy -= mi * x * y;
-        ixz -= mi * x * zz;
-        iyz -= mi * y * zz;
+        add_point(&acc, masses[k], x, y, zz + d);
         if (k < n - 1) {
             px = px + seg * r02; py = py + seg * r12; pz = pz + seg * r22;
         }
     }
     hs = 0.5 * seg;
     tx = px + hs * r02; ty = py + hs * r12; tz = pz + hs * r22;
-    mi = payload_kg;
     x = tx + payload_off * r02; y = ty + payload_off * r12; zz = tz + payload_off * r22;
-    zz += d;
-    mt += mi;
-    sx += mi * x; sy += mi * y; sz += mi * zz;
-    ixx += mi * (y * y + zz * zz);
-    iyy += mi * (x * x + zz * zz);
-    izz += mi * (x * x + y * y);
-    ixy -= mi * x * y;
-    ixz -= mi * x * zz;
-    iyz -= mi * y * zz;
-    s->am_mt = mt; s->am_sx = sx; s->am_sy = sy; s->am_sz = sz;
-    s->am_ixx = ixx; s->am_ixy = ixy; s->am_ixz = ixz; s->am_iyy = iyy; s->am_iyz = iyz;
-    s->am_izz = izz; s->am_tx = tx; s->am_ty = ty; s->am_tz = tz + d;
+    add_point(&acc, payload_kg, x, y, zz + d);
+    s->am_mt = acc.mt; s->am_sx = acc.sx; s->am_sy = acc.sy; s->am_sz = acc.sz;
+    s->am_ixx = acc.ixx; s->am_ixy = acc.ixy; s->am_ixz = acc.ixz; s->am_iyy = acc.iyy;
+    s->am_iyz = acc.iyz; s->am_izz = acc.izz; s->am_tx = tx; s->am_ty = ty; s->am_tz = tz + d;
     return 0;
 }
 

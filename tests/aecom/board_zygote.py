@@ -85,6 +85,17 @@ for line in sys.stdin:
 """
 
 
+
+def close_worker(proc: subprocess.Popen[str]) -> None:
+    """Ends a worker that reads requests on its stdin: EOF, then up to 10 s, then a kill."""
+    if proc.stdin is not None:
+        proc.stdin.close()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
 class BoardZygote:
     """The zygote process; `board(*args)` yields a board's URL (thread-safe)."""
 
@@ -117,10 +128,4 @@ class BoardZygote:
             self._ask({"stop": got["pid"]})
 
     def close(self) -> None:
-        if self.proc.stdin is not None:
-            self.proc.stdin.close()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        close_worker(self.proc)

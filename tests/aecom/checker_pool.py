@@ -15,6 +15,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from tests.aecom.board_zygote import close_worker
+
 ROOT = Path(__file__).resolve().parents[2]
 
 _WORKER = r"""
@@ -56,13 +58,7 @@ class CheckerProcess:
         return code, json.loads(out) if out.strip() else None, err
 
     def close(self) -> None:
-        if self.proc.stdin is not None:
-            self.proc.stdin.close()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        close_worker(self.proc)
 
 
 class CheckerPool:
