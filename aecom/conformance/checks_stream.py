@@ -127,7 +127,10 @@ def check_telemetry_rate(ctx: Context) -> CheckResult:
         # the board's own missed ticks slow its frames in real time too: an overloaded board
         # (it says so in missed_ticks) is not judged on arrival either
         busy = overloaded or (ok_board and missed > 0)
-        r.item(f"{label}: host arrival", None if busy and not ok_host else ok_host,
+        not_judged = busy and not ok_host
+        r.item(f"{label}: host arrival", None if not_judged else ok_host,
+               (f"board overloaded (missed_ticks +{missed} in the window): not judged; "
+                if not_judged else "") +
                f"{host_rate:.2f} Hz ({rel:+.2%}) from {len(tel)} frames, jitter rms "
                f"{ms(jitter)}", f"{nominal:.1f} Hz +-{RATE_TOLERANCE:.0%}")
         r.data[f"{rate}_hz"] = {"frames": len(tel), "expected_period_us": period,

@@ -6,7 +6,14 @@ slew-limit fail (docs/firmware.md, "The qemu board")."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+from typing import Any
+
 from aecom.conformance.checks_motion import _rel_s, _ticks_run
+from aecom.conformance.checks_stream import check_telemetry_rate
+from aecom.conformance.context import expected_period_us
+from aecom.conformance.link import Rx
+from aecom.conformance.spec import DOCUMENTED_DEFAULTS
 from protocol import messages as m
 
 
@@ -40,3 +47,67 @@ def test_ticks_run_is_a_lower_bound_from_the_telemetry_grid() -> None:
     # without a frame before t0 the first frame is the reference
     assert _ticks_run(frames[1:], t0, 4) == [0, 1, 2, 6, 7]
     assert _ticks_run([], t0, 4) == []
+
+
+class _SlowLink:
+    """Telemetry at the requested rate by the board's stamps, arriving `slowdown` slower on
+    the host; every `skip_every`-th frame says the board missed a tick (0: never)."""
+
+    baud = 921_600
+
+    def __init__(self, slowdown: float, skip_every: int) -> None:
+        self.slowdown, self.skip_every = slowdown, skip_every
+        self.frames: list[Rx] = []
+        self.period_us = 4000
+        self._board_us, self._host_s, self._missed, self._seq = 0, 0.0, 0, 0
+
+    def run_for(self, seconds: float) -> None:
+        for _ in range(int(seconds * 1e6 / self.period_us)):
+            self._seq += 1
+            if self.skip_every and self._seq % self.skip_every == 0:
+                self._missed += 1
+            self._board_us += self.period_us
+            self._host_s += self.period_us * 1e-6 * (1 + self.slowdown)
+            msg = tel(self._board_us, self._missed)
+            self.frames.append(Rx(t=self._host_s, seq=self._seq & 0xFF, msg=msg,
+                                  rej_before=0, rej_after=0, index=len(self.frames)))
+
+    def since(self, mark: int) -> list[Rx]:
+        return self.frames[mark:]
+
+
+class _RateContext:
+    tick_rate_hz = 1000
+    parameters = DOCUMENTED_DEFAULTS
+
+    def __init__(self, link: _SlowLink) -> None:
+        self.link = link
+
+    def baseline(self) -> None:
+        return None
+
+    def telemetry_capacity_hz(self) -> float:
+        return 5000.0
+
+    def set_parameters(self, params: m.Parameters) -> SimpleNamespace:
+        self.link.period_us = int(expected_period_us(1000, params.telemetry_rate_hz))
+        return SimpleNamespace(ack=True)
+
+
+def _arrival_items(slowdown: float, skip_every: int) -> list[tuple[str, str, str]]:
+    ctx: Any = _RateContext(_SlowLink(slowdown, skip_every))
+    result = check_telemetry_rate(ctx)
+    return [(i.what, i.status, i.measured) for i in result.items if "host arrival" in i.what]
+
+
+def test_host_arrival_not_judged_only_when_the_board_says_it_missed_ticks() -> None:
+    """A host arrival 3 % slow is a FAIL from a board that reports no missed ticks, and a
+    SKIP saying "board overloaded" from one whose missed_ticks account for it (the verdict
+    tests/firmware_c/test_board_c.py accepts from the ELF under unicorn on a loaded host)."""
+    honest = _arrival_items(0.03, 0)
+    assert honest and all(status == "FAIL" for _, status, _ in honest), honest
+    busy = _arrival_items(0.03, 50)
+    assert busy and all(status == "SKIP" and "board overloaded" in text
+                        for _, status, text in busy), busy
+    on_time = _arrival_items(0.0, 50)
+    assert on_time and all(status == "PASS" for _, status, _ in on_time), on_time
