@@ -169,6 +169,9 @@ async def run(args: argparse.Namespace) -> int:
     except BoardLatchedError as e:
         emit("failed", {"error": str(e), "reason": "BoardLatchedError"})
         return 1
+    except ConnectionError as e:  # the port lost under a request (TransportError)
+        emit("failed", {"error": str(e), "reason": type(e).__name__})
+        return 1
     except (TimeoutError, RuntimeError) as e:
         emit("failed", {"error": str(e)})
         return 1

@@ -69,7 +69,12 @@ from aecom.campaign_safety_mqtt import estop_trial
 from host_daemon.config import load_config
 from host_daemon.daemon import Daemon
 from host_daemon.integration import attach_mqtt
-from host_daemon.realtime import LOOP_SLICE_S, set_fair_slice, set_realtime_priority
+from host_daemon.realtime import (
+    AUTO_PRIORITY,
+    LOOP_SLICE_S,
+    set_fair_slice,
+    set_realtime_priority,
+)
 from host_daemon.trajectory import Hold
 from protocol import argtypes
 
@@ -106,8 +111,10 @@ ISOLATIONS: dict[str, tuple[str, ...]] = {
     "process": ("process",), "thread": ("thread",), "fifo": ("process+fifo",),
     "slice": ("process+slice",), "both": ("process", "thread"),
     "all": ("process", "process+fifo", "thread")}
-#: the daemon's --realtime-priority in the "+fifo" variant (ros2_control's default is 50)
-FIFO_PRIORITY = 50
+#: the "+fifo" variant: what `aecom-daemon` does by default on a wall-clock loop
+#: (--realtime-priority auto: SCHED_FIFO 50, ros2_control's default); "process" alone is the
+#: loop with normal scheduling (--realtime-priority 0, or auto refused: no CAP_SYS_NICE)
+FIFO_PRIORITY = AUTO_PRIORITY
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -384,8 +391,10 @@ def report_ab(args: argparse.Namespace, isolation: str, r: dict[str, Any]) -> No
     """Prints (a) and (b) of one run."""
     bridge, _, how = isolation.partition("+")
     print(f"the MQTT bridge in its own {bridge}"
-          + (f", the control loop SCHED_FIFO {FIFO_PRIORITY} (--realtime-priority)"
-             if how == "fifo" else "")
+          + (f", the control loop SCHED_FIFO {FIFO_PRIORITY} (aecom-daemon's default: "
+             "--realtime-priority auto)" if how == "fifo" else
+             ", the control loop with normal scheduling (--realtime-priority 0, or auto "
+             "refused)" if not how else "")
           + (f", the control loop's EEVDF slice {LOOP_SLICE_S * 1e3:g} ms"
              + (f" (refused: {r['slice_refused']})" if r.get("slice_refused") else "")
              if how == "slice" else "") + ":")

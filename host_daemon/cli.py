@@ -86,6 +86,37 @@ def timeout_or_forever(text: str) -> float:
     return finite_float(0, 86400, lo_open=True, unit="s")(text)
 
 
+@validator("auto, or a SCHED_FIFO priority 0..99 (0: normal scheduling)")
+def realtime_priority(text: str) -> int | None:
+    """--realtime-priority: auto (None) or 0..99."""
+    from host_daemon.realtime import parse_priority
+
+    try:
+        return parse_priority(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def apply_realtime(requested: int | None, daemon: Daemon, log: Any) -> bool:
+    """Puts the loop's thread SCHED_FIFO as asked (auto: 50 on a wall-clock loop, normal in
+    lockstep); logs what it got or why not; True when the thread's policy changed."""
+    from host_daemon.realtime import current_policy, loop_priority, set_realtime_priority
+
+    priority = loop_priority(requested, daemon.telemetry_driven)
+    if priority == 0:
+        return False
+    refused = set_realtime_priority(priority)
+    if refused is not None:
+        log.warning("realtime_priority_refused", priority=priority, reason=refused,
+                    note="the control loop runs with normal scheduling: under load it "
+                         "misses deadlines (docs/safety.md, Measured); --realtime-priority 0 "
+                         "to choose that")
+        return False
+    log.info("realtime_priority", policy=current_policy(),
+             why="asked" if requested is not None else "auto: a wall-clock loop")
+    return True
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="aecom-daemon", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -100,10 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate-hz", "--rate", dest="rate", metavar="HZ",
                     type=finite_float(1, 1000, unit="Hz"),
                     help="outer loop rate, 1..1000 Hz (default from the config: 250)")
-    ap.add_argument("--realtime-priority", type=int_range(0, 99), default=0, metavar="N",
+    ap.add_argument("--realtime-priority", type=realtime_priority, default=None,
+                    metavar="auto|N",
                     help="run the control loop SCHED_FIFO at priority N (1..99, as "
                          "ros2_control's thread_priority; needs CAP_SYS_NICE or an rtprio "
-                         "limit, else a warning and normal scheduling); 0: normal (default)")
+                         "limit, else a warning and normal scheduling); 0: normal; auto "
+                         "(default): 50 on a wall-clock loop, normal in lockstep")
     ap.add_argument("--clock", choices=("auto", "wall", "telemetry"), default="auto",
                     help="drive the loop by a wall-clock timer or by the board's telemetry; "
                          "auto: telemetry when the board runs in lockstep (default)")
@@ -298,8 +331,12 @@ async def run(args: argparse.Namespace, log: Any) -> int:
     recorder, live = open_outputs(args, cfg, daemon, log)
     bridge_task: asyncio.Task[Any] | None = None
     failed: BaseException | None = None
+    realtime = False
     try:
         await daemon.start()
+        # once the session says whether the loop keeps deadlines (lockstep or not); before
+        # the MQTT bridge starts, which takes its niceness from the loop's policy
+        realtime = apply_realtime(args.realtime_priority, daemon, log)
         if args.fc:
             try:
                 fc_link = attach_fc(daemon, args.fc, log=log)
@@ -341,6 +378,10 @@ async def run(args: argparse.Namespace, log: Any) -> int:
         if recorder is not None:
             recorder.close()
             log.info("recording_closed", path=str(recorder.path), counts=recorder.counts)
+        if realtime:  # main(argv) in-process (the tests) leaves its caller as it found it
+            from host_daemon.realtime import set_realtime_priority
+
+            set_realtime_priority(0)
     log.info("stopped", cycles=daemon.stats.cycles, counters=daemon.session.counters())
     if args.stats_json:
         stats = daemon.stats.summary()
@@ -376,15 +417,6 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     from host_daemon.mqtt import MqttConfigError
 
-    if args.realtime_priority:
-        from host_daemon.realtime import current_policy, set_realtime_priority
-
-        refused = set_realtime_priority(args.realtime_priority)
-        if refused is not None:
-            log.warning("realtime_priority_refused", priority=args.realtime_priority,
-                        reason=refused, note="running with normal scheduling")
-        else:
-            log.info("realtime_priority", policy=current_policy())
     try:
         return asyncio.run(run(args, log))
     except BoardLostError as e:

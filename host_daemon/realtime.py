@@ -20,6 +20,31 @@ from typing import Any
 
 #: the highest priority the flag accepts (Linux: 1..99)
 MAX_PRIORITY = 99
+#: `--realtime-priority auto` (the default) on a wall-clock loop: ros2_control's default
+#: `thread_priority`
+AUTO_PRIORITY = 50
+
+
+def loop_priority(requested: int | None, telemetry_driven: bool) -> int:
+    """The loop thread's SCHED_FIFO priority (0: normal scheduling): `requested` when given,
+    else (auto) AUTO_PRIORITY when the loop keeps real-time deadlines and 0 when the board's
+    lockstep telemetry drives it (no deadline to keep; the run is deterministic anyway)."""
+    if requested is not None:
+        return requested
+    return 0 if telemetry_driven else AUTO_PRIORITY
+
+
+def parse_priority(text: str) -> int | None:
+    """`--realtime-priority`: "auto" (None) or an integer 0..MAX_PRIORITY; ValueError else."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"not an integer or auto: {text!r}") from None
+    if not 0 <= value <= MAX_PRIORITY:
+        raise ValueError(f"must be 0..{MAX_PRIORITY} or auto, not {value}")
+    return value
 
 
 def set_realtime_priority(priority: int) -> str | None:

@@ -125,3 +125,33 @@ def test_true_slack_count_and_convergence_criterion() -> None:
     good[30] = False  # broken once, 0.3 s in: the 0.5 s hold starts after it
     assert converged_after(t, good, 0.5) == pytest.approx(t[31])
     assert np.isnan(converged_after(t, np.zeros(len(t), dtype=bool), 0.5))
+
+
+def test_the_port_lost_under_a_request_fails_the_scenario_without_a_traceback(
+        tmp_path: Path) -> None:
+    """The board gone while the initialization's SET_MODE waits for its answer: the request
+    raises the transport's error (not the daemon's failure), which the scenario process turns
+    into its "failed" event and exit 1. It escaped as a traceback when the launcher's kill of
+    a dead board's daemon side came late (tests/cli/test_launcher.py, on a loaded host)."""
+    import os
+
+    from tests.host_daemon.fakeboard import FakeBoard
+
+    def hang_up(board: FakeBoard, _seq: int, msg: object) -> None:
+        from protocol import messages as m
+
+        if isinstance(msg, m.SetMode):  # the first: the initialization's
+            board._stop.set()
+            os.close(board.master)
+
+    board = FakeBoard(on_frame=hang_up)
+    with board:
+        proc = subprocess.run([sys.executable, "-m", "aecom.scenario_process", "--port",
+                               board.path, "--scenario", "demo", "--out", str(tmp_path),
+                               "--no-recording", "--board-lost-timeout-s", "1"],
+                              capture_output=True, text=True, timeout=60)
+    events = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    failed = [e for e in events if e.get("event") == "failed"]
+    assert failed and "lost" in failed[0]["error"], events

@@ -83,3 +83,53 @@ def test_no_short_slice_under_fifo() -> None:
     ((fifo_refused, slice_refused),) = _in_thread(body)  # type: ignore[misc]
     if fifo_refused is None:
         assert slice_refused is not None and "normal scheduling" in slice_refused
+
+
+def test_auto_is_fifo_50_on_a_wall_clock_loop_and_normal_in_lockstep() -> None:
+    assert realtime.loop_priority(None, telemetry_driven=False) == realtime.AUTO_PRIORITY == 50
+    assert realtime.loop_priority(None, telemetry_driven=True) == 0
+    assert realtime.loop_priority(0, telemetry_driven=False) == 0  # asked for normal
+    assert realtime.loop_priority(20, telemetry_driven=True) == 20  # asked: always
+    assert realtime.parse_priority("auto") is None and realtime.parse_priority(" AUTO") is None
+    assert realtime.parse_priority("0") == 0 and realtime.parse_priority("99") == 99
+    for bad, why in (("100", r"0\.\.99 or auto"), ("-1", r"0\.\.99"), ("fifo", "not an integer"),
+                     ("", "not an integer")):
+        with pytest.raises(ValueError, match=why):
+            realtime.parse_priority(bad)
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.events: list[tuple[str, str, dict[str, object]]] = []
+
+    def info(self, event: str, **kw: object) -> None:
+        self.events.append(("info", event, kw))
+
+    def warning(self, event: str, **kw: object) -> None:
+        self.events.append(("warning", event, kw))
+
+
+def test_the_cli_applies_auto_after_the_session_and_says_what_it_got() -> None:
+    """`aecom-daemon` (default auto): a wall-clock loop's thread SCHED_FIFO 50, or one warning
+    naming the refusal; a lockstep loop's thread untouched, no log line."""
+    from types import SimpleNamespace
+
+    from host_daemon.cli import apply_realtime
+
+    def body(telemetry_driven: bool) -> tuple[bool, str, list[tuple[str, str, dict[str, object]]]]:
+        log = _Log()
+        daemon: object = SimpleNamespace(telemetry_driven=telemetry_driven)
+        changed = apply_realtime(None, daemon, log)  # type: ignore[arg-type]
+        policy = realtime.current_policy()
+        realtime.set_realtime_priority(0)
+        return changed, policy, log.events
+
+    ((changed, policy, events),) = _in_thread(lambda: body(False))  # type: ignore[misc]
+    if changed:
+        assert policy == "SCHED_FIFO 50" and events[0][:2] == ("info", "realtime_priority")
+    else:
+        assert policy.startswith("SCHED_OTHER")
+        assert [e[:2] for e in events] == [("warning", "realtime_priority_refused")]
+        assert "normal scheduling" in str(events[0][2]["note"])
+    ((changed, policy, events),) = _in_thread(lambda: body(True))  # type: ignore[misc]
+    assert not changed and policy.startswith("SCHED_OTHER") and events == []
