@@ -174,14 +174,14 @@ async def broker_outage_run(tmp: Path, broker: BrokerLike, *, up_s: float = 5.0,
 
             async def phase(seconds: float) -> dict[str, Any]:
                 missed0, cycles0 = timer_stats.missed, timer_stats.cycles
-                rtt0 = len(daemon.stats.round_trip_us)
+                rtt0 = daemon.stats.round_trip_us.total  # appended so far (a ring: not len)
                 end = time.monotonic() + seconds
                 err: list[float] = []
                 while time.monotonic() < end:
                     await asyncio.sleep(0.02)
                     err.append(math.degrees(daemon.state.theta_rad) - 20.0)
                 track[:] = err
-                rtts = daemon.stats.round_trip_us[rtt0:]
+                rtts = daemon.stats.round_trip_us.since(rtt0)
                 return {"missed": timer_stats.missed - missed0,
                         "cycles": timer_stats.cycles - cycles0, "rtt_p50_us": _p50(rtts),
                         "err": err}

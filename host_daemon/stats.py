@@ -44,6 +44,12 @@ class Ring:
             self._len += 1
         self.total += 1
 
+    def since(self, mark: int) -> list[float]:
+        """The samples appended after `total` was `mark`, oldest first (those the ring still
+        holds: at most `maxlen`)."""
+        fresh = min(max(0, self.total - mark), self._len)
+        return self[self._len - fresh:] if fresh else []
+
     def clear(self) -> None:
         self._next = self._len = 0
 

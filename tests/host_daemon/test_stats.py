@@ -26,6 +26,23 @@ def test_a_ring_keeps_the_newest_samples_oldest_first() -> None:
     assert not r and list(r) == []
 
 
+def test_a_ring_gives_the_samples_since_a_mark_also_once_full() -> None:
+    """`since(total)`: what came after the mark; `ring[len0:]` was empty once the ring was
+    full (aecom/campaign_mqtt.py's round trips of a phase were, after 2^14 samples)."""
+    r = Ring(4, [1.0, 2.0])
+    mark = r.total
+    assert r.since(mark) == []
+    r.append(3.0)
+    assert r.since(mark) == [3.0]
+    for x in (4.0, 5.0, 6.0):  # full, and wrapped
+        r.append(x)
+    assert r.since(mark) == [3.0, 4.0, 5.0, 6.0]
+    mark = r.total
+    r.append(7.0)
+    assert r.since(mark) == [7.0] and r[len(r):] == []  # the slice it replaces
+    assert r.since(0) == [4.0, 5.0, 6.0, 7.0]  # more than the ring holds: what it holds
+
+
 def test_a_ring_percentile_is_the_rank_of_the_sorted_samples() -> None:
     r = Ring(100, [float(99 - i) for i in range(150)])  # 49..-50 held, unordered in memory
     xs = sorted(r)
