@@ -108,7 +108,7 @@ class Mosquitto:
                 self.kill()
 
 
-def _p50(xs: list[int]) -> float:
+def _p50(xs: list[float]) -> float:
     return float(sorted(xs)[len(xs) // 2]) if xs else math.nan
 
 
