@@ -180,13 +180,16 @@ class Daemon(RunModePolicy):
 
     def _link_healthy(self) -> bool:
         """Lockstep commands wait for the next answer only on a clean link (no frame damaged
-        or lost in the last 250) and outside a watchdog HOLD (a resume goes out at once)."""
+        or lost in the last 250) and outside a watchdog HOLD (a resume goes out at once). In
+        a HOLD the daemon commanded they wait too: a plausibility HOLD's resume went out at
+        once, and the board took it at whichever answer's tick its bytes reached."""
         st = self.session.decoder.stats
         damage = st.garbage_bytes + st.sequence_gaps
         if damage != self._damage_seen:
             self._damage_seen = damage
             self._healthy_from = self.state.samples + 250
-        return self.state.samples >= self._healthy_from and self.state.mode != m.Mode.HOLD
+        watchdog_hold = self.state.mode == m.Mode.HOLD and self.run_mode in DRIVING
+        return self.state.samples >= self._healthy_from and not watchdog_hold
 
     @property
     def telemetry_driven(self) -> bool:
@@ -449,7 +452,7 @@ class Daemon(RunModePolicy):
             else:
                 self._pending.append(self._frame(seq, t, rx_time, st, imu))
         if self._waiters:
-            self._resolve_waiters()
+            self._waiters.resolve(self.state.time_s)
 
     def _on_message(self, msg: Any) -> None:
         if self._telemetry_driven:
@@ -595,6 +598,3 @@ class Daemon(RunModePolicy):
             return predicate()
         return await self._waiters.wait(predicate, self.state.time_s + timeout_s, timeout_s,
                                         lambda: self.state.samples)
-
-    def _resolve_waiters(self) -> None:
-        self._waiters.resolve(self.state.time_s)
