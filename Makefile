@@ -19,9 +19,14 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/aecom run
 
+# the suite on PYTEST_WORKERS pytest-xdist workers, one test file per worker at a time (a file's
+# module fixtures are run once; tests/hil stays on one worker, also with a real board);
+# `make test PYTEST_WORKERS=0` runs it in one process. More than 2 workers on 2 cores overload
+# the real-time tests (telemetry-rate, wall-clock loops)
+PYTEST_WORKERS ?= 2
 test: $(STAMP)
 	$(PY) -m protocol.generate --check
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile
 
 bench: $(STAMP)
 	@for script in bench/bench_*.py; do echo; $(PY) $$script || exit 1; done

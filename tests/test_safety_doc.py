@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests import safe_ast
+
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "safety.md"
 NODE = re.compile(r"`(tests/[\w/]+\.py)::([\w:]+)`")
@@ -29,7 +31,7 @@ def hazard_rows(text: str) -> list[tuple[str, list[tuple[str, str]]]]:
 
 def defined_tests(path: Path) -> set[str]:
     """`name` and `Class::name` of every test function of a test file."""
-    tree = ast.parse(path.read_text())
+    tree = safe_ast.parse(path.read_text())
     out: set[str] = set()
     for node in tree.body:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):

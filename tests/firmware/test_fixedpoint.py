@@ -22,6 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import firmware_py.fixedpoint as fp
+from tests import safe_ast
 
 FAST = settings(max_examples=120, deadline=None)
 
@@ -72,7 +73,7 @@ def _as_list(result: object) -> list[int]:
 
 
 def test_module_is_integer_only_and_stdlib_typing_only() -> None:
-    tree = ast.parse(inspect.getsource(fp))
+    tree = safe_ast.parse(inspect.getsource(fp))
     for node in ast.walk(tree):
         if isinstance(node, ast.Constant):
             assert not isinstance(node.value, float | complex), ast.dump(node)

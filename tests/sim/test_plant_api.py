@@ -17,6 +17,7 @@ from protocol import messages as m
 from protocol.truth import TRUTH_KEYS, read_truth
 from sim_board.defects import make_board
 from sim_board.runner import truth_record
+from tests import safe_ast
 from tests.sim.sample_plant import SpringPlant
 from tests.sim.test_board_faults import torque_session
 
@@ -59,7 +60,7 @@ _ARM_NAMES = {"ArmPlant", "GroundTruth"}
 
 
 def _names_the_arm_plant(path: Path) -> bool:
-    tree = ast.parse(path.read_text())
+    tree = safe_ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module == "sim_board.plant":
             return True

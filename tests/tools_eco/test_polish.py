@@ -18,6 +18,7 @@ import numpy as np
 
 from aecom.boardproc import launch_board
 from host_daemon import cli as daemon_cli
+from tests import safe_ast
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,7 +90,7 @@ def test_board_counters_are_readable_on_a_terminal() -> None:
 
 
 def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
+    tree = safe_ast.parse(path.read_text())
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
