@@ -359,6 +359,19 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         port.close()
         ap.error(f"--port-file {args.port_file}: {e}")
+    # the handlers are in place before the URL is out: a launcher that stops the board at once
+    # (SIGTERM right after the URL) still gets its counters, never a board killed by default
+    stop_asked: list[BoardRunner | None] = [None]
+    stopped_early = False
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        nonlocal stopped_early
+        stopped_early = True
+        if stop_asked[0] is not None:
+            stop_asked[0].stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     print(port.url, flush=True)
     try:
         runner = BoardRunner(board, port, clock=args.clock, baud=args.baud,
@@ -369,11 +382,9 @@ def main(argv: list[str] | None = None) -> int:
         port.close()
         ap.error(f"--truth {args.truth}: {e}")
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
+    stop_asked[0] = runner
+    if stopped_early:
         runner.stop()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
     # the tick loop allocates little but often: keep the cyclic collector from walking the
     # start-up objects (frozen) and from running every few hundred allocations
     gc.freeze()

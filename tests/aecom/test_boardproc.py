@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import serial
 
 from aecom.boardproc import BoardProcess, BoardStartError, launch_board, parse_board_stats
 
@@ -30,9 +31,22 @@ def test_stop_ends_the_board_by_pid_and_returns_its_counters(tmp_path: Path) -> 
     with launch_board("--clock", "fast", truth=truth) as board:
         assert board.url.startswith("/dev/pts/") and board.pid == board.proc.pid
         assert board.truth_path == truth
+        # its telemetry: the board has ticked (a stop at once may come before its first tick)
+        with serial.serial_for_url(board.url, timeout=10) as port:
+            assert port.read(1)
     assert board.proc.returncode is not None and not board.died
     assert board.stats is not None and board.stats["ticks"] > 0
     assert not board.dir.exists()
+
+
+def test_a_stop_right_after_the_url_still_gives_the_counters() -> None:
+    """The board's SIGTERM handler is in place before it prints its URL: a launcher that stops
+    it at once gets its BOARD_STATS, not a board killed by the default action (7 of 20 such
+    stops were, under two CPU hogs, when the handler came after the URL)."""
+    for _ in range(3):
+        with launch_board("--clock", "fast") as board:
+            pass
+        assert board.proc.returncode == 0 and board.stats is not None, board.proc.returncode
 
 
 def test_board_stats_are_the_last_stats_line() -> None:
