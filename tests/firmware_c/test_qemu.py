@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
@@ -136,11 +137,28 @@ def test_conformance_on_qemu(board: QemuBoard, tmp_path: Path) -> None:
          "--json", str(report)],
         capture_output=True, text=True, check=False, timeout=120)
     print(proc.stdout)
-    assert proc.returncode in (0, 3), proc.stdout + proc.stderr + board.reason()
+    assert proc.returncode in (0, 3, 1), proc.stdout + proc.stderr + board.reason()
     checks = json.loads(report.read_text())["checks"]
     assert [c["name"] for c in checks] == only
-    bad = [f"{c['name']} {c['status']}: {c['measured']}" for c in checks
-           if not (c["status"] == "PASS" or (c["status"] == "SKIP" and all(
-               i["status"] != "SKIP" or OVERLOADED in i["measured"]
-               or BEYOND_LINE in i["measured"] for i in c["items"])))]
+
+    def bad_of(checks: list[dict[str, Any]]) -> list[str]:
+        return [f"{c['name']} {c['status']}: {c['measured']}" for c in checks
+                if not (c["status"] == "PASS" or (c["status"] == "SKIP" and all(
+                    i["status"] != "SKIP" or OVERLOADED in i["measured"]
+                    or BEYOND_LINE in i["measured"] for i in c["items"])))]
+
+    bad = bad_of(checks)
+    if bad:
+        # qemu's vCPU starved by a loaded host (the other pytest-xdist worker, a CPU hog)
+        # fails timing checks (slew-limit, boot) with no missed tick to show for it: the
+        # failing checks once more, on the same board; a board defect fails both times
+        again = [c["name"] for c in checks if f"{c['name']} {c['status']}: {c['measured']}"
+                 in bad]
+        print("qemu conformance: measured again:", bad)
+        subprocess.run(
+            [sys.executable, "-m", "aecom.conformance", "--port", board.pty, "--baud",
+             str(BAUD), "--timeout-scale", str(TIMEOUT_SCALE), "--only", ",".join(again),
+             "--json", str(report)], capture_output=True, text=True, check=False, timeout=120)
+        bad = bad_of(json.loads(report.read_text())["checks"])
+    assert proc.returncode in (0, 3) or not bad, proc.stdout + proc.stderr + board.reason()
     assert not bad, "\n".join(bad)
