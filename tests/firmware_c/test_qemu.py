@@ -137,7 +137,7 @@ def test_conformance_on_qemu(board: QemuBoard, tmp_path: Path) -> None:
          "--json", str(report)],
         capture_output=True, text=True, check=False, timeout=120)
     print(proc.stdout)
-    assert proc.returncode in (0, 3, 1), proc.stdout + proc.stderr + board.reason()
+    assert proc.returncode in (0, 1, 3), proc.stdout + proc.stderr + board.reason()  # not 2: usage
     checks = json.loads(report.read_text())["checks"]
     assert [c["name"] for c in checks] == only
 
@@ -160,5 +160,4 @@ def test_conformance_on_qemu(board: QemuBoard, tmp_path: Path) -> None:
              str(BAUD), "--timeout-scale", str(TIMEOUT_SCALE), "--only", ",".join(again),
              "--json", str(report)], capture_output=True, text=True, check=False, timeout=120)
         bad = bad_of(json.loads(report.read_text())["checks"])
-    assert proc.returncode in (0, 3) or not bad, proc.stdout + proc.stderr + board.reason()
     assert not bad, "\n".join(bad)
